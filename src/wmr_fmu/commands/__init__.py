@@ -1,0 +1,1 @@
+"""Sub-commands of the ``wmr-fmu`` CLI (one module each)."""
