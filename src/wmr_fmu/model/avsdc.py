@@ -1,0 +1,336 @@
+"""AVSDC: adaptive visual servoing dynamic controller (39)-(51), with τ̇_r of (42) corrected.
+
+    ẏ_r = ẏ_d − γ Δy                                                   (39)
+    r_y = ẏ − ẏ_r                                                      (40)
+    τ_r = N̂⁻¹ ẑ ẏ_r                                                    (41)
+    τ̇_r = N̂⁻¹ (ẑ̇ ẏ_r + ẑ ÿ_r − N̂̇ τ_r),  ÿ_r = ÿ_d − γ (ẏ − ẏ_d)      (42, corrected)
+    r_τ = τ_K − τ_r                                                    (43)
+    τ_D = E_D(ω, τ_r, τ̇_r) φ̂_d − β_τ r_τ − N̂ᵀ β_y ẑ r_y     (B̄ = I)   (46)
+    φ̂̇_d = −Φ_d⁻¹ E_Dᵀ(ω, τ_r, τ̇_r) r_τ                                (48)
+    φ̂̇_a = proj{+Φ_a⁻¹ E_Kaᵀ(θ, τ_K) β_y ẑ r_y}                         (49), (51)
+    φ̂̇_b = proj{−Φ_b⁻¹ [Ē_Kbᵀ(θ, x_b, y_b, ẏ) + E_Kbᵀ(θ, τ_K, y)] β_y ẑ r_y}   (50), (51 corrected)
+
+N̂̇ and ẑ̇ include the adaptation rates (no algebraic loop: φ̂̇_a, φ̂̇_b do not depend on τ̇_r).
+With these, V̇_D = −β_τ|r_τ|² − β_y ẑ²|r_y|² − r_τᵀ F r_τ + r_τᵀ f for V_D of (52) (with Φ_d).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from ._checks import require_non_negative, require_positive
+from .avskc import solve_2x2
+from .projection import ParameterBox, integrate_projected, project_rates
+
+Vec = Sequence[float]
+
+VELOCITY_ESTIMATORS: tuple[str, ...] = ("model", "finite_difference")
+
+
+@dataclass(frozen=True)
+class AvsdcGains:
+    """Gains of (39)-(51): γ, β_τ, β_y and scalar adaptation gains Φ_a, Φ_b, Φ_d."""
+
+    gamma: float = 5.0
+    beta_tau: float = 5.0
+    beta_y: float = 10.0
+    adaptation_gain_a: float = 1e4
+    adaptation_gain_b: float = 1e4
+    adaptation_gain_d: float = 1e3
+
+    def __post_init__(self) -> None:
+        for name in ("gamma", "beta_tau", "adaptation_gain_a", "adaptation_gain_b",
+                     "adaptation_gain_d"):
+            require_positive(name, getattr(self, name))
+        require_non_negative("beta_y", self.beta_y)
+
+
+class AvsdcTerms(NamedTuple):
+    """Everything one evaluation of the AVSDC computes."""
+
+    force: float
+    torque: float
+    rates_a: list[float]
+    rates_b: list[float]
+    rates_d: list[float]
+    depth_estimate: float
+    r_y: tuple[float, float]
+    r_tau: tuple[float, float]
+    tau_r: tuple[float, float]
+    tau_r_dot: tuple[float, float]
+    projection_active: bool
+
+
+def avsdc_terms(
+    phi_a_hat: Vec, phi_b_hat: Vec, phi_d_hat: Vec,
+    y: Vec, y_dot: Vec, y_d: Vec, yd_dot: Vec, yd_ddot: Vec,
+    theta: float, xb: float, yb: float, v: float, omega: float,
+    gains: AvsdcGains, box_a: ParameterBox, box_b: ParameterBox,
+) -> AvsdcTerms:
+    """Evaluate the AVSDC (39)-(51) at one instant (continuous-time right-hand side)."""
+    g = gains
+    c, s = math.cos(theta), math.sin(theta)
+    a, b, p = phi_a_hat, phi_b_hat, phi_d_hat
+    # N̂_a, N̂_b (9) and ẑ (7), (14)
+    na11 = a[0] * c + a[1] * s
+    na12 = -a[2] * s + a[3] * c
+    na21 = a[4] * c + a[5] * s
+    na22 = -a[6] * s + a[7] * c
+    nb1 = b[0] * c + b[1] * s
+    nb2 = -b[2] * s + b[3] * c
+    row = (xb, yb, c, s, 1.0)
+    z_hat = b[0] * xb + b[1] * yb + b[2] * c + b[3] * s + b[4]
+    n11 = na11 - y[0] * nb1
+    n12 = na12 - y[0] * nb2
+    n21 = na21 - y[1] * nb1
+    n22 = na22 - y[1] * nb2
+    e1, e2 = y[0] - y_d[0], y[1] - y_d[1]
+    # (39), (40)
+    yr1 = yd_dot[0] - g.gamma * e1
+    yr2 = yd_dot[1] - g.gamma * e2
+    ry1 = y_dot[0] - yr1
+    ry2 = y_dot[1] - yr2
+    what = "estimated interaction matrix N̂ of (41)"
+    # (41), (43)
+    tr1, tr2 = solve_2x2(n11, n12, n21, n22, z_hat * yr1, z_hat * yr2, what)
+    rt1, rt2 = v - tr1, omega - tr2
+    # Adaptation (49)-(51), projected
+    k = g.beta_y * z_hat
+    ky1, ky2 = k * ry1, k * ry2
+    r = (v * c, v * s, -omega * s, omega * c)
+    ka = 1.0 / g.adaptation_gain_a
+    ua = [ka * ri * ky1 for ri in r] + [ka * ri * ky2 for ri in r]
+    # [Ē_Kbᵀ(ẏ) + E_Kbᵀ(τ_K, y)] (β_y ẑ r_y) = (ẏ·k r_y) row + (y·k r_y) [r, 0]
+    ydot_k = y_dot[0] * ky1 + y_dot[1] * ky2
+    y_k = y[0] * ky1 + y[1] * ky2
+    kb = -1.0 / g.adaptation_gain_b
+    ub = [kb * (ydot_k * row[i] + y_k * r[i]) for i in range(4)] + [kb * ydot_k]
+    rates_a, act_a = project_rates(a, ua, box_a)
+    rates_b, act_b = project_rates(b, ub, box_b)
+    # ẑ̇ = N̂_b τ_K + row · φ̂̇_b ;  N̂̇ = N̂̇_a − ẏ N̂_b − y N̂̇_b
+    da, db = rates_a, rates_b
+    z_hat_dot = nb1 * v + nb2 * omega + sum(row[i] * db[i] for i in range(5))
+    dna11 = da[0] * c + da[1] * s + (-a[0] * s + a[1] * c) * omega
+    dna12 = -da[2] * s + da[3] * c + (-a[2] * c - a[3] * s) * omega
+    dna21 = da[4] * c + da[5] * s + (-a[4] * s + a[5] * c) * omega
+    dna22 = -da[6] * s + da[7] * c + (-a[6] * c - a[7] * s) * omega
+    dnb1 = db[0] * c + db[1] * s + (-b[0] * s + b[1] * c) * omega
+    dnb2 = -db[2] * s + db[3] * c + (-b[2] * c - b[3] * s) * omega
+    dn11 = dna11 - y_dot[0] * nb1 - y[0] * dnb1
+    dn12 = dna12 - y_dot[0] * nb2 - y[0] * dnb2
+    dn21 = dna21 - y_dot[1] * nb1 - y[1] * dnb1
+    dn22 = dna22 - y_dot[1] * nb2 - y[1] * dnb2
+    # (42) corrected
+    yrr1 = yd_ddot[0] - g.gamma * (y_dot[0] - yd_dot[0])
+    yrr2 = yd_ddot[1] - g.gamma * (y_dot[1] - yd_dot[1])
+    q1 = z_hat_dot * yr1 + z_hat * yrr1 - (dn11 * tr1 + dn12 * tr2)
+    q2 = z_hat_dot * yr2 + z_hat * yrr2 - (dn21 * tr1 + dn22 * tr2)
+    trd1, trd2 = solve_2x2(n11, n12, n21, n22, q1, q2, what)
+    # (46): E_D(ω, τ_r, τ̇_r) φ̂_d − β_τ r_τ − N̂ᵀ β_y ẑ r_y
+    ed1 = (trd1, -omega * tr2, 0.0, tr1, 0.0)
+    ed2 = (0.0, omega * tr1, trd2, 0.0, tr2)
+    force = (ed1[0] * p[0] + ed1[1] * p[1] + ed1[3] * p[3]
+             - g.beta_tau * rt1 - (n11 * ky1 + n21 * ky2))
+    torque = (ed2[1] * p[1] + ed2[2] * p[2] + ed2[4] * p[4]
+              - g.beta_tau * rt2 - (n12 * ky1 + n22 * ky2))
+    # (48)
+    kd = -1.0 / g.adaptation_gain_d
+    rates_d = [kd * (ed1[i] * rt1 + ed2[i] * rt2) for i in range(5)]
+    return AvsdcTerms(
+        force, torque, rates_a, rates_b, rates_d, z_hat, (ry1, ry2), (rt1, rt2),
+        (tr1, tr2), (trd1, trd2), act_a or act_b,
+    )
+
+
+class ImageVelocityEstimator:
+    """Image velocity ẏ (and image point between frames) from what a real controller sees.
+
+    The controller receives an image point that changes only when a camera frame arrives (every
+    ``frame_period`` seconds; 0 = every controller step is a fresh frame). Two methods:
+
+    - ``model``: at each frame the image point is taken as measured; between frames it is
+      propagated with ẏ̂ = N̂(ŷ, θ) τ_K / ẑ from the measured wheel velocities τ_K = (v, ω)
+      through the *estimated* camera model (encoder dead-reckoning in image space). ẏ̂ is
+      available at the controller rate with no frame delay, but is only as good as N̂ and ẑ.
+    - ``finite_difference``: ẏ̂ = (y_k − y_{k−1}) / frame_period, held between frames: uses no
+      model, but lags by about half a frame and amplifies pixel noise.
+    """
+
+    __slots__ = ("frame_period", "has_frame", "last_frame", "method", "next_frame_time",
+                 "time", "y_dot", "y_est")
+
+    def __init__(self, method: str = "model", frame_period: float = 0.0) -> None:
+        if method not in VELOCITY_ESTIMATORS:
+            raise ValueError(
+                f"velocity_estimator must be one of {list(VELOCITY_ESTIMATORS)}, got {method!r}"
+            )
+        self.method = method
+        self.frame_period = require_non_negative("frame_period", frame_period)
+        self.reset()
+
+    def reset(self) -> None:
+        self.time = 0.0
+        self.next_frame_time = 0.0
+        self.has_frame = False
+        self.last_frame = (0.0, 0.0)
+        self.y_est = (0.0, 0.0)
+        self.y_dot = (0.0, 0.0)
+
+    def is_frame_time(self) -> bool:
+        if self.frame_period <= 0.0:
+            return True
+        return self.time >= self.next_frame_time - 1e-9 * self.frame_period
+
+    def update(
+        self, y_measured: Vec, theta: float, v: float, omega: float, phi_a: Vec, phi_b: Vec,
+        xb: float, yb: float,
+    ) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Current (ŷ, ẏ̂) at the controller's present time (call :meth:`advance` after)."""
+        if self.is_frame_time():
+            y = (float(y_measured[0]), float(y_measured[1]))
+            if self.method == "finite_difference":
+                period = self.frame_period
+                if self.has_frame and period > 0.0:
+                    self.y_dot = ((y[0] - self.last_frame[0]) / period,
+                                  (y[1] - self.last_frame[1]) / period)
+            self.last_frame = y
+            self.y_est = y
+            self.has_frame = True
+            if self.frame_period > 0.0:
+                while self.next_frame_time <= self.time + 1e-9 * self.frame_period:
+                    self.next_frame_time += self.frame_period
+        if self.method == "model":
+            self.y_dot = model_image_velocity(self.y_est, theta, v, omega, phi_a, phi_b, xb, yb)
+        return self.y_est, self.y_dot
+
+    def advance(self, dt: float) -> None:
+        """Move time forward by dt, propagating ŷ with ẏ̂ (``model``) between frames."""
+        if self.method == "model":
+            self.y_est = (self.y_est[0] + dt * self.y_dot[0], self.y_est[1] + dt * self.y_dot[1])
+        self.time += dt
+
+    def get_state(self) -> list[float]:
+        return [self.time, self.next_frame_time, 1.0 if self.has_frame else 0.0,
+                *self.last_frame, *self.y_est, *self.y_dot]
+
+    def set_state(self, state: Vec) -> None:
+        if len(state) != 9:
+            raise ValueError(f"velocity estimator state has 9 values, got {len(state)}")
+        self.time, self.next_frame_time = float(state[0]), float(state[1])
+        self.has_frame = bool(state[2])
+        self.last_frame = (float(state[3]), float(state[4]))
+        self.y_est = (float(state[5]), float(state[6]))
+        self.y_dot = (float(state[7]), float(state[8]))
+
+
+def model_image_velocity(
+    y: Vec, theta: float, v: float, omega: float, phi_a: Vec, phi_b: Vec, xb: float, yb: float
+) -> tuple[float, float]:
+    """ẏ̂ = N̂(y, θ) τ_K / ẑ (8) with the estimated parameters."""
+    c, s = math.cos(theta), math.sin(theta)
+    a, b = phi_a, phi_b
+    nb1 = b[0] * c + b[1] * s
+    nb2 = -b[2] * s + b[3] * c
+    z_hat = b[0] * xb + b[1] * yb + b[2] * c + b[3] * s + b[4]
+    if not z_hat > 0.0:
+        raise ValueError(f"estimated depth {z_hat!r} <= 0: cannot estimate the image velocity")
+    n1 = (a[0] * c + a[1] * s - y[0] * nb1) * v + (-a[2] * s + a[3] * c - y[0] * nb2) * omega
+    n2 = (a[4] * c + a[5] * s - y[1] * nb1) * v + (-a[6] * s + a[7] * c - y[1] * nb2) * omega
+    return n1 / z_hat, n2 / z_hat
+
+
+class AvsdcController:
+    """Discrete-time AVSDC: command τ_D from the current estimates, then adaptation over dt.
+
+    ẏ comes from an :class:`ImageVelocityEstimator` fed with the held image point and the
+    measured (v, ω); with the ``model`` estimator the image point used in Δy is also the
+    propagated ŷ between frames. Estimates advance by explicit Euler (φ̂_a, φ̂_b projected and
+    clipped to their boxes, φ̂_d free, as in (48)).
+    """
+
+    def __init__(
+        self,
+        gains: AvsdcGains,
+        box_a: ParameterBox,
+        box_b: ParameterBox,
+        phi_a_initial: Vec,
+        phi_b_initial: Vec,
+        phi_d_initial: Vec,
+        *,
+        velocity_estimator: str = "model",
+        frame_period: float = 0.0,
+    ) -> None:
+        if len(box_a) != 8 or len(box_b) != 5:
+            raise ValueError(f"phi_a needs 8 bounds and phi_b 5, got {len(box_a)} and {len(box_b)}")
+        if len(phi_d_initial) != 5:
+            raise ValueError(f"phi_d_initial needs 5 values, got {len(phi_d_initial)}")
+        box_a.check_inside(phi_a_initial)
+        box_b.check_inside(phi_b_initial)
+        for i, x in enumerate(phi_d_initial, 1):
+            if not math.isfinite(x):
+                raise ValueError(f"phi_d_initial_{i} must be finite, got {x!r}")
+        self.gains = gains
+        self.box_a = box_a
+        self.box_b = box_b
+        self.phi_a_initial = tuple(float(x) for x in phi_a_initial)
+        self.phi_b_initial = tuple(float(x) for x in phi_b_initial)
+        self.phi_d_initial = tuple(float(x) for x in phi_d_initial)
+        self.estimator = ImageVelocityEstimator(velocity_estimator, frame_period)
+        self.reset()
+
+    def reset(self) -> None:
+        self.phi_a = list(self.phi_a_initial)
+        self.phi_b = list(self.phi_b_initial)
+        self.phi_d = list(self.phi_d_initial)
+        self.command = (0.0, 0.0)
+        self.depth_estimate = 0.0
+        self.image_error = (0.0, 0.0)
+        self.image_velocity = (0.0, 0.0)
+        self.projection_active = False
+        self.estimator.reset()
+
+    def step(
+        self, dt: float, y: Vec, y_d: Vec, yd_dot: Vec, yd_ddot: Vec,
+        theta: float, xb: float, yb: float, v: float, omega: float,
+    ) -> tuple[float, float]:
+        """Command (force, torque) for this sample, then advance estimates and estimator by dt."""
+        y_used, y_dot = self.estimator.update(y, theta, v, omega, self.phi_a, self.phi_b, xb, yb)
+        t = avsdc_terms(
+            self.phi_a, self.phi_b, self.phi_d, y_used, y_dot, y_d, yd_dot, yd_ddot,
+            theta, xb, yb, v, omega, self.gains, self.box_a, self.box_b,
+        )
+        self.command = (t.force, t.torque)
+        self.depth_estimate = t.depth_estimate
+        self.image_error = (y_used[0] - y_d[0], y_used[1] - y_d[1])
+        self.image_velocity = y_dot
+        act_a = integrate_projected(self.phi_a, t.rates_a, self.box_a, dt)
+        act_b = integrate_projected(self.phi_b, t.rates_b, self.box_b, dt)
+        self.projection_active = t.projection_active or act_a or act_b
+        for i in range(5):
+            self.phi_d[i] += dt * t.rates_d[i]
+        self.estimator.advance(dt)
+        return t.force, t.torque
+
+    def get_state(self) -> list[float]:
+        """[φ̂_a (8), φ̂_b (5), φ̂_d (5), F, T, ẑ, Δu, Δv, u̇, v̇, active, estimator (9)]."""
+        return [
+            *self.phi_a, *self.phi_b, *self.phi_d, *self.command, self.depth_estimate,
+            *self.image_error, *self.image_velocity, 1.0 if self.projection_active else 0.0,
+            *self.estimator.get_state(),
+        ]
+
+    def set_state(self, state: Vec) -> None:
+        if len(state) != 35:
+            raise ValueError(f"AVSDC state has 35 values, got {len(state)}")
+        self.phi_a = [float(x) for x in state[:8]]
+        self.phi_b = [float(x) for x in state[8:13]]
+        self.phi_d = [float(x) for x in state[13:18]]
+        self.command = (float(state[18]), float(state[19]))
+        self.depth_estimate = float(state[20])
+        self.image_error = (float(state[21]), float(state[22]))
+        self.image_velocity = (float(state[23]), float(state[24]))
+        self.projection_active = bool(state[25])
+        self.estimator.set_state(state[26:35])

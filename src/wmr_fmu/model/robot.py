@@ -1,0 +1,222 @@
+"""Differential-drive robot: kinematics (1)-(5), reduced dynamics (19), disturbance (58).
+
+Dynamics (our choice; the paper only cites [38]): (x_b, y_b) is the axle midpoint, the centre of
+mass sits a ahead of it, friction is viscous:
+
+    M̄ τ̇_K + V̄ τ_K + F τ_K = τ_D + f,                                          (19), (58)
+    M̄ = diag(m, I_c + m a²),  V̄ = [[0, −m a ω], [m a ω, 0]],  F = diag(f_v, f_ω),  B̄ = I, Ḡ = 0
+
+with τ_K = [v, ω] and τ_D = [force N, torque N·m]. Friction stays out of V̄ so that Ṁ̄ − 2V̄ is
+skew-symmetric (Property 3).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._checks import require_finite, require_non_negative, require_positive
+
+PLANT_MODES: tuple[str, ...] = ("kinematic", "dynamic")
+
+
+@dataclass(frozen=True)
+class RobotParameters:
+    """True robot parameters (never visible to the controllers)."""
+
+    mass: float = 10.0
+    inertia: float = 0.5
+    com_offset: float = 0.05
+    friction_linear: float = 1.0
+    friction_angular: float = 0.1
+    feature_offset: float = 0.3
+
+    def __post_init__(self) -> None:
+        require_positive("mass", self.mass)
+        require_positive("inertia", self.inertia)
+        require_finite("com_offset", self.com_offset)
+        require_non_negative("friction_linear", self.friction_linear)
+        require_non_negative("friction_angular", self.friction_angular)
+        require_positive("feature_offset", self.feature_offset)
+
+    @property
+    def rotational_inertia(self) -> float:
+        """I_c + m a², the inertia about the axle midpoint."""
+        return self.inertia + self.mass * self.com_offset**2
+
+    def phi_d(self) -> np.ndarray:
+        """Dynamics parameter vector φ_d = [m, m a, I_c + m a², f_v, f_ω] of (22)."""
+        return np.array(
+            [
+                self.mass,
+                self.mass * self.com_offset,
+                self.rotational_inertia,
+                self.friction_linear,
+                self.friction_angular,
+            ]
+        )
+
+    def inertia_matrix(self) -> np.ndarray:
+        """M̄ of (19)."""
+        return np.diag([self.mass, self.rotational_inertia])
+
+    def coriolis_matrix(self, omega: float) -> np.ndarray:
+        """V̄(θ, θ̇) of (19)."""
+        ma = self.mass * self.com_offset
+        return np.array([[0.0, -ma * omega], [ma * omega, 0.0]])
+
+    def friction_matrix(self) -> np.ndarray:
+        """F = diag(f_v, f_ω)."""
+        return np.diag([self.friction_linear, self.friction_angular])
+
+
+@dataclass(frozen=True)
+class ActuatorLimits:
+    """Symmetric actuator limits; 0 (or inf) means unlimited."""
+
+    max_force: float = 0.0
+    max_torque: float = 0.0
+    max_linear_velocity: float = 0.0
+    max_angular_velocity: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_force", "max_torque", "max_linear_velocity", "max_angular_velocity"):
+            value = float(getattr(self, name))
+            if math.isnan(value) or value < 0.0:
+                raise ValueError(f"{name} must be >= 0 (0 = unlimited), got {value!r}")
+
+
+def _saturate(value: float, limit: float) -> float:
+    if limit <= 0.0 or math.isinf(limit):
+        return value
+    return max(-limit, min(limit, value))
+
+
+def feature_point(xb: float, yb: float, theta: float, d: float) -> tuple[float, float]:
+    """Feature point on the floor, x = [x_b + d cos θ, y_b + d sin θ] (4)."""
+    return xb + d * math.cos(theta), yb + d * math.sin(theta)
+
+
+def feature_velocity(theta: float, d: float, v: float, omega: float) -> tuple[float, float]:
+    """ẋ = [[cos θ, −d sin θ], [sin θ, d cos θ]] τ_K (5)."""
+    c, s = math.cos(theta), math.sin(theta)
+    return c * v - d * s * omega, s * v + d * c * omega
+
+
+def unicycle_rates(theta: float, v: float, omega: float) -> tuple[float, float, float]:
+    """(ẋ_b, ẏ_b, θ̇) = (v cos θ, v sin θ, ω), kinematics (1)-(2); satisfies (3)."""
+    return v * math.cos(theta), v * math.sin(theta), omega
+
+
+def dynamics_acceleration(
+    robot: RobotParameters, v: float, omega: float, force: float, torque: float,
+    disturbance_force: float = 0.0, disturbance_torque: float = 0.0,
+) -> tuple[float, float]:
+    """τ̇_K = M̄⁻¹(τ_D + f − V̄ τ_K − F τ_K), the reduced dynamics (19) with disturbance (58)."""
+    ma = robot.mass * robot.com_offset
+    v_dot = (force + disturbance_force + ma * omega * omega - robot.friction_linear * v) / robot.mass
+    omega_dot = (
+        torque + disturbance_torque - ma * omega * v - robot.friction_angular * omega
+    ) / robot.rotational_inertia
+    return v_dot, omega_dot
+
+
+def sinusoidal_disturbance(t: float, amplitude: float = 3.0, rate: float = 1.0) -> tuple[float, float]:
+    """The disturbance of (58): f = [A sin(r t), A cos(r t)] (paper: A = 3, r = 1)."""
+    return amplitude * math.sin(rate * t), amplitude * math.cos(rate * t)
+
+
+class PlantModel:
+    """The robot as a fixed-step RK4 system, in kinematic or dynamic mode.
+
+    State: [x_b, y_b, θ, v, ω].
+
+    - ``kinematic``: inputs (v_cmd, ω_cmd), saturated by the velocity limits and applied through a
+      first-order lag of time constant ``actuator_time_constant`` (0 = ideal: v, ω follow the
+      command at once).
+    - ``dynamic``: inputs (force, torque) = τ_D, saturated by the force/torque limits, plus the
+      disturbance f of (58), through the reduced dynamics (19).
+
+    Inputs are held constant over a call to :meth:`step`, which integrates ``substeps`` RK4 steps.
+    """
+
+    __slots__ = ("_lag", "limits", "mode", "robot", "state", "time", "time_constant")
+
+    def __init__(
+        self,
+        robot: RobotParameters,
+        mode: str = "kinematic",
+        *,
+        x0: float = 0.1,
+        y0: float = 0.1,
+        theta0: float = 0.0,
+        v0: float = 0.0,
+        omega0: float = 0.0,
+        actuator_time_constant: float = 0.0,
+        limits: ActuatorLimits | None = None,
+    ) -> None:
+        if mode not in PLANT_MODES:
+            raise ValueError(f"mode must be one of {list(PLANT_MODES)}, got {mode!r}")
+        for name, value in (("x0", x0), ("y0", y0), ("theta0", theta0), ("v0", v0), ("omega0", omega0)):
+            require_finite(name, value)
+        self.time_constant = require_non_negative("actuator_time_constant", actuator_time_constant)
+        self.robot = robot
+        self.mode = mode
+        self.limits = limits or ActuatorLimits()
+        self._lag = mode == "kinematic" and self.time_constant > 0.0
+        self.state = [float(x0), float(y0), float(theta0), float(v0), float(omega0)]
+        self.time = 0.0
+
+    def saturated_inputs(self, u1: float, u2: float) -> tuple[float, float]:
+        lim = self.limits
+        if self.mode == "kinematic":
+            return _saturate(u1, lim.max_linear_velocity), _saturate(u2, lim.max_angular_velocity)
+        return _saturate(u1, lim.max_force), _saturate(u2, lim.max_torque)
+
+    def derivative(
+        self, state: list[float], u1: float, u2: float, f1: float, f2: float
+    ) -> tuple[float, float, float, float, float]:
+        """Time derivative of the state for (already saturated) inputs and disturbance."""
+        _, _, theta, v, omega = state
+        c, s = math.cos(theta), math.sin(theta)
+        if self.mode == "kinematic":
+            if self._lag:
+                k = 1.0 / self.time_constant
+                return v * c, v * s, omega, k * (u1 - v), k * (u2 - omega)
+            # Ideal actuator: v, ω are set to the command at the start of the step.
+            return u1 * c, u1 * s, u2, 0.0, 0.0
+        r = self.robot
+        ma = r.mass * r.com_offset
+        v_dot = (u1 + f1 + ma * omega * omega - r.friction_linear * v) / r.mass
+        w_dot = (u2 + f2 - ma * omega * v - r.friction_angular * omega) / r.rotational_inertia
+        return v * c, v * s, omega, v_dot, w_dot
+
+    def step(
+        self, h: float, u1: float, u2: float, f1: float = 0.0, f2: float = 0.0, substeps: int = 1
+    ) -> list[float]:
+        """Advance by h with inputs held: ``substeps`` classical RK4 steps. Returns the state."""
+        u1, u2 = self.saturated_inputs(u1, u2)
+        x = self.state
+        if self.mode == "kinematic" and not self._lag:
+            x[3], x[4] = u1, u2
+        dt = h / substeps
+        half = 0.5 * dt
+        deriv = self.derivative
+        for _ in range(substeps):
+            k1 = deriv(x, u1, u2, f1, f2)
+            x2 = [x[i] + half * k1[i] for i in range(5)]
+            k2 = deriv(x2, u1, u2, f1, f2)
+            x3 = [x[i] + half * k2[i] for i in range(5)]
+            k3 = deriv(x3, u1, u2, f1, f2)
+            x4 = [x[i] + dt * k3[i] for i in range(5)]
+            k4 = deriv(x4, u1, u2, f1, f2)
+            x = [x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(5)]
+        self.state = x
+        self.time += h
+        return x
+
+    def feature_point(self) -> tuple[float, float]:
+        xb, yb, theta = self.state[0], self.state[1], self.state[2]
+        return feature_point(xb, yb, theta, self.robot.feature_offset)
