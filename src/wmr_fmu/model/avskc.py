@@ -40,7 +40,8 @@ def solve_2x2(
     scale = m11 * m11 + m12 * m12 + m21 * m21 + m22 * m22
     if not (abs(det) > SINGULAR_TOLERANCE * scale) or not math.isfinite(det):
         raise SingularInteractionError(
-            f"{what} is singular (det = {det!r}, entries {m11!r}, {m12!r}, {m21!r}, {m22!r})"
+            f"{what} is singular (det = {float(det):.6g}, entries "
+            f"[[{float(m11):.6g}, {float(m12):.6g}], [{float(m21):.6g}, {float(m22):.6g}]])"
         )
     inv = 1.0 / det
     return (m22 * b1 - m12 * b2) * inv, (m11 * b2 - m21 * b1) * inv

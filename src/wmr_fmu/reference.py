@@ -1,0 +1,381 @@
+"""Monolithic closed-loop reference simulation (scipy ``solve_ivp``, tight tolerances).
+
+The ground truth that co-simulations are measured against: plant, camera, trajectory and
+controller in one ODE, the controller in continuous time with the true image velocity (what a
+perfect, infinitely fast sensor would give). Scenarios are the paper's Section 5 (PCC, UPCC,
+TLC, TCC) plus the printed-gain UPCC case, which diverges (see math notes).
+
+Result columns use the co-simulation names (``camera.u``, ``trajectory.u_d``, ``plant.theta``,
+``controller.v_cmd`` …) so the two can be compared column by column.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .errors import WmrFmuError
+from .model.avsdc import AvsdcGains, avsdc_terms
+from .model.avskc import AvskcGains, SingularInteractionError, avskc_rhs
+from .model.camera import Camera, camera_from_preset
+from .model.robot import RobotParameters, feature_point, sinusoidal_disturbance
+from .model.settings import EstimateSettings, estimates_with_factors
+from .model.trajectory import Circle, Line, Trajectory
+
+
+@dataclass(frozen=True)
+class ReferenceScenario:
+    """One closed loop: which controller, camera, trajectory, robot, gains and initial state."""
+
+    name: str
+    controller: str  # "avskc" (kinematic plant) or "avsdc" (dynamic plant)
+    camera: Camera
+    trajectory: Trajectory
+    robot: RobotParameters = field(default_factory=RobotParameters)
+    avskc_gains: AvskcGains = field(default_factory=AvskcGains)
+    avsdc_gains: AvsdcGains = field(default_factory=AvsdcGains)
+    estimates: EstimateSettings | None = None
+    disturbance_amplitude: float = 0.0
+    x0: float = 0.1
+    y0: float = 0.1
+    theta0: float = 0.0
+    stop_time: float = 20.0
+    output_interval: float = 0.01
+    description: str = ""
+
+    def resolved_estimates(self) -> EstimateSettings:
+        if self.estimates is not None:
+            return self.estimates
+        return estimates_with_factors(self.camera, self.robot.feature_offset, robot=self.robot)
+
+
+def _paper_scenarios() -> dict[str, ReferenceScenario]:
+    pcc, upcc = camera_from_preset("pcc"), camera_from_preset("upcc")
+    circle = Circle()
+    # UPCC with the printed Φ_b = 1e4 diverges within ~10 ms; 1e8 converges (math notes).
+    working_b = 1e8
+    return {
+        "pcc": ReferenceScenario(
+            "pcc", "avskc", pcc, circle, description="AVSKC, parallel camera, circle (56)"
+        ),
+        "upcc": ReferenceScenario(
+            "upcc", "avskc", upcc, circle, avskc_gains=AvskcGains(adaptation_gain_b=working_b),
+            description="AVSKC, tilted camera, circle (56), Φ_b = 1e8 (printed 1e4 diverges)",
+        ),
+        "upcc-printed": ReferenceScenario(
+            "upcc-printed", "avskc", upcc, circle, stop_time=0.1, output_interval=0.0005,
+            description="AVSKC, tilted camera, the printed Φ_b = 1e4: diverges (N̂ turns singular)",
+        ),
+        "tlc": ReferenceScenario(
+            "tlc", "avsdc", upcc, Line(), avsdc_gains=AvsdcGains(adaptation_gain_b=working_b),
+            description="AVSDC, tilted camera, line (57)",
+        ),
+        "tcc": ReferenceScenario(
+            "tcc", "avsdc", upcc, circle, avsdc_gains=AvsdcGains(adaptation_gain_b=working_b),
+            disturbance_amplitude=3.0,
+            description="AVSDC, tilted camera, circle (56), disturbance (58)",
+        ),
+    }
+
+
+REFERENCE_SCENARIOS: dict[str, ReferenceScenario] = _paper_scenarios()
+
+
+def get_scenario(name: str) -> ReferenceScenario:
+    try:
+        return REFERENCE_SCENARIOS[name]
+    except KeyError:
+        raise WmrFmuError(
+            f"unknown reference scenario {name!r}; choose one of {sorted(REFERENCE_SCENARIOS)}"
+        ) from None
+
+
+@dataclass
+class ReferenceResult:
+    scenario: ReferenceScenario
+    time: np.ndarray
+    columns: dict[str, np.ndarray]
+    status: str = "ok"
+    message: str = ""
+
+    def image_error_norm(self) -> np.ndarray:
+        return self.columns["controller.image_error_norm"]
+
+
+def _avskc_rhs_factory(sc: ReferenceScenario, est: EstimateSettings):
+    cam, traj, gains = sc.camera, sc.trajectory, sc.avskc_gains
+    d = sc.robot.feature_offset
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        xb, yb, theta = x[0], x[1], x[2]
+        pa, pb = x[3:11], x[11:16]
+        xp, yp = feature_point(xb, yb, theta, d)
+        u, v, _ = cam.project(xp, yp)
+        yd, ydd, _ = traj.evaluate(t)
+        (vc, wc), ra, rb, _ = avskc_rhs(pa, pb, (u, v), yd, ydd, theta, xb, yb, gains,
+                                        est.box_a, est.box_b)
+        out = np.empty(16)
+        out[0] = vc * math.cos(theta)
+        out[1] = vc * math.sin(theta)
+        out[2] = wc
+        out[3:11] = ra
+        out[11:16] = rb
+        return out
+
+    x0 = np.concatenate([[sc.x0, sc.y0, sc.theta0], est.phi_a_initial, est.phi_b_initial])
+    return rhs, x0
+
+
+def _avsdc_rhs_factory(sc: ReferenceScenario, est: EstimateSettings):
+    cam, traj, gains, robot = sc.camera, sc.trajectory, sc.avsdc_gains, sc.robot
+    d = robot.feature_offset
+    ma = robot.mass * robot.com_offset
+    amp = sc.disturbance_amplitude
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        xb, yb, theta, v, w = x[0], x[1], x[2], x[3], x[4]
+        pa, pb, pd = x[5:13], x[13:18], x[18:23]
+        xp, yp = feature_point(xb, yb, theta, d)
+        u, vv, z = cam.project(xp, yp)
+        n = cam.interaction_matrix((u, vv), theta, d)
+        y_dot = (n[0, 0] * v + n[0, 1] * w) / z, (n[1, 0] * v + n[1, 1] * w) / z
+        yd, ydd, yddd = traj.evaluate(t)
+        terms = avsdc_terms(pa, pb, pd, (u, vv), y_dot, yd, ydd, yddd, theta, xb, yb, v, w,
+                            gains, est.box_a, est.box_b)
+        f1, f2 = sinusoidal_disturbance(t, amp) if amp else (0.0, 0.0)
+        out = np.empty(23)
+        out[0] = v * math.cos(theta)
+        out[1] = v * math.sin(theta)
+        out[2] = w
+        out[3] = (terms.force + f1 + ma * w * w - robot.friction_linear * v) / robot.mass
+        out[4] = (terms.torque + f2 - ma * w * v - robot.friction_angular * w) / robot.rotational_inertia
+        out[5:13] = terms.rates_a
+        out[13:18] = terms.rates_b
+        out[18:23] = terms.rates_d
+        return out
+
+    x0 = np.concatenate([[sc.x0, sc.y0, sc.theta0, 0.0, 0.0], est.phi_a_initial,
+                         est.phi_b_initial, est.phi_d_initial])
+    return rhs, x0
+
+
+def simulate(
+    scenario: ReferenceScenario,
+    *,
+    output_interval: float | None = None,
+    rtol: float = 1e-9,
+    atol: float = 1e-9,
+    stop_time: float | None = None,
+) -> ReferenceResult:
+    """Integrate the closed loop and evaluate every logged signal on the output grid.
+
+    A divergence (the estimated interaction matrix turning singular, or the feature point
+    leaving the front of the camera) ends the run early: the result then holds every output
+    point before the failure, with ``status = "diverged"`` and the reason in ``message``.
+    """
+    sc = scenario if stop_time is None else replace(scenario, stop_time=stop_time)
+    if not sc.stop_time > 0.0:
+        raise WmrFmuError(f"reference {sc.name}: stop time must be > 0, got {sc.stop_time!r}")
+    est = sc.resolved_estimates()
+    sc.camera.require_in_front(sc.x0, sc.y0)
+    if sc.controller == "avskc":
+        rhs, x0 = _avskc_rhs_factory(sc, est)
+        method = "DOP853"
+    elif sc.controller == "avsdc":
+        rhs, x0 = _avsdc_rhs_factory(sc, est)
+        method = "LSODA"  # the continuous AVSDC loop is stiff (eigenvalues ~7e3 1/s)
+    else:
+        raise WmrFmuError(f"reference {sc.name}: unknown controller {sc.controller!r}")
+    if output_interval is None:
+        output_interval = sc.output_interval
+    if not output_interval > 0.0:
+        raise WmrFmuError(f"reference {sc.name}: output interval must be > 0, got {output_interval!r}")
+    n_out = int(round(sc.stop_time / output_interval)) + 1
+    t_eval = np.arange(n_out) * output_interval
+    status, message = "ok", ""
+    try:
+        sol = solve_ivp(rhs, (0.0, t_eval[-1]), x0, method=method, t_eval=t_eval,
+                        rtol=rtol, atol=atol)
+        times, states = sol.t, sol.y.T
+        if sol.status != 0:
+            status, message = "failed", sol.message
+    except (SingularInteractionError, ValueError) as exc:
+        status, message = "diverged", str(exc)
+        times, states = _integrate_until_failure(rhs, x0, t_eval, method, rtol, atol)
+    result = ReferenceResult(sc, times, _signals(sc, est, times, states), status, message)
+    return result
+
+
+def _integrate_until_failure(rhs, x0, t_eval, method, rtol, atol):
+    """Integrate output interval by output interval and keep everything before the failure."""
+    times, states = [t_eval[0]], [np.asarray(x0, float)]
+    x = np.asarray(x0, float)
+    for t0, t1 in zip(t_eval[:-1], t_eval[1:], strict=True):
+        try:
+            sol = solve_ivp(rhs, (t0, t1), x, method=method, rtol=rtol, atol=atol)
+        except (SingularInteractionError, ValueError):
+            break
+        if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
+            break
+        x = sol.y[:, -1]
+        # Check that the signals are still defined at the new point.
+        try:
+            rhs(t1, x)
+        except (SingularInteractionError, ValueError):
+            break
+        times.append(t1)
+        states.append(x)
+    return np.asarray(times), np.asarray(states)
+
+
+def _signals(sc: ReferenceScenario, est: EstimateSettings, times: np.ndarray,
+             states: np.ndarray) -> dict[str, np.ndarray]:
+    cam, traj, robot = sc.camera, sc.trajectory, sc.robot
+    d = robot.feature_offset
+    n = len(times)
+    cols: dict[str, list[float]] = {}
+
+    def put(name: str, value: float) -> None:
+        cols.setdefault(name, []).append(float(value))
+
+    for k in range(n):
+        t, x = float(times[k]), states[k]
+        xb, yb, theta = x[0], x[1], x[2]
+        xp, yp = feature_point(xb, yb, theta, d)
+        u, v, z = cam.project(xp, yp)
+        yd, ydd, yddd = traj.evaluate(t)
+        put("camera.u", u)
+        put("camera.v", v)
+        put("camera.depth", z)
+        for name, val in zip(("u_d", "v_d", "u_d_dot", "v_d_dot", "u_d_ddot", "v_d_ddot"),
+                             (*yd, *ydd, *yddd), strict=True):
+            put(f"trajectory.{name}", val)
+        if sc.controller == "avskc":
+            pa, pb = x[3:11], x[11:16]
+            (vc, wc), _, _, active = avskc_rhs(pa, pb, (u, v), yd, ydd, theta, xb, yb,
+                                               sc.avskc_gains, est.box_a, est.box_b)
+            vel = (vc, wc)
+            put("controller.v_cmd", vc)
+            put("controller.omega_cmd", wc)
+            pd = None
+        else:
+            vel = (x[3], x[4])
+            pa, pb, pd = x[5:13], x[13:18], x[18:23]
+            nmat = cam.interaction_matrix((u, v), theta, d)
+            y_dot = ((nmat[0, 0] * vel[0] + nmat[0, 1] * vel[1]) / z,
+                     (nmat[1, 0] * vel[0] + nmat[1, 1] * vel[1]) / z)
+            terms = avsdc_terms(pa, pb, pd, (u, v), y_dot, yd, ydd, yddd, theta, xb, yb,
+                                vel[0], vel[1], sc.avsdc_gains, est.box_a, est.box_b)
+            active = terms.projection_active
+            put("controller.force_cmd", terms.force)
+            put("controller.torque_cmd", terms.torque)
+            put("controller.image_velocity_u", y_dot[0])
+            put("controller.image_velocity_v", y_dot[1])
+            put("controller.image_velocity_error_u", y_dot[0] - ydd[0])
+            put("controller.image_velocity_error_v", y_dot[1] - ydd[1])
+        for name, val in zip(("x_b", "y_b", "theta", "v", "omega", "x_p", "y_p"),
+                             (xb, yb, theta, vel[0], vel[1], xp, yp), strict=True):
+            put(f"plant.{name}", val)
+        put("controller.image_error_u", u - yd[0])
+        put("controller.image_error_v", v - yd[1])
+        put("controller.image_error_norm", math.hypot(u - yd[0], v - yd[1]))
+        put("controller.depth_estimate",
+            pb[0] * xb + pb[1] * yb + pb[2] * math.cos(theta) + pb[3] * math.sin(theta) + pb[4])
+        for i, val in enumerate(pa, 1):
+            put(f"controller.phi_a_{i}", val)
+        for i, val in enumerate(pb, 1):
+            put(f"controller.phi_b_{i}", val)
+        if pd is not None:
+            for i, val in enumerate(pd, 1):
+                put(f"controller.phi_d_{i}", val)
+        put("controller.projection_active", 1.0 if active else 0.0)
+    return {name: np.asarray(vals) for name, vals in cols.items()}
+
+
+def summarize(result: ReferenceResult) -> dict[str, object]:
+    """Image-error norm at t = 1, 2.5, 5, 10 s, settling time below 1 px, peak commands."""
+    t = result.time
+    err = result.image_error_norm()
+    summary: dict[str, object] = {
+        "scenario": result.scenario.name,
+        "description": result.scenario.description,
+        "controller": result.scenario.controller,
+        "status": result.status,
+        "message": result.message,
+        "stop_time": float(t[-1]) if len(t) else 0.0,
+    }
+    at = {}
+    for probe in (1.0, 2.5, 5.0, 10.0):
+        idx = np.nonzero(np.isclose(t, probe, atol=1e-9))[0]
+        at[f"{probe:g}"] = float(err[idx[0]]) if len(idx) else None
+    summary["image_error_norm_at"] = at
+    summary["settling_time_1px"] = settling_time(t, err, 1.0)
+    peaks = {}
+    for name in ("controller.v_cmd", "controller.omega_cmd", "controller.force_cmd",
+                 "controller.torque_cmd"):
+        if name in result.columns and len(result.columns[name]):
+            peaks[name] = float(np.max(np.abs(result.columns[name])))
+    summary["peak_commands"] = peaks
+    summary["final_image_error_norm"] = float(err[-1]) if len(err) else None
+    return summary
+
+
+def settling_time(t: np.ndarray, err: np.ndarray, threshold: float) -> float | None:
+    """First time after which ``err`` stays below ``threshold`` until the end (None if never)."""
+    above = np.nonzero(err >= threshold)[0]
+    if len(err) == 0:
+        return None
+    if len(above) == 0:
+        return float(t[0])
+    last = above[-1]
+    if last == len(err) - 1:
+        return None
+    return float(t[last + 1])
+
+
+def write_csv_atomic(path: Path, time: np.ndarray, columns: dict[str, np.ndarray]) -> None:
+    """CSV with a quoted header, first column ``time`` (the FMI cross-check format), atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = list(columns)
+    data = np.column_stack([time, *[columns[n] for n in names]]) if len(time) else np.zeros((0, 1))
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            writer = csv.writer(fh, quoting=csv.QUOTE_NONNUMERIC, lineterminator="\n")
+            writer.writerow(["time", *names])
+            for row in data:
+                fh.write(",".join(repr(float(v)) for v in row) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_json_atomic(path: Path, payload: dict[str, object]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(payload, fh, indent=2)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_result(result: ReferenceResult, out_dir: Path) -> dict[str, object]:
+    """Write ``out_dir/result.csv`` and ``out_dir/summary.json``; return the summary."""
+    out_dir = Path(out_dir)
+    write_csv_atomic(out_dir / "result.csv", result.time, result.columns)
+    summary = summarize(result)
+    write_json_atomic(out_dir / "summary.json", summary)
+    return summary
