@@ -12,6 +12,7 @@ Result columns use the co-simulation names (``camera.u``, ``trajectory.u_d``, ``
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 import os
@@ -198,7 +199,7 @@ def simulate(
         output_interval = sc.output_interval
     if not output_interval > 0.0:
         raise WmrFmuError(f"reference {sc.name}: output interval must be > 0, got {output_interval!r}")
-    n_out = int(round(sc.stop_time / output_interval)) + 1
+    n_out = round(sc.stop_time / output_interval) + 1
     t_eval = np.arange(n_out) * output_interval
     status, message = "ok", ""
     try:
@@ -218,7 +219,7 @@ def _integrate_until_failure(rhs, x0, t_eval, method, rtol, atol):
     """Integrate output interval by output interval and keep everything before the failure."""
     times, states = [t_eval[0]], [np.asarray(x0, float)]
     x = np.asarray(x0, float)
-    for t0, t1 in zip(t_eval[:-1], t_eval[1:], strict=True):
+    for t0, t1 in itertools.pairwise(t_eval):
         try:
             sol = solve_ivp(rhs, (t0, t1), x, method=method, rtol=rtol, atol=atol)
         except (SingularInteractionError, ValueError):
