@@ -117,6 +117,9 @@ class Camera:
         require_positive("image_width", self.image_width)
         require_positive("image_height", self.image_height)
         d = self.intrinsics.matrix() @ self.pose.extrinsic_matrix()
+        # Round-off of cos(π) etc. leaves entries like 1e-14 where the exact value is 0; a zero
+        # nominal parameter has the box {0} (math notes), so make such entries exactly zero.
+        d[np.abs(d) < 1e-12 * np.max(np.abs(d))] = 0.0
         object.__setattr__(self, "_D", d)
         # Plain-float copies of the floor columns for the per-step hot path.
         object.__setattr__(
