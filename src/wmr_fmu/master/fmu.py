@@ -1,0 +1,294 @@
+"""Loading FMUs and driving one instance through :class:`fmpy.fmi2.FMU2Slave`.
+
+* :class:`LoadedFmu` — one ``.fmu`` file: model description read and checked once, extracted
+  once into a temporary directory whose path is safe for pythonfmu (ASCII letters, digits,
+  ``_ . / -`` only; ``%``, ``#``, ``+`` or non-ASCII characters crash its instantiate).
+* :class:`FmuInstance` — one instance with logging on; FMU messages go to the Python logger
+  ``wmr_fmu.fmu.<instance>``. The instance remembers the last message with status Error/Fatal
+  (reported in ``meta.json``) and once a call returned Error or Fatal it is never called again,
+  except ``fmi2FreeInstance`` (checked safe for pythonfmu FMUs).
+
+The raw C functions of the FMU are used on the hot path (``fmi2DoStep``, ``fmi2GetReal``, …) with
+value-reference and value arrays allocated once; fmpy's convenience wrappers, which allocate on
+every call and raise on status, are used only during set-up.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import re
+import shutil
+import tempfile
+import zipfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from fmpy import calloc, free, read_model_description
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+
+from ..errors import WmrFmuError
+
+STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
+
+_SAFE_PATH = re.compile(r"^[A-Za-z0-9_./-]+$")
+_LOG_LEVELS = (logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.ERROR,
+               logging.INFO)
+
+
+def status_name(status: int) -> str:
+    return STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"status {status}"
+
+
+def safe_temp_dir(prefix: str) -> Path:
+    """A fresh temporary directory whose absolute path pythonfmu can handle."""
+    for base in (None, "/tmp", "/var/tmp"):
+        if base is not None and not Path(base).is_dir():
+            continue
+        d = Path(tempfile.mkdtemp(prefix=prefix, dir=base)).resolve()
+        if _SAFE_PATH.match(str(d)):
+            return d
+        shutil.rmtree(d, ignore_errors=True)
+    raise WmrFmuError(
+        "no temporary directory with a plain ASCII path to extract FMUs into; "
+        "set TMPDIR to one (letters, digits, _ . / - only)"
+    )
+
+
+@dataclass(frozen=True)
+class Variable:
+    """The parts of an FMU model variable the master needs."""
+
+    name: str
+    value_reference: int
+    type: str  # Real | Integer | Boolean | String | Enumeration
+    causality: str
+    variability: str
+    unit: str | None
+    start: str | None
+
+
+class LoadedFmu:
+    """One FMU file: model description and extraction, shared by all its instances."""
+
+    def __init__(self, path: Path, where: str) -> None:
+        self.path = path
+        self.where = where
+        if not path.is_file():
+            raise WmrFmuError(f"{where}: FMU file not found: {path}")
+        try:
+            with zipfile.ZipFile(path) as zf:
+                bad = zf.testzip()
+                if bad is not None:
+                    raise WmrFmuError(f"{where}: corrupt FMU {path} (member {bad})")
+        except (zipfile.BadZipFile, OSError) as exc:
+            raise WmrFmuError(f"{where}: unreadable FMU {path} ({exc})") from None
+        try:
+            md = read_model_description(str(path), validate=False)
+        except Exception as exc:
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise WmrFmuError(f"{where}: unreadable FMU {path}: {first}") from None
+        if md.fmiVersion != "2.0":
+            raise WmrFmuError(f"{where}: {path} is FMI {md.fmiVersion}, only FMI 2.0 is supported")
+        if md.coSimulation is None:
+            raise WmrFmuError(f"{where}: {path} is not a co-simulation FMU")
+        self.model_description = md
+        self.guid: str = md.guid
+        self.model_identifier: str = md.coSimulation.modelIdentifier
+        self.model_name: str = md.modelName
+        self.generation_tool: str | None = md.generationTool
+        units = {u.name: u for u in md.unitDefinitions}
+        self.unit_definitions = units
+        self.variables: dict[str, Variable] = {}
+        for v in md.modelVariables:
+            unit = v.unit
+            if unit is None and v.declaredType is not None:
+                unit = v.declaredType.unit
+            self.variables[v.name] = Variable(
+                name=v.name,
+                value_reference=int(v.valueReference),
+                type=v.type,
+                causality=v.causality,
+                variability=v.variability,
+                unit=unit,
+                start=v.start,
+            )
+        # direct feed-through: output name -> the input names it depends on
+        inputs = [v.name for v in md.modelVariables if v.causality == "input"]
+        self.feedthrough: dict[str, tuple[str, ...]] = {}
+        for unknown in md.outputs:
+            if unknown.dependencies is None:  # not declared: depends on every input (FMI 2.0)
+                deps = tuple(inputs)
+            else:
+                deps = tuple(d.name for d in unknown.dependencies if d.causality == "input")
+            self.feedthrough[unknown.variable.name] = deps
+        self._unzip_dir: Path | None = None
+
+    @property
+    def unzip_dir(self) -> Path:
+        if self._unzip_dir is None:
+            d = safe_temp_dir("wmr_fmu_")
+            try:
+                with zipfile.ZipFile(self.path) as zf:
+                    zf.extractall(d)
+            except (zipfile.BadZipFile, OSError) as exc:
+                shutil.rmtree(d, ignore_errors=True)
+                raise WmrFmuError(f"{self.where}: cannot extract FMU {self.path} ({exc})") from None
+            self._unzip_dir = d
+        return self._unzip_dir
+
+    def cleanup(self) -> None:
+        if self._unzip_dir is not None:
+            shutil.rmtree(self._unzip_dir, ignore_errors=True)
+            self._unzip_dir = None
+
+    def outputs(self) -> list[Variable]:
+        return [v for v in self.variables.values() if v.causality == "output"]
+
+    def base_unit(self, unit: str | None) -> tuple[Any, ...] | None:
+        """Base-unit signature (exponents, factor, offset) of a declared unit, if defined."""
+        if unit is None or unit not in self.unit_definitions:
+            return None
+        b = self.unit_definitions[unit].baseUnit
+        if b is None:
+            return None
+        return (b.kg, b.m, b.s, b.A, b.K, b.mol, b.cd, b.rad, float(b.factor), float(b.offset))
+
+
+FunctionTimer = Callable[[Callable[..., int]], Callable[..., int]]
+
+
+class FmuInstance:
+    """One FMU instance with its raw FMI functions and failure bookkeeping."""
+
+    def __init__(self, name: str, fmu: LoadedFmu, timer: FunctionTimer | None = None) -> None:
+        self.name = name
+        self.fmu = fmu
+        self.logger = logging.getLogger(f"wmr_fmu.fmu.{name}")
+        self.instantiated = False
+        self.initialized = False
+        self.dead = False  # an Error/Fatal was returned: never call again (except free)
+        self.failed_status: int | None = None
+        self.last_error_message: str | None = None
+        self.slave: FMU2Slave | None = None
+        self._callbacks: fmi2CallbackFunctions | None = None
+        self._logger_ref: Any = None
+        self.component: Any = None
+        self._timer = timer
+
+    # -- logging -----------------------------------------------------------------------------
+
+    def _log(self, env: Any, instance: bytes | None, status: int, category: bytes | None,
+             message: bytes | None) -> None:
+        text = message.decode("utf-8", "replace") if message else ""
+        cat = category.decode("utf-8", "replace") if category else ""
+        level = _LOG_LEVELS[status] if 0 <= status < len(_LOG_LEVELS) else logging.ERROR
+        if status >= ERROR:
+            self.last_error_message = text
+        self.logger.log(level, "[%s%s] %s", status_name(status), f" {cat}" if cat else "", text)
+
+    # -- life cycle --------------------------------------------------------------------------
+
+    def instantiate(self) -> None:
+        from fmpy.logging import addLoggerProxy
+
+        unzip = self.fmu.unzip_dir
+        try:
+            self.slave = FMU2Slave(
+                guid=self.fmu.guid,
+                modelIdentifier=self.fmu.model_identifier,
+                unzipDirectory=str(unzip),
+                instanceName=self.name,
+            )
+        except Exception as exc:
+            raise WmrFmuError(
+                f"{self.fmu.where}: cannot load the binary of {self.fmu.path}: {exc}"
+            ) from None
+        cb = fmi2CallbackFunctions()
+        self._logger_ref = fmi2CallbackLoggerTYPE(self._log)
+        cb.logger = self._logger_ref
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(cb))
+        self._callbacks = cb
+        try:
+            self.slave.instantiate(callbacks=cb, loggingOn=True)
+        except Exception:
+            msg = self.last_error_message or "fmi2Instantiate returned NULL"
+            self.dead = True
+            raise WmrFmuError(f"{self.fmu.where}: cannot instantiate '{self.name}': {msg}") from None
+        self.component = self.slave.component
+        self.instantiated = True
+        f = self.slave._functions
+        self.raw_do_step = self._wrap(f["fmi2DoStep"])
+        self.raw_get_real = self._wrap(f["fmi2GetReal"])
+        self.raw_set_real = self._wrap(f["fmi2SetReal"])
+        self.raw_get_integer = self._wrap(f["fmi2GetInteger"])
+        self.raw_set_integer = self._wrap(f["fmi2SetInteger"])
+        self.raw_get_boolean = self._wrap(f["fmi2GetBoolean"])
+        self.raw_set_boolean = self._wrap(f["fmi2SetBoolean"])
+        self.raw_set_string = f["fmi2SetString"]
+        self.raw_setup = f["fmi2SetupExperiment"]
+        self.raw_enter_init = f["fmi2EnterInitializationMode"]
+        self.raw_exit_init = f["fmi2ExitInitializationMode"]
+        self.raw_terminate = f["fmi2Terminate"]
+
+    def _wrap(self, fn: Callable[..., int]) -> Callable[..., int]:
+        return fn if self._timer is None else self._timer(fn)
+
+    def mark_failed(self, status: int) -> None:
+        self.failed_status = status
+        if status >= ERROR:
+            self.dead = True
+
+    def release(self) -> None:
+        """Terminate (if the instance is healthy and initialised) and free it. Never raises."""
+        if not self.instantiated or self.slave is None:
+            return
+        try:
+            if self.initialized and not self.dead:
+                status = self.raw_terminate(self.component)
+                if status > WARNING:
+                    self.logger.warning("fmi2Terminate returned %s", status_name(status))
+        finally:
+            self.instantiated = False
+            try:
+                self.slave.fmi2FreeInstance(self.component)
+            finally:
+                try:
+                    self.slave.freeLibrary()
+                except Exception:  # pragma: no cover - unloading is best effort
+                    self.logger.debug("could not unload the library", exc_info=True)
+
+    # -- set-up helpers (not on the hot path) ------------------------------------------------
+
+    def call(self, what: str, fn: Callable[..., int], *args: Any) -> int:
+        status = int(fn(self.component, *args))
+        return status
+
+    def set_values(self, variables: Sequence[tuple[Variable, Any]]) -> tuple[int, str]:
+        """Set parameter values by type; returns (worst status, name of the failing one)."""
+        for var, value in variables:
+            vr = (ctypes.c_uint * 1)(var.value_reference)
+            if var.type == "Real":
+                status = self.raw_set_real(self.component, vr, 1, (ctypes.c_double * 1)(value))
+            elif var.type in ("Integer", "Enumeration"):
+                status = self.raw_set_integer(self.component, vr, 1, (ctypes.c_int * 1)(value))
+            elif var.type == "Boolean":
+                status = self.raw_set_boolean(self.component, vr, 1,
+                                              (ctypes.c_int * 1)(1 if value else 0))
+            else:
+                arr = (ctypes.c_char_p * 1)(str(value).encode("utf-8"))
+                status = self.raw_set_string(self.component, vr, 1, arr)
+            if status > WARNING:
+                return int(status), var.name
+        return OK, ""

@@ -1,0 +1,172 @@
+"""Connection-graph analysis: algebraic loops, initialisation order, Gauss–Seidel order."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Edge:
+    """A connection at variable level: ``source_instance.source_var -> target_instance.target_var``."""
+
+    source_instance: str
+    source_var: str
+    target_instance: str
+    target_var: str
+
+
+def strongly_connected(nodes: Sequence[str], succ: Mapping[str, Sequence[str]]) -> list[list[str]]:
+    """Tarjan's SCCs, returned in topological order (sources first), members in input order."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    on_stack: set[str] = set()
+    stack: list[str] = []
+    out: list[list[str]] = []
+    counter = 0
+    position = {n: i for i, n in enumerate(nodes)}
+
+    def visit(root: str) -> None:
+        nonlocal counter
+        work: list[tuple[str, int]] = [(root, 0)]
+        index[root] = low[root] = counter
+        counter += 1
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, i = work[-1]
+            children = succ.get(node, ())
+            if i < len(children):
+                work[-1] = (node, i + 1)
+                child = children[i]
+                if child not in index:
+                    index[child] = low[child] = counter
+                    counter += 1
+                    stack.append(child)
+                    on_stack.add(child)
+                    work.append((child, 0))
+                elif child in on_stack:
+                    low[node] = min(low[node], index[child])
+                continue
+            work.pop()
+            if work:
+                parent = work[-1][0]
+                low[parent] = min(low[parent], low[node])
+            if low[node] == index[node]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on_stack.discard(w)
+                    comp.append(w)
+                    if w == node:
+                        break
+                out.append(sorted(comp, key=position.__getitem__))
+
+    for n in nodes:
+        if n not in index:
+            visit(n)
+    out.reverse()
+    return out
+
+
+def find_algebraic_loop(
+    edges: Sequence[Edge], feedthrough: Mapping[str, Mapping[str, Sequence[str]]]
+) -> list[str] | None:
+    """A cycle through connections and direct feed-through, as port names, or ``None``.
+
+    ``feedthrough[instance][output]`` lists the inputs that output depends on directly.
+    """
+    succ: dict[str, list[str]] = {}
+    nodes: list[str] = []
+
+    def node(name: str) -> str:
+        if name not in succ:
+            succ[name] = []
+            nodes.append(name)
+        return name
+
+    for e in edges:
+        succ[node(f"{e.source_instance}.{e.source_var}")].append(
+            node(f"{e.target_instance}.{e.target_var}")
+        )
+    for inst, outputs in feedthrough.items():
+        for out, ins in outputs.items():
+            for i in ins:
+                succ[node(f"{inst}.{i}")].append(node(f"{inst}.{out}"))
+    for comp in strongly_connected(nodes, succ):
+        if len(comp) > 1:
+            members = set(comp)
+            # walk the cycle from its first member for a readable message
+            path = [comp[0]]
+            seen = {comp[0]}
+            while True:
+                nxt = next(n for n in succ[path[-1]] if n in members)
+                if nxt in seen:
+                    cycle = [*path[path.index(nxt):], nxt]
+                    return cycle
+                path.append(nxt)
+                seen.add(nxt)
+    return None
+
+
+def feedthrough_instance_edges(
+    edges: Sequence[Edge], feedthrough: Mapping[str, Mapping[str, Sequence[str]]]
+) -> list[Edge]:
+    """Connections whose target input feeds an output of its instance directly."""
+    out = []
+    for e in edges:
+        deps = feedthrough.get(e.target_instance, {})
+        if any(e.target_var in ins for ins in deps.values()):
+            out.append(e)
+    return out
+
+
+def initialization_groups(
+    instances: Sequence[str], edges: Sequence[Edge],
+    feedthrough: Mapping[str, Mapping[str, Sequence[str]]],
+) -> list[list[str]]:
+    """Instances grouped for initial-value propagation, in dependency order.
+
+    Only feed-through connections matter (an output that does not depend on its instance's
+    inputs is known without them). A group with several members is an instance-level cycle
+    that is *not* an algebraic loop at variable level; it is propagated by repeating the group
+    as many times as it has members.
+    """
+    succ: dict[str, list[str]] = {n: [] for n in instances}
+    for e in feedthrough_instance_edges(edges, feedthrough):
+        if e.target_instance not in succ[e.source_instance]:
+            succ[e.source_instance].append(e.target_instance)
+    return strongly_connected(list(instances), succ)
+
+
+def gauss_seidel_order(
+    instances: Sequence[str], edges: Sequence[Edge],
+    feedthrough: Mapping[str, Mapping[str, Sequence[str]]],
+) -> list[str]:
+    """The stepping order: sources before the instances they feed.
+
+    Within a feedback loop the cut is placed in front of the first (in file order) instance
+    whose outputs do not depend on its inputs (e.g. the plant), else in front of the first
+    instance of the loop; from there the order follows the connections.
+    """
+    succ: dict[str, list[str]] = {n: [] for n in instances}
+    pred: dict[str, set[str]] = {n: set() for n in instances}
+    for e in edges:
+        if e.source_instance != e.target_instance:
+            if e.target_instance not in succ[e.source_instance]:
+                succ[e.source_instance].append(e.target_instance)
+            pred[e.target_instance].add(e.source_instance)
+    order: list[str] = []
+    for comp in strongly_connected(list(instances), succ):
+        remaining = list(comp)
+        members = set(comp)
+        while remaining:
+            placed = set(order)
+            ready = [n for n in remaining if not ((pred[n] & members) - placed)]
+            if not ready:
+                stateful = [n for n in remaining if not any(feedthrough.get(n, {}).values())]
+                ready = [stateful[0] if stateful else remaining[0]]
+            nxt = ready[0]
+            order.append(nxt)
+            remaining.remove(nxt)
+    return order

@@ -1,0 +1,760 @@
+"""The multi-rate co-simulation master.
+
+Life of a run (:func:`run_scenario`):
+
+1. **load** — each distinct FMU file is read once (model description) and every connection,
+   parameter and recorded signal is checked against it: both ends exist, output → input,
+   same type, compatible units, parameters exist with a value of the right type. Nothing is
+   instantiated until all of this passed, so bad input runs nothing.
+2. **initialise** — instantiate (logging on), set up the experiment, set parameters, enter
+   initialisation mode, then propagate initial outputs through the connection graph in
+   dependency order (only direct feed-through matters; an algebraic loop is an error naming
+   the ports), exit initialisation mode in the same order and read the outputs again.
+3. **step** — on the integer time base of :mod:`.timebase`. At each communication point the
+   instances due there are stepped, Gauss–Seidel (in the order derived from the graph: each
+   instance sees the outputs its sources reported *after* their step at this point) or Jacobi
+   (every instance sees the outputs as they were *before* the point). Inputs are
+   sample-and-hold: between its communication points an instance keeps its last inputs, and a
+   source's outputs keep the value of its last step. See ``docs/master.md`` for the delays.
+4. **record** — at every output interval the outputs each instance reported at its last
+   communication point ≤ t are written to ``result.csv`` (chunked, atomic) and at the end
+   ``meta.json`` gives status, timings and step counts.
+
+On any status other than OK/Warning the run stops at once: the instance is never called again
+(if Error/Fatal), the rows recorded up to the last good communication point are written, every
+instance is terminated (healthy ones) and freed, ``meta.json`` says what happened, and
+:class:`SimulationFailedError` (a :class:`~wmr_fmu.errors.WmrFmuError`) is raised.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import platform
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .. import __version__
+from ..errors import WmrFmuError
+from .fmu import WARNING, FmuInstance, LoadedFmu, Variable, status_name
+from .graph import Edge, find_algebraic_loop, gauss_seidel_order, initialization_groups
+from .recorder import CsvRecorder, write_json_atomic
+from .timebase import build_pattern, format_seconds
+
+if TYPE_CHECKING:
+    from ..scenario import Scenario
+
+log = logging.getLogger(__name__)
+
+FmuResolver = Callable[[str], Path]
+_NUMERIC = ("Real", "Integer", "Boolean", "Enumeration")
+
+
+class SimulationFailedError(WmrFmuError):
+    """An FMU reported Discard/Error/Fatal; results up to the last good point were written."""
+
+    def __init__(self, message: str, meta: dict[str, Any]) -> None:
+        super().__init__(message)
+        self.meta = meta
+
+
+def default_fmu_resolver(name: str) -> Path:
+    """Path of one of our FMUs by name, building it when missing."""
+    try:
+        from .. import fmubuild
+    except ImportError:
+        raise WmrFmuError(
+            f"FMU '{name}' is one of ours but wmr_fmu.fmubuild is not available"
+        ) from None
+    if name not in fmubuild.FMU_NAMES:
+        raise WmrFmuError(
+            f"unknown FMU name '{name}' (ours: {', '.join(fmubuild.FMU_NAMES)}; "
+            "or give a path ending in .fmu)"
+        )
+    return Path(fmubuild.ensure_built(name))
+
+
+# ------------------------------------------------------------------------------------------
+# loading and checking
+
+
+@dataclass
+class _Port:
+    instance: str
+    var: Variable
+
+
+@dataclass
+class LoadedSystem:
+    """A scenario whose FMUs were read and whose connections were checked."""
+
+    scenario: Scenario
+    fmus: dict[Path, LoadedFmu]
+    instance_fmu: dict[str, LoadedFmu]
+    edges: list[Edge]
+    parameters: dict[str, list[tuple[Variable, Any]]]
+    recorded: list[_Port]
+    order: list[str]
+    init_groups: list[list[str]]
+
+    def cleanup(self) -> None:
+        for f in self.fmus.values():
+            f.cleanup()
+
+
+def _unit_compatible(src_fmu: LoadedFmu, src: Variable, dst_fmu: LoadedFmu, dst: Variable) -> bool:
+    if src.unit is None or dst.unit is None or src.unit == dst.unit:
+        return True
+    a, b = src_fmu.base_unit(src.unit), dst_fmu.base_unit(dst.unit)
+    return a is not None and a == b
+
+
+def _check_parameter_value(where: str, var: Variable, value: Any) -> Any:
+    t = var.type
+    if t == "Real":
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise WmrFmuError(f"{where}: Real parameter needs a number, got {value!r}")
+        return float(value)
+    if t in ("Integer", "Enumeration"):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise WmrFmuError(f"{where}: {t} parameter needs an integer, got {value!r}")
+        if not -(2**31) <= value < 2**31:
+            raise WmrFmuError(f"{where}: {value} does not fit a 32-bit Integer")
+        return value
+    if t == "Boolean":
+        if not isinstance(value, bool):
+            raise WmrFmuError(f"{where}: Boolean parameter needs true or false, got {value!r}")
+        return value
+    if t == "String":
+        if not isinstance(value, str):
+            raise WmrFmuError(f"{where}: String parameter needs a string, got {value!r}")
+        return value
+    raise WmrFmuError(f"{where}: parameters of type {t} are not supported")
+
+
+def load_system(scenario: Scenario, resolve_fmu: FmuResolver | None = None) -> LoadedSystem:
+    """Read every FMU of the scenario and check everything that can be checked statically."""
+    resolver = resolve_fmu or default_fmu_resolver
+    fmus: dict[Path, LoadedFmu] = {}
+    instance_fmu: dict[str, LoadedFmu] = {}
+    for name, spec in scenario.instances.items():
+        where = scenario.where(f"instances.{name}.fmu")
+        if spec.fmu_is_path:
+            path = scenario.resolve_fmu_path(spec)
+        else:
+            try:
+                path = resolver(spec.fmu)
+            except WmrFmuError as exc:
+                raise WmrFmuError(f"{where}: {exc}") from None
+        path = path.resolve()
+        if path not in fmus:
+            fmus[path] = LoadedFmu(path, where)
+        instance_fmu[name] = fmus[path]
+
+    def var_of(inst: str, name: str, item: str, what: str) -> Variable:
+        fmu = instance_fmu[inst]
+        var = fmu.variables.get(name)
+        if var is None:
+            raise WmrFmuError(
+                f"{scenario.where(item)}: {what} '{inst}.{name}': {inst} ({fmu.model_name}) has "
+                f"no variable '{name}'"
+            )
+        return var
+
+    edges: list[Edge] = []
+    for conn in scenario.connections:
+        item = f"{conn.item} '{conn}'"
+        src = var_of(conn.source.instance, conn.source.variable, item, "source")
+        dst = var_of(conn.target.instance, conn.target.variable, item, "target")
+        if src.causality != "output":
+            raise WmrFmuError(
+                f"{scenario.where(item)}: source '{conn.source}' is a {src.causality}, "
+                "not an output"
+            )
+        if dst.causality != "input":
+            raise WmrFmuError(
+                f"{scenario.where(item)}: target '{conn.target}' is a {dst.causality}, "
+                "not an input"
+            )
+        if src.type != dst.type:
+            raise WmrFmuError(
+                f"{scenario.where(item)}: type mismatch: '{conn.source}' is {src.type}, "
+                f"'{conn.target}' is {dst.type}"
+            )
+        if src.type not in _NUMERIC:
+            raise WmrFmuError(f"{scenario.where(item)}: {src.type} connections are not supported")
+        if not _unit_compatible(instance_fmu[conn.source.instance], src,
+                                instance_fmu[conn.target.instance], dst):
+            raise WmrFmuError(
+                f"{scenario.where(item)}: unit mismatch: '{conn.source}' is [{src.unit}], "
+                f"'{conn.target}' is [{dst.unit}]"
+            )
+        edges.append(Edge(conn.source.instance, src.name, conn.target.instance, dst.name))
+
+    parameters: dict[str, list[tuple[Variable, Any]]] = {}
+    for name, spec in scenario.instances.items():
+        values = []
+        for pname, value in spec.parameters.items():
+            item = f"instances.{name}.parameters.{pname}"
+            fmu = instance_fmu[name]
+            var = fmu.variables.get(pname)
+            if var is None:
+                raise WmrFmuError(
+                    f"{scenario.where(item)}: unknown parameter: {name} ({fmu.model_name}) has "
+                    f"no variable '{pname}'"
+                )
+            if var.causality != "parameter":
+                raise WmrFmuError(
+                    f"{scenario.where(item)}: '{name}.{pname}' is a {var.causality}, "
+                    "not a parameter"
+                )
+            values.append((var, _check_parameter_value(scenario.where(item), var, value)))
+        parameters[name] = values
+
+    recorded: list[_Port] = []
+    if scenario.record is None:
+        for name in scenario.instances:
+            recorded += [_Port(name, v) for v in instance_fmu[name].outputs()
+                         if v.type in _NUMERIC]
+    else:
+        for i, ref in enumerate(scenario.record):
+            var = var_of(ref.instance, ref.variable, f"record[{i}]", "recorded signal")
+            if var.causality != "output":
+                raise WmrFmuError(
+                    f"{scenario.where(f'record[{i}]')}: '{ref}' is a {var.causality}; only "
+                    "outputs can be recorded"
+                )
+            if var.type not in _NUMERIC:
+                raise WmrFmuError(
+                    f"{scenario.where(f'record[{i}]')}: {var.type} signals cannot be recorded"
+                )
+            recorded.append(_Port(ref.instance, var))
+
+    feedthrough = {n: instance_fmu[n].feedthrough for n in scenario.instances}
+    loop = find_algebraic_loop(edges, feedthrough)
+    if loop is not None:
+        raise WmrFmuError(
+            f"{scenario.where('connections')}: algebraic loop through direct feed-through: "
+            + " -> ".join(loop)
+        )
+    names = list(scenario.instances)
+    if scenario.coupling == "jacobi":
+        order = names
+    elif scenario.order is not None:
+        order = list(scenario.order)
+    else:
+        order = gauss_seidel_order(names, edges, feedthrough)
+    groups = initialization_groups(names, edges, feedthrough)
+    return LoadedSystem(scenario, fmus, instance_fmu, edges, parameters, recorded, order, groups)
+
+
+# ------------------------------------------------------------------------------------------
+# run-time structures
+
+
+class _Group:
+    """Same-type ports of one instance: value references and a ctypes value array."""
+
+    __slots__ = ("count", "np_values", "src_index", "values", "vrs")
+
+    def __init__(self, vrs: list[int], ctype: type, values: Any = None) -> None:
+        self.count = len(vrs)
+        self.vrs = (ctypes.c_uint * len(vrs))(*vrs)
+        self.values = values if values is not None else (ctype * len(vrs))()
+        self.np_values = np.frombuffer(self.values, dtype=np.float64 if ctype is ctypes.c_double
+                                       else np.int32) if len(vrs) else None
+        self.src_index: np.ndarray | None = None
+
+
+@dataclass
+class _Slot:
+    """Everything the hot loop needs for one instance."""
+
+    name: str
+    index: int
+    inst: FmuInstance
+    step_ticks: int
+    step_seconds: float
+    out_real: _Group
+    out_int: _Group
+    out_bool: _Group
+    in_real: _Group
+    in_int: _Group
+    in_bool: _Group
+    real_slice: slice
+    int_slice: slice
+    steps_done: int = 0
+    held_int_slice: slice = field(default_factory=lambda: slice(0, 0))
+
+
+@dataclass
+class RunResult:
+    """What a run produced."""
+
+    out_dir: Path
+    csv_path: Path
+    meta_path: Path
+    meta: dict[str, Any]
+    columns: list[str]
+
+
+def tool_versions() -> dict[str, str]:
+    import fmpy
+
+    versions = {"python": platform.python_version(), "wmr_fmu": __version__,
+                "fmpy": getattr(fmpy, "__version__", "?"), "numpy": np.__version__}
+    try:
+        from importlib.metadata import version
+
+        versions["pythonfmu"] = version("pythonfmu")
+    except Exception:  # pragma: no cover
+        versions["pythonfmu"] = "?"
+    return versions
+
+
+@contextmanager
+def _progress(total_ticks: int, enabled: bool) -> Iterator[Callable[[int], None]]:
+    if not enabled:
+        yield lambda n: None
+        return
+    from tqdm import tqdm
+
+    bar = tqdm(total=total_ticks, delay=1.0, unit="tick", unit_scale=True, leave=False,
+               file=sys.stderr, bar_format="{l_bar}{bar}| {elapsed}<{remaining}")
+    last = [0]
+
+    def update(n: int) -> None:
+        bar.update(n - last[0])
+        last[0] = n
+
+    try:
+        yield update
+    finally:
+        bar.close()
+
+
+class Master:
+    """Runs a :class:`LoadedSystem`. Use :func:`run_scenario` unless you need the parts."""
+
+    def __init__(self, system: LoadedSystem, out_dir: Path, progress: bool = True,
+                 timer: Callable[[Callable[..., int]], Callable[..., int]] | None = None,
+                 chunk_rows: int | None = None) -> None:
+        self.system = system
+        self.scenario = system.scenario
+        self.out_dir = out_dir
+        self.progress = progress
+        self.timer = timer
+        self.chunk_rows = chunk_rows
+        tb = self.scenario.time_base
+        self.tb = tb
+        self.instances: dict[str, FmuInstance] = {}
+        self.slots: list[_Slot] = []
+        self.failure: dict[str, Any] | None = None
+        self.last_good_ticks = tb.start_ticks
+        self.phase = "load"
+
+    # -- building the run-time tables --------------------------------------------------------
+
+    def _build_slots(self) -> None:
+        sc = self.scenario
+        names = list(sc.instances)
+        real_pos: dict[tuple[str, str], int] = {}
+        int_pos: dict[tuple[str, str], int] = {}
+        outs: dict[str, tuple[list[Variable], list[Variable], list[Variable]]] = {}
+        for name in names:
+            fmu = self.system.instance_fmu[name]
+            r = [v for v in fmu.outputs() if v.type == "Real"]
+            i = [v for v in fmu.outputs() if v.type in ("Integer", "Enumeration")]
+            b = [v for v in fmu.outputs() if v.type == "Boolean"]
+            outs[name] = (r, i, b)
+            for v in r:
+                real_pos[(name, v.name)] = len(real_pos)
+            for v in i + b:
+                int_pos[(name, v.name)] = len(int_pos)
+        self.n_real = len(real_pos)
+        self.n_int = len(int_pos)
+        self.real_signals = (ctypes.c_double * max(self.n_real, 1))()
+        self.int_signals = (ctypes.c_int * max(self.n_int, 1))()
+        self.real_np = np.frombuffer(self.real_signals, dtype=np.float64)
+        self.int_np = np.frombuffer(self.int_signals, dtype=np.int32)
+        # held values for recording: reals first, then integers/booleans (as float)
+        self.held = np.zeros(self.n_real + self.n_int, dtype=np.float64)
+
+        by_target: dict[str, list[Edge]] = {n: [] for n in names}
+        for e in self.system.edges:
+            by_target[e.target_instance].append(e)
+
+        for idx, name in enumerate(names):
+            fmu = self.system.instance_fmu[name]
+            r, i, b = outs[name]
+            r0 = real_pos[(name, r[0].name)] if r else 0
+            i_names = i + b
+            i0 = int_pos[(name, i_names[0].name)] if i_names else 0
+
+            def view(arr: Any, ctype: type, start: int, n: int) -> Any:
+                return (ctype * n).from_buffer(arr, start * ctypes.sizeof(ctype)) if n else None
+
+            out_real = _Group([v.value_reference for v in r], ctypes.c_double,
+                              view(self.real_signals, ctypes.c_double, r0, len(r)))
+            out_int = _Group([v.value_reference for v in i], ctypes.c_int,
+                             view(self.int_signals, ctypes.c_int, i0, len(i)))
+            out_bool = _Group([v.value_reference for v in b], ctypes.c_int,
+                              view(self.int_signals, ctypes.c_int, i0 + len(i), len(b)))
+            groups: dict[str, tuple[list[int], list[int]]] = {"r": ([], []), "i": ([], []),
+                                                              "b": ([], [])}
+            for e in by_target[name]:
+                var = fmu.variables[e.target_var]
+                src = (e.source_instance, e.source_var)
+                key = "r" if var.type == "Real" else ("b" if var.type == "Boolean" else "i")
+                pos = real_pos[src] if key == "r" else int_pos[src]
+                groups[key][0].append(var.value_reference)
+                groups[key][1].append(pos)
+            in_real = _Group(groups["r"][0], ctypes.c_double)
+            in_int = _Group(groups["i"][0], ctypes.c_int)
+            in_bool = _Group(groups["b"][0], ctypes.c_int)
+            for g, key in ((in_real, "r"), (in_int, "i"), (in_bool, "b")):
+                g.src_index = np.array(groups[key][1], dtype=np.intp)
+            slot = _Slot(
+                name=name, index=idx, inst=self.instances[name],
+                step_ticks=self.tb.step_ticks[name],
+                step_seconds=float(sc.instances[name].step),
+                out_real=out_real, out_int=out_int, out_bool=out_bool,
+                in_real=in_real, in_int=in_int, in_bool=in_bool,
+                real_slice=slice(r0, r0 + len(r)),
+                int_slice=slice(i0, i0 + len(i_names)),
+                held_int_slice=slice(self.n_real + i0, self.n_real + i0 + len(i_names)),
+            )
+            self.slots.append(slot)
+
+        self.columns: list[str] = []
+        rec_index: list[int] = []
+        integer_cols: list[int] = []
+        for k, port in enumerate(self.system.recorded):
+            key = (port.instance, port.var.name)
+            self.columns.append(f"{port.instance}.{port.var.name}")
+            if port.var.type == "Real":
+                rec_index.append(real_pos[key])
+            else:
+                rec_index.append(self.n_real + int_pos[key])
+                integer_cols.append(k)
+        self.rec_index = np.array(rec_index, dtype=np.intp)
+        self.integer_columns = integer_cols
+
+    # -- FMU calls with status checks ---------------------------------------------------------
+
+    def _fail(self, slot_or_inst: _Slot | FmuInstance, function: str, status: int,
+              ticks: int) -> None:
+        inst = slot_or_inst.inst if isinstance(slot_or_inst, _Slot) else slot_or_inst
+        inst.mark_failed(status)
+        self.failure = {
+            "instance": inst.name,
+            "function": function,
+            "status": status_name(status),
+            "time": self.tb.seconds(ticks),
+            "message": inst.last_error_message or "",
+            "phase": self.phase,
+        }
+
+    def _check(self, inst: FmuInstance, function: str, status: int) -> bool:
+        if status > WARNING:
+            self._fail(inst, function, status, self.tb.start_ticks)
+            return False
+        return True
+
+    def _read_outputs(self, s: _Slot) -> tuple[int, str]:
+        c = s.inst.component
+        if s.out_real.count:
+            st = s.inst.raw_get_real(c, s.out_real.vrs, s.out_real.count, s.out_real.values)
+            if st > WARNING:
+                return st, "fmi2GetReal"
+        if s.out_int.count:
+            st = s.inst.raw_get_integer(c, s.out_int.vrs, s.out_int.count, s.out_int.values)
+            if st > WARNING:
+                return st, "fmi2GetInteger"
+        if s.out_bool.count:
+            st = s.inst.raw_get_boolean(c, s.out_bool.vrs, s.out_bool.count, s.out_bool.values)
+            if st > WARNING:
+                return st, "fmi2GetBoolean"
+        return 0, ""
+
+    def _write_inputs(self, s: _Slot) -> tuple[int, str]:
+        c = s.inst.component
+        g = s.in_real
+        if g.count:
+            np.take(self.real_np, g.src_index, out=g.np_values)
+            st = s.inst.raw_set_real(c, g.vrs, g.count, g.values)
+            if st > WARNING:
+                return st, "fmi2SetReal"
+        g = s.in_int
+        if g.count:
+            np.take(self.int_np, g.src_index, out=g.np_values)
+            st = s.inst.raw_set_integer(c, g.vrs, g.count, g.values)
+            if st > WARNING:
+                return st, "fmi2SetInteger"
+        g = s.in_bool
+        if g.count:
+            np.take(self.int_np, g.src_index, out=g.np_values)
+            st = s.inst.raw_set_boolean(c, g.vrs, g.count, g.values)
+            if st > WARNING:
+                return st, "fmi2SetBoolean"
+        return 0, ""
+
+    def _hold(self, s: _Slot) -> None:
+        held = self.held
+        held[s.real_slice] = self.real_np[s.real_slice]
+        if s.int_slice.stop > s.int_slice.start:
+            held[s.held_int_slice] = self.int_np[s.int_slice]
+
+    # -- phases -------------------------------------------------------------------------------
+
+    def _instantiate_and_initialize(self) -> bool:
+        sc = self.scenario
+        start = self.tb.seconds(self.tb.start_ticks)
+        stop = self.tb.seconds(self.tb.stop_ticks)
+        self.phase = "instantiate"
+        for name in sc.instances:
+            inst = FmuInstance(name, self.system.instance_fmu[name], timer=self.timer)
+            self.instances[name] = inst
+            inst.instantiate()
+        self._build_slots()
+        slot_of = {s.name: s for s in self.slots}
+        self.phase = "initialize"
+        for name, inst in self.instances.items():
+            if not self._check(inst, "fmi2SetupExperiment",
+                               inst.raw_setup(inst.component, 0, 0.0, start, 1, stop)):
+                return False
+            status, pname = inst.set_values(self.system.parameters[name])
+            if status > WARNING:
+                self._fail(inst, f"setting parameter '{pname}'", status, self.tb.start_ticks)
+                return False
+            if not self._check(inst, "fmi2EnterInitializationMode",
+                               inst.raw_enter_init(inst.component)):
+                return False
+            inst.initialized = True
+        # read every output once, then propagate in dependency order (in initialisation mode)
+        for s in self.slots:
+            st, fn = self._read_outputs(s)
+            if not self._check(s.inst, fn, st):
+                return False
+        for group in self.system.init_groups:
+            for _ in range(len(group)):
+                for name in group:
+                    s = slot_of[name]
+                    for st, fn in (self._write_inputs(s), self._read_outputs(s)):
+                        if not self._check(s.inst, fn, st):
+                            return False
+        # leave initialisation mode in the same order, reading the outputs again
+        for group in self.system.init_groups:
+            for name in group:
+                s = slot_of[name]
+                st, fn = self._write_inputs(s)
+                if not self._check(s.inst, fn, st):
+                    return False
+                if not self._check(s.inst, "fmi2ExitInitializationMode",
+                                   s.inst.raw_exit_init(s.inst.component)):
+                    return False
+                st, fn = self._read_outputs(s)
+                if not self._check(s.inst, fn, st):
+                    return False
+        for s in self.slots:
+            self._hold(s)
+        return True
+
+    def _step_loop(self, recorder: CsvRecorder, progress: Callable[[int], None]) -> bool:
+        tb = self.tb
+        order = [next(s for s in self.slots if s.name == n) for n in self.system.order]
+        rank = {s.index: k for k, s in enumerate(order)}
+        step_ticks = [s.step_ticks for s in self.slots]
+        length, pattern = build_pattern(step_ticks, tb.output_ticks)
+        plan = [
+            (p.offset, tuple(sorted((self.slots[i] for i in p.due), key=lambda s: rank[s.index])),
+             p.record)
+            for p in pattern
+        ]
+        jacobi = self.scenario.coupling == "jacobi"
+        start, stop = tb.start_ticks, tb.stop_ticks
+        num, den = tb.tick_num, tb.tick_den
+        held, rec_index = self.held, self.rec_index
+        hold = self._hold
+        write_inputs, read_outputs = self._write_inputs, self._read_outputs
+        progress_every = max(1, (stop - start) // 200)
+        next_progress = start + progress_every
+        self.phase = "step"
+        base = start
+        while True:
+            for offset, due, record in plan:
+                ticks = base + offset
+                if ticks > stop:
+                    return True
+                t = (ticks * num) / den
+                for s in due:
+                    hold(s)
+                if record:
+                    row = recorder.row()
+                    row[0] = t
+                    np.take(held, rec_index, out=row[1:])
+                    recorder.commit()
+                if ticks == stop:
+                    return True
+                self.last_good_ticks = ticks
+                if jacobi:
+                    for s in due:
+                        st, fn = write_inputs(s)
+                        if st > WARNING:
+                            self._fail(s, fn, st, ticks)
+                            return False
+                    for s in due:
+                        st = s.inst.raw_do_step(s.inst.component, t, s.step_seconds, 1)
+                        if st > WARNING:
+                            self._fail(s, "fmi2DoStep", st, ticks)
+                            return False
+                        s.steps_done += 1
+                    for s in due:
+                        st, fn = read_outputs(s)
+                        if st > WARNING:
+                            self._fail(s, fn, st, ticks)
+                            return False
+                else:
+                    for s in due:
+                        st, fn = write_inputs(s)
+                        if st > WARNING:
+                            self._fail(s, fn, st, ticks)
+                            return False
+                        st = s.inst.raw_do_step(s.inst.component, t, s.step_seconds, 1)
+                        if st > WARNING:
+                            self._fail(s, "fmi2DoStep", st, ticks)
+                            return False
+                        s.steps_done += 1
+                        st, fn = read_outputs(s)
+                        if st > WARNING:
+                            self._fail(s, fn, st, ticks)
+                            return False
+                if ticks >= next_progress:
+                    progress(ticks - start)
+                    next_progress = ticks + progress_every
+            base += length
+
+    # -- the whole run --------------------------------------------------------------------------
+
+    def run(self) -> RunResult:
+        sc = self.scenario
+        tb = self.tb
+        out = self.out_dir
+        out.mkdir(parents=True, exist_ok=True)
+        csv_path, meta_path = out / "result.csv", out / "meta.json"
+        wall0 = time.perf_counter()
+        recorder: CsvRecorder | None = None
+        ok = False
+        error: BaseException | None = None
+        try:
+            ok = self._instantiate_and_initialize()
+            recorder = CsvRecorder(csv_path, self.columns, integer_columns=self.integer_columns,
+                                   **({"chunk_rows": self.chunk_rows} if self.chunk_rows else {}))
+            if ok:
+                step_wall0 = time.perf_counter()
+                with _progress(tb.stop_ticks - tb.start_ticks,
+                               self.progress) as progress:
+                    ok = self._step_loop(recorder, progress)
+                self.step_wall = time.perf_counter() - step_wall0
+                if ok:
+                    self.last_good_ticks = tb.stop_ticks
+        except BaseException as exc:  # KeyboardInterrupt too: still write what we have
+            error = exc
+            ok = False
+        finally:
+            self.phase = "terminate" if ok else self.phase
+            release_errors = []
+            for inst in self.instances.values():
+                try:
+                    inst.release()
+                except Exception as exc:  # pragma: no cover - best effort
+                    release_errors.append(f"{inst.name}: {exc}")
+            wall = time.perf_counter() - wall0
+            if recorder is not None:
+                recorder.finish()
+            self.system.cleanup()
+        meta = self._meta(ok, wall, recorder, error)
+        write_json_atomic(meta_path, meta)
+        if error is not None:
+            raise error
+        result = RunResult(out, csv_path, meta_path, meta, getattr(self, "columns", []))
+        if not ok:
+            f = self.failure or {}
+            raise SimulationFailedError(
+                f"{sc.path}: instance '{f.get('instance')}' returned {f.get('status')} from "
+                f"{f.get('function')} at t = {f.get('time'):g} s"
+                + (f": {f['message'].splitlines()[-1]}" if f.get("message") else "")
+                + f" (results up to t = {tb.seconds(self.last_good_ticks):g} s in {out})",
+                meta,
+            )
+        return result
+
+    def _meta(self, ok: bool, wall: float, recorder: CsvRecorder | None,
+              error: BaseException | None) -> dict[str, Any]:
+        sc, tb = self.scenario, self.tb
+        sim_time = tb.seconds(self.last_good_ticks) - tb.seconds(tb.start_ticks)
+        if error is not None:
+            status = "interrupted" if isinstance(error, KeyboardInterrupt) else "error"
+        else:
+            status = "ok" if ok else "failed"
+        step_wall = getattr(self, "step_wall", None)
+        meta: dict[str, Any] = {
+            "scenario": {"name": sc.name, "path": str(sc.path), "description": sc.description,
+                         "reference": sc.reference},
+            "status": status,
+            "failure": self.failure,
+            "tool_versions": tool_versions(),
+            "start_time": float(sc.start_time),
+            "stop_time": float(sc.stop_time),
+            "simulated_until": tb.seconds(self.last_good_ticks),
+            "output_interval": float(sc.output_interval),
+            "time_base_tick": format_seconds(tb.tick),
+            "coupling": sc.coupling,
+            "order": self.system.order,
+            "instances": {
+                name: {
+                    "fmu": str(self.system.instance_fmu[name].path),
+                    "model": self.system.instance_fmu[name].model_name,
+                    "step": float(spec.step),
+                    "step_exact": format_seconds(spec.step),
+                    "steps_done": next((s.steps_done for s in self.slots if s.name == name), 0),
+                    "steps_planned": tb.steps_of(name),
+                    "parameters": {k: v for k, v in spec.parameters.items()},
+                }
+                for name, spec in sc.instances.items()
+            },
+            "connections": [str(c) for c in sc.connections],
+            "rows": recorder.rows if recorder is not None else 0,
+            "columns": len(getattr(self, "columns", [])) + 1,
+            "wall_time_s": wall,
+            "stepping_wall_time_s": step_wall,
+            "real_time_factor": (sim_time / step_wall) if step_wall else None,
+            "host": {"platform": platform.platform(), "machine": platform.machine()},
+        }
+        if error is not None and not isinstance(error, KeyboardInterrupt):
+            meta["failure"] = {"error": str(error).splitlines()[0] if str(error) else
+                               type(error).__name__, "phase": self.phase}
+        return meta
+
+
+def run_scenario(scenario: Scenario, out_dir: Path | str, *, resolve_fmu: FmuResolver | None = None,
+                 progress: bool = True) -> RunResult:
+    """Load, check, initialise, run and record a scenario; write ``result.csv`` and ``meta.json``.
+
+    Raises :class:`~wmr_fmu.errors.WmrFmuError` for bad input (nothing is run) and
+    :class:`SimulationFailedError` when an FMU fails (partial results and meta are written).
+    """
+    system = load_system(scenario, resolve_fmu)
+    try:
+        master = Master(system, Path(out_dir), progress=progress)
+    except BaseException:
+        system.cleanup()
+        raise
+    return master.run()

@@ -1,0 +1,24 @@
+"""Test FMU for the master: y = t, raises a Python exception in the step starting at ``fail_at``.
+
+It logs one message per step, so the logger route can be checked too.
+"""
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
+
+
+class WmrTestFailing(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.fail_at = 1.0
+        self.y = 0.0
+        self.register_variable(Real("fail_at", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.fixed))
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        if current_time >= self.fail_at - 1e-12:
+            raise RuntimeError(f"deliberate failure at t={current_time:g}")
+        self.y = current_time + step_size
+        self.log(f"stepped to {self.y:g}", Fmi2Status.warning if self.y > 0.5 else Fmi2Status.ok)
+        return True
