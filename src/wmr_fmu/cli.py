@@ -19,6 +19,8 @@ from .errors import WmrFmuError
 #: Sub-command modules, in the order ``wmr-fmu --help`` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
     "wmr_fmu.commands.reference",
+    "wmr_fmu.commands.run",
+    "wmr_fmu.commands.plot",
 )
 
 

@@ -1,0 +1,72 @@
+"""``wmr-fmu run SCENARIO``: co-simulate a scenario file, write CSV, meta and plots."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import WmrFmuError
+
+#: The shipped scenarios (``wmr-fmu run upcc`` finds ``scenarios/upcc.toml``).
+SCENARIO_DIR = Path(__file__).resolve().parents[3] / "scenarios"
+
+
+def find_scenario(text: str) -> Path:
+    """A scenario path, or the name of a shipped scenario."""
+    p = Path(text)
+    if p.is_file() or p.suffix == ".toml" or "/" in text:
+        return p
+    for base in (Path.cwd() / "scenarios", SCENARIO_DIR):
+        candidate = base / f"{text}.toml"
+        if candidate.is_file():
+            return candidate
+    shipped = sorted(q.stem for q in SCENARIO_DIR.glob("*.toml"))
+    raise WmrFmuError(
+        f"scenario '{text}': no such file and no shipped scenario of that name "
+        f"(shipped: {', '.join(shipped) or 'none'})"
+    )
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run",
+        help="co-simulate a scenario with the multi-rate master (CSV, meta.json, plots)",
+        description="Load the scenario's FMUs (ours are built when missing), check every "
+        "connection, initialise, step on an integer time base and write OUT/result.csv, "
+        "OUT/meta.json and PNG plots.",
+    )
+    p.add_argument("scenario", metavar="SCENARIO",
+                   help="scenario file (TOML) or the name of a shipped one, e.g. upcc")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder (default: results/<scenario name>)")
+    p.add_argument("--stop-time", default=None, metavar="T", help="override the stop time [s]")
+    p.add_argument("--set", dest="sets", action="append", default=[],
+                   metavar="INSTANCE.PARAM=VALUE", help="override a parameter (repeatable)")
+    p.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..master import run_scenario
+    from ..scenario import load_scenario, with_overrides
+
+    scenario = load_scenario(find_scenario(args.scenario))
+    if args.sets or args.stop_time is not None:
+        scenario = with_overrides(scenario, args.sets, args.stop_time)
+    out = args.out if args.out is not None else Path("results") / scenario.name
+    result = run_scenario(scenario, out, progress=not args.no_progress)
+    meta = result.meta
+    plots = []
+    if not args.no_plots:
+        from ..plots import make_plots
+
+        plots = make_plots(out)
+    rtf = meta["real_time_factor"]
+    print(
+        f"run {scenario.name}: {meta['status']}, {meta['rows']} rows to t = "
+        f"{meta['simulated_until']:g} s in {meta['wall_time_s']:.2f} s "
+        f"({rtf:.0f}x real time); wrote {result.csv_path}, {result.meta_path}"
+        + (f" and {len(plots)} plots" if plots else "")
+    )
+    return 0

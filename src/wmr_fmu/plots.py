@@ -1,0 +1,204 @@
+"""PNG figures of a run directory (``result.csv`` + ``meta.json``), like the paper's Figs. 2 and 3.
+
+Signals are found by variable name whatever the instance is called (``camera.u`` or
+``cam.u``); a figure whose signals are absent is skipped. Figures:
+
+* ``image_error.png`` — Δu, Δv and |Δy| against time (Figs. 2a/2d, 3a/3d);
+* ``image_trajectory.png`` — real and desired image trajectories (Figs. 2b/2e, 3b/3e);
+* ``commands.png`` — v, ω (AVSKC) or force, torque (AVSDC) (Figs. 2c/2f);
+* ``image_velocity_error.png`` — estimated ẏ − ẏ_d (AVSDC, Figs. 3c/3f);
+* ``estimates.png`` — the parameter estimates φ̂_a, φ̂_b (and φ̂_d);
+* ``floor_path.png`` — the robot's path on the floor (axle midpoint and feature point).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .errors import WmrFmuError
+from .master.recorder import read_result_csv
+
+
+class RunData:
+    """Columns of a ``result.csv`` addressed by variable name."""
+
+    def __init__(self, run_dir: Path) -> None:
+        csv_path = run_dir / "result.csv"
+        if not csv_path.is_file():
+            raise WmrFmuError(f"{run_dir}: no result.csv (run a scenario with --out {run_dir})")
+        try:
+            self.names, self.data = read_result_csv(csv_path)
+        except (ValueError, OSError) as exc:
+            raise WmrFmuError(f"{csv_path}: unreadable result ({exc})") from None
+        if not self.names or self.names[0] != "time":
+            raise WmrFmuError(f"{csv_path}: first column must be 'time'")
+        self.meta: dict = {}
+        meta_path = run_dir / "meta.json"
+        if meta_path.is_file():
+            try:
+                self.meta = json.loads(meta_path.read_text(encoding="utf-8"))
+            except (ValueError, OSError):
+                self.meta = {}
+        self.time = self.data[:, 0]
+        self._by_var: dict[str, int] = {}
+        for i, n in enumerate(self.names[1:], start=1):
+            var = n.split(".", 1)[-1]
+            self._by_var.setdefault(var, i)
+
+    def get(self, var: str) -> np.ndarray | None:
+        i = self._by_var.get(var)
+        return None if i is None else self.data[:, i]
+
+    def has(self, *names: str) -> bool:
+        return all(n in self._by_var for n in names)
+
+    def label(self, var: str) -> str:
+        i = self._by_var.get(var)
+        return self.names[i] if i is not None else var
+
+    @property
+    def title(self) -> str:
+        sc = self.meta.get("scenario", {})
+        name = sc.get("name", "")
+        status = self.meta.get("status")
+        return f"{name}" + (f" ({status})" if status and status != "ok" else "")
+
+
+def _save(fig: object, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
+    fig.savefig(tmp, dpi=110)  # type: ignore[attr-defined]
+    plt.close(fig)  # type: ignore[arg-type]
+    os.replace(tmp, path)
+    return path
+
+
+def _image_error(d: RunData) -> tuple[np.ndarray, np.ndarray] | None:
+    if d.has("image_error_u", "image_error_v"):
+        return d.get("image_error_u"), d.get("image_error_v")  # type: ignore[return-value]
+    if d.has("u", "v", "u_d", "v_d"):
+        return d.get("u") - d.get("u_d"), d.get("v") - d.get("v_d")  # type: ignore[operator]
+    return None
+
+
+def make_plots(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
+    """Write the PNGs of a run directory (into ``out_dir``, default the run directory)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run = Path(run_dir)
+    d = RunData(run)
+    dest = Path(out_dir) if out_dir is not None else run
+    dest.mkdir(parents=True, exist_ok=True)
+    t = d.time
+    written: list[Path] = []
+    title = d.title
+
+    err = _image_error(d)
+    if err is not None:
+        du, dv = err
+        fig, ax = plt.subplots(figsize=(7, 4))
+        ax.plot(t, du, label="Δu")
+        ax.plot(t, dv, label="Δv")
+        ax.plot(t, np.hypot(du, dv), "k--", lw=0.8, label="|Δy|")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("image error [px]")
+        ax.set_title(f"{title}: position errors on the image plane")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        written.append(_save(fig, dest / "image_error.png"))
+
+    if d.has("u", "v"):
+        fig, ax = plt.subplots(figsize=(6, 6))
+        ax.plot(d.get("u"), d.get("v"), label="real")
+        if d.has("u_d", "v_d"):
+            ax.plot(d.get("u_d"), d.get("v_d"), "--", label="desired")
+        u, v = d.get("u"), d.get("v")
+        ax.plot(u[0], v[0], "o", color="C0", label="start")  # type: ignore[index]
+        ax.set_xlabel("u [px]")
+        ax.set_ylabel("v [px]")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(f"{title}: real and desired image trajectory")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        written.append(_save(fig, dest / "image_trajectory.png"))
+
+    pairs = [("v_cmd", "omega_cmd", "v [m/s]", "ω [rad/s]"),
+             ("force_cmd", "torque_cmd", "force [N]", "torque [N·m]")]
+    for a, b, la, lb in pairs:
+        if d.has(a, b):
+            fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+            axes[0].plot(t, d.get(a))
+            axes[0].set_ylabel(la)
+            axes[1].plot(t, d.get(b), color="C1")
+            axes[1].set_ylabel(lb)
+            axes[1].set_xlabel("time [s]")
+            axes[0].set_title(f"{title}: control input")
+            for ax in axes:
+                ax.grid(True, alpha=0.3)
+            if a == "force_cmd":
+                for ax in axes:
+                    ax.set_yscale("symlog", linthresh=10.0)
+            fig.tight_layout()
+            written.append(_save(fig, dest / "commands.png"))
+            break
+
+    if d.has("image_velocity_u", "image_velocity_v", "u_d_dot", "v_d_dot"):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        ax.plot(t, d.get("image_velocity_u") - d.get("u_d_dot"), label="Δu̇")  # type: ignore[operator]
+        ax.plot(t, d.get("image_velocity_v") - d.get("v_d_dot"), label="Δv̇")  # type: ignore[operator]
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("image velocity error [px/s]")
+        ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_title(f"{title}: velocity errors on the image plane (estimated ẏ)")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        written.append(_save(fig, dest / "image_velocity_error.png"))
+
+    groups = [(g, [f"phi_{g}_{i}" for i in range(1, n + 1)]) for g, n in (("a", 8), ("b", 5),
+                                                                          ("d", 5))]
+    groups = [(g, [n for n in names if d.has(n)]) for g, names in groups]
+    groups = [(g, names) for g, names in groups if names]
+    if groups:
+        fig, axes = plt.subplots(len(groups), 1, figsize=(7, 2.6 * len(groups)), sharex=True,
+                                 squeeze=False)
+        for ax, (g, names) in zip(axes[:, 0], groups, strict=True):
+            for n in names:
+                ax.plot(t, d.get(n), label=f"φ̂_{g},{n.rsplit('_', 1)[1]}")
+            ax.set_ylabel(f"φ̂_{g}")
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=7, ncol=4, loc="best")
+        axes[-1, 0].set_xlabel("time [s]")
+        axes[0, 0].set_title(f"{title}: parameter estimates")
+        fig.tight_layout()
+        written.append(_save(fig, dest / "estimates.png"))
+
+    if d.has("x_b", "y_b"):
+        fig, ax = plt.subplots(figsize=(6, 6))
+        ax.plot(d.get("x_b"), d.get("y_b"), label="axle midpoint (x_b, y_b)")
+        if d.has("x_p", "y_p"):
+            ax.plot(d.get("x_p"), d.get("y_p"), "--", label="feature point")
+        xb, yb = d.get("x_b"), d.get("y_b")
+        ax.plot(xb[0], yb[0], "o", color="C0", label="start")  # type: ignore[index]
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(f"{title}: path of the robot on the floor")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        written.append(_save(fig, dest / "floor_path.png"))
+
+    if not written:
+        raise WmrFmuError(f"{run / 'result.csv'}: none of the plotted signals is recorded")
+    return written
