@@ -1,0 +1,137 @@
+"""AvsdcController FMU: the adaptive visual servoing dynamic controller (39)-(51).
+
+A sampled controller like the AVSKC FMU (command from the inputs at each communication point,
+direct feedthrough, held over the step; estimates φ̂_a, φ̂_b (projected) and φ̂_d (free, (48))
+advanced by ``fmi2DoStep``; last command held and adaptation frozen while ``visible`` is false).
+
+**Image velocity ẏ.** The law needs ẏ, which no sensor gives. The controller estimates it only
+from what it receives (``wmr_fmu.model.avsdc.ImageVelocityEstimator``), selected by
+``velocity_estimator``:
+
+Measured wheel velocities arrive on ``v_measured``, ``omega_measured`` (the contract's ``v`` is
+the image coordinate).
+
+- ``model`` (default): a camera frame arrives every ``frame_period`` seconds (0 = a fresh frame
+  at every controller step). At a frame the image point is taken as measured; between frames
+  ŷ is propagated with ẏ̂ = N̂(ŷ, θ) τ_K / ẑ from the measured wheel velocities τ_K = (v, ω)
+  through the *estimated* camera model (encoder dead-reckoning in image space): no frame delay,
+  but only as good as N̂ and ẑ.
+- ``finite_difference``: ẏ̂ = (y_k − y_{k−1}) / frame_period over consecutive frames, held
+  between frames: no model, about half a frame of delay, amplifies pixel noise.
+
+At the paper's gains the loop needs a controller step below ≈ 0.3 ms whatever the source of ẏ
+(see ``docs`` / math notes): run this FMU at that rate with a slower camera and the ``model``
+estimator, or lower ``beta_y`` for a realistic rate.
+"""
+
+import copy
+
+from pythonfmu import DefaultExperiment
+
+from wmr_fmu.fmu_adapter import WmrSlave
+from wmr_fmu.fmu_contract import (
+    DEFAULT_ESTIMATES,
+    PHI_D_UNITS,
+    declare_estimate_parameters,
+    declare_kinematic_inputs,
+    declare_logging_outputs,
+    write_logging_outputs,
+)
+from wmr_fmu.model.avsdc import VELOCITY_ESTIMATORS, AvsdcGains
+from wmr_fmu.model.avsdc import AvsdcController as AvsdcLaw
+from wmr_fmu.model.projection import ParameterBox
+
+
+class AvsdcController(WmrSlave):
+    description = (
+        "Adaptive visual servoing dynamic controller (AVSDC, eq. 39-51): image point, desired "
+        "trajectory, odometry and measured v, ω in, force/torque out; adapts camera and "
+        "dynamics parameters; estimates the image velocity from sampled image points."
+    )
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=0.0001)
+    direct_feedthrough = True
+    state_attributes = ("law", "held_command", "held_error", "held_velocity")
+
+    def declare(self) -> None:
+        gains = AvsdcGains()
+        self.parameter("gamma", gains.gamma, "gain γ of the reference ẏ_r = ẏ_d − γΔy", "1/s",
+                       minimum=0.0)
+        self.parameter("beta_tau", gains.beta_tau, "velocity error gain β_τ", "N.s/m",
+                       minimum=0.0)
+        self.parameter("beta_y", gains.beta_y, "image velocity error gain β_y", "1",
+                       minimum=0.0)
+        self.parameter("adaptation_gain_a", gains.adaptation_gain_a, "adaptation gain Φ_a", "1",
+                       minimum=0.0)
+        self.parameter("adaptation_gain_b", gains.adaptation_gain_b, "adaptation gain Φ_b", "1",
+                       minimum=0.0)
+        self.parameter("adaptation_gain_d", gains.adaptation_gain_d, "adaptation gain Φ_d", "1",
+                       minimum=0.0)
+        self.parameter("velocity_estimator", "model",
+                       f"image velocity estimate: {' | '.join(VELOCITY_ESTIMATORS)}")
+        self.parameter("frame_period", 0.0,
+                       "camera frame period seen by the estimator (0 = every controller step)",
+                       "s", minimum=0.0)
+        declare_estimate_parameters(self)
+        for i, unit in enumerate(PHI_D_UNITS, 1):
+            self.parameter(f"phi_d_initial_{i}", DEFAULT_ESTIMATES.phi_d_initial[i - 1],
+                           f"initial estimate of φ_d element {i} (not projected)", unit)
+        declare_kinematic_inputs(self)
+        # Not "v"/"omega": "v" is already the image coordinate of the kinematic contract.
+        self.input("v_measured", 0.0, "measured linear velocity v (wheel encoders)", "m/s")
+        self.input("omega_measured", 0.0, "measured angular velocity ω (wheel encoders)",
+                   "rad/s")
+        self.output("force_cmd", 0.0, "commanded force τ_D1", "N")
+        self.output("torque_cmd", 0.0, "commanded torque τ_D2", "N.m")
+        declare_logging_outputs(self)
+        for i, unit in enumerate(PHI_D_UNITS, 1):
+            self.output(f"phi_d_{i}", 0.0, f"estimate of φ_d element {i}", unit)
+        self.output("image_velocity_u", 0.0, "estimated image velocity u̇ used by the law", "px/s")
+        self.output("image_velocity_v", 0.0, "estimated image velocity v̇ used by the law", "px/s")
+
+    def setup(self) -> None:
+        p = self.values
+        gains = AvsdcGains(p["gamma"], p["beta_tau"], p["beta_y"], p["adaptation_gain_a"],
+                           p["adaptation_gain_b"], p["adaptation_gain_d"])
+        box_a = ParameterBox(tuple(self.vector("phi_a_lower_", 8)),
+                             tuple(self.vector("phi_a_upper_", 8)), name="phi_a")
+        box_b = ParameterBox(tuple(self.vector("phi_b_lower_", 5)),
+                             tuple(self.vector("phi_b_upper_", 5)), name="phi_b")
+        self.law = AvsdcLaw(
+            gains, box_a, box_b, self.vector("phi_a_initial_", 8), self.vector("phi_b_initial_", 5),
+            self.vector("phi_d_initial_", 5), velocity_estimator=p["velocity_estimator"],
+            frame_period=p["frame_period"],
+        )
+        self.held_command = (0.0, 0.0)
+        self.held_error = (0.0, 0.0)
+        self.held_velocity = (0.0, 0.0)
+
+    def _measurement(self) -> tuple:
+        p = self.values
+        return ((p["u"], p["v"]), (p["u_d"], p["v_d"]), (p["u_d_dot"], p["v_d_dot"]),
+                (p["u_d_ddot"], p["v_d_ddot"]), p["theta"], p["x_b"], p["y_b"], p["v_measured"],
+                p["omega_measured"])
+
+    def update_outputs(self) -> None:
+        if self.values["visible"]:
+            # The command of this sample, from a copy: only fmi2DoStep advances the law.
+            preview = copy.deepcopy(self.law)
+            preview.step(0.0, *self._measurement())
+            law = preview
+            command, error, velocity = law.command, law.image_error, law.image_velocity
+        else:
+            law = self.law
+            command, error, velocity = self.held_command, self.held_error, self.held_velocity
+        out = self.values
+        out["force_cmd"], out["torque_cmd"] = command
+        out["image_velocity_u"], out["image_velocity_v"] = velocity
+        write_logging_outputs(self, error, law.depth_estimate, self.law.phi_a, self.law.phi_b,
+                              law.projection_active)
+        self.set_vector("phi_d_", self.law.phi_d)
+
+    def advance(self, t: float, h: float) -> None:
+        if not self.values["visible"]:
+            return  # hold the last command, no adaptation on a missing measurement
+        law = self.law
+        self.held_command = law.step(h, *self._measurement())
+        self.held_error = law.image_error
+        self.held_velocity = law.image_velocity

@@ -1,0 +1,167 @@
+"""CameraSensor FMU: the ceiling camera that sees the feature point, (6)-(7).
+
+Its communication step is the frame period: one frame per communication point. Frame k is the
+projection of the feature-point floor position (inputs ``x_p``, ``y_p``) at t_k, plus seeded
+Gaussian pixel noise (one draw per frame, so re-reading a frame never changes it), rounded to the
+quantisation step. With ``latency_frames`` = L the outputs at t_k show frame k − L (frame 0 until
+L frames have been taken). Outputs are direct feedthrough of the inputs at the same
+communication point (latency 0).
+
+``visible`` is false when the point is behind the camera or outside the image rectangle
+[0, image_width] × [0, image_height]; then ``u``, ``v`` keep the last visible frame's values (never
+NaN) and a warning is logged when visibility is lost (an info message when it returns).
+``depth`` is the true depth, for logging only (a controller must not use it).
+"""
+
+import math
+from collections import deque
+
+import numpy as np
+from pythonfmu import DefaultExperiment
+
+from wmr_fmu.fmu_adapter import WmrSlave
+from wmr_fmu.model.camera import (
+    CAMERA_PRESETS,
+    Camera,
+    CameraPose,
+    Intrinsics,
+    camera_from_preset,
+)
+
+_PCC = CAMERA_PRESETS["pcc"]
+
+
+class CameraSensor(WmrSlave):
+    description = (
+        "Pinhole camera with uncalibrated intrinsics and pose looking at the floor: image point "
+        "of the feature point [px], visibility, optional seeded pixel noise, quantisation and "
+        "frame latency. Communication step = frame period."
+    )
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=0.01)
+    direct_feedthrough = True
+    state_attributes = (
+        "camera", "rng", "frame_noise", "history", "last_visible_uv", "was_visible",
+    )
+
+    def declare(self) -> None:
+        intr, pose = _PCC.intrinsics, _PCC.pose
+        self.parameter(
+            "preset", "pcc",
+            "camera of Table 1: pcc | upcc, or custom (then the explicit intrinsics and pose "
+            "below are used; with a preset they are ignored)",
+        )
+        self.parameter("focal_length", intr.focal_length, "focal length f (custom)", "m",
+                       minimum=0.0)
+        self.parameter("scale_u", intr.scale_u, "pixels per metre along u, u_k (custom)", "px/m",
+                       minimum=0.0)
+        self.parameter("scale_v", intr.scale_v, "pixels per metre along v, v_k (custom)", "px/m",
+                       minimum=0.0)
+        self.parameter("principal_u", intr.principal_u, "principal point u_o (custom)", "px")
+        self.parameter("principal_v", intr.principal_v, "principal point v_o (custom)", "px")
+        self.parameter("skew_angle", intr.skew_angle,
+                       "angle ε between the image axes, π/2 = no skew (custom)", "rad",
+                       minimum=0.0, maximum=math.pi)
+        for axis, value in zip("xyz", pose.position, strict=True):
+            self.parameter(f"position_{axis}", float(value),
+                           f"camera position in the base frame, {axis} (custom)", "m")
+        self.parameter("roll", pose.roll, "camera roll, R = Rz(yaw) Ry(pitch) Rx(roll) (custom)",
+                       "rad")
+        self.parameter("pitch", pose.pitch, "camera pitch (custom)", "rad")
+        self.parameter("yaw", pose.yaw, "camera yaw (custom)", "rad")
+        self.parameter("image_width", _PCC.image_width, "image width", "px", minimum=0.0)
+        self.parameter("image_height", _PCC.image_height, "image height", "px", minimum=0.0)
+        self.parameter("noise_std", 0.0, "standard deviation of Gaussian pixel noise (0 = off)",
+                       "px", minimum=0.0)
+        self.parameter("noise_seed", 0, "seed of the pixel-noise generator", kind="Integer",
+                       minimum=0)
+        self.parameter("quantization", 0.0, "pixel quantisation step (0 = off)", "px",
+                       minimum=0.0)
+        self.parameter("latency_frames", 0, "frames of latency between capture and output",
+                       kind="Integer", minimum=0)
+        self.input("x_p", 0.4, "feature point on the floor, x", "m")
+        self.input("y_p", 0.1, "feature point on the floor, y", "m")
+        self.output("u", 0.0, "image point u of the feature point", "px")
+        self.output("v", 0.0, "image point v of the feature point", "px")
+        self.output("visible", False,
+                    "feature point in front of the camera and inside the image", kind="Boolean")
+        self.output("depth", 0.0, "true depth of the feature point (logging only)", "m")
+
+    def setup(self) -> None:
+        p = self.values
+        preset = str(p["preset"]).lower()
+        if preset == "custom":
+            self.camera = Camera(
+                Intrinsics(p["focal_length"], p["scale_u"], p["scale_v"], p["principal_u"],
+                           p["principal_v"], p["skew_angle"]),
+                CameraPose((p["position_x"], p["position_y"], p["position_z"]),
+                           p["roll"], p["pitch"], p["yaw"]),
+                p["image_width"], p["image_height"],
+            )
+        else:
+            try:
+                base = camera_from_preset(preset)
+            except ValueError as exc:
+                raise ValueError(f"preset: {exc} (or 'custom')") from None
+            self.camera = Camera(base.intrinsics, base.pose, p["image_width"], p["image_height"])
+        for name in ("noise_std", "quantization"):
+            if not p[name] >= 0.0:
+                raise ValueError(f"{name} must be >= 0, got {p[name]!r}")
+        if p["latency_frames"] < 0:
+            raise ValueError(f"latency_frames must be >= 0, got {p['latency_frames']!r}")
+        if p["noise_seed"] < 0:
+            raise ValueError(f"noise_seed must be >= 0, got {p['noise_seed']!r}")
+        self.rng = np.random.Generator(np.random.PCG64(int(p["noise_seed"])))
+        self.history: deque = deque(maxlen=int(p["latency_frames"]))
+        self.last_visible_uv = (0.0, 0.0)
+        self.was_visible = True
+        self.frame_noise = self._draw_noise()
+
+    def _draw_noise(self) -> tuple[float, float]:
+        std = self.values["noise_std"]
+        if std <= 0.0:
+            return (0.0, 0.0)
+        a, b = self.rng.normal(0.0, std, size=2)
+        return float(a), float(b)
+
+    def _live_frame(self) -> tuple[float, float, bool, float]:
+        """(u, v, visible, depth) of the frame at the current communication point."""
+        xp, yp = self.values["x_p"], self.values["y_p"]
+        depth = self.camera.depth(xp, yp)
+        if not depth > 0.0:
+            return (*self.last_visible_uv, False, depth)
+        u, v, _ = self.camera.project(xp, yp)
+        u += self.frame_noise[0]
+        v += self.frame_noise[1]
+        q = self.values["quantization"]
+        if q > 0.0:
+            u = round(u / q) * q
+            v = round(v / q) * q
+        if not self.camera.in_image(u, v):
+            return (*self.last_visible_uv, False, depth)
+        return (u, v, True, depth)
+
+    def update_outputs(self) -> None:
+        live = self._live_frame()
+        frames = [*self.history, live]
+        latency = int(self.values["latency_frames"])
+        u, v, visible, depth = frames[max(0, len(frames) - 1 - latency)]
+        out = self.values
+        out["u"], out["v"], out["visible"], out["depth"] = u, v, visible, depth
+        if visible != self.was_visible:
+            if visible:
+                self.log_info(f"t={self.time:.6g}: feature point visible again at ({u:.6g}, {v:.6g})")
+            else:
+                self.log_warning(
+                    f"t={self.time:.6g}: feature point (x_p={self.values['x_p']:.6g}, "
+                    f"y_p={self.values['y_p']:.6g}) is not visible (depth {depth:.6g} m; behind "
+                    "the camera or outside the image): visible=false, u and v hold the last "
+                    "visible frame"
+                )
+            self.was_visible = visible
+
+    def advance(self, t: float, h: float) -> None:
+        live = self._live_frame()
+        if live[2]:
+            self.last_visible_uv = (live[0], live[1])
+        self.history.append(live)
+        self.frame_noise = self._draw_noise()

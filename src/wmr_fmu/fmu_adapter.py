@@ -1,0 +1,443 @@
+"""The FMI plumbing shared by every wmr-fmu slave (bundled into each FMU by the build).
+
+A slave script subclasses :class:`WmrSlave`, declares its ports in :meth:`WmrSlave.declare`
+(name, type, causality, unit, start, description, min/max) and implements three hooks:
+
+- :meth:`WmrSlave.setup` — build the model objects from the parameters (``ValueError`` from the
+  model names the parameter; it becomes fmi2Error of ``fmi2ExitInitializationMode``);
+- :meth:`WmrSlave.update_outputs` — compute the outputs at the current time (called at the end of
+  initialisation, so every output is valid before the first step);
+- :meth:`WmrSlave.advance` — advance the model over one communication step.
+
+Everything else lives here, once:
+
+- **Errors never escape into pythonfmu** (which would turn them into fmi2Fatal and destroy the
+  Python instance). Every FMI entry point catches its exceptions and logs an ``fmi2Error``
+  message; the FMU binary (the wmr-fmu status shim, see ``fmi_shim/wmr_fmi_shim.c``) returns
+  the worst status logged during a call, so the host gets fmi2Error with that message.
+- **Input and output checks**: a NaN/inf Real input makes ``fmi2DoStep`` fail naming the port;
+  a non-finite output is never published (the step fails naming the output and the previous
+  outputs stay).
+- **State**: ``fmi2GetFMUstate``/``fmi2SetFMUstate``/serialisation capture every port value, the
+  time, the error flag and the attributes a slave lists in ``state_attributes`` (integrator
+  state, estimates, noise generator, held commands, latency buffers), deep-copied so a restored
+  instance replays bit-identically. Serialised states are pickled (the host owns them).
+- After an error the instance refuses to step until ``fmi2Reset`` or a restored state.
+
+This module imports only the standard library and pythonfmu (bundled in every FMU), so the
+build can copy it next to the model package under a unique name.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import pickle
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable, String
+
+#: Header of a serialised FMU state (format version 1).
+STATE_MAGIC = b"WMRFMU-STATE-1\n"
+
+_VARIABLE_CLASSES: dict[str, type[ScalarVariable]] = {
+    "Real": Real,
+    "Integer": Integer,
+    "Boolean": Boolean,
+    "String": String,
+}
+
+
+@dataclass(frozen=True)
+class Port:
+    """One FMU variable with the metadata the build writes into modelDescription.xml."""
+
+    name: str
+    type: str  # Real | Integer | Boolean | String
+    causality: str  # parameter | input | output
+    start: Any
+    description: str
+    unit: str | None = None
+    minimum: float | None = None
+    maximum: float | None = None
+
+    @property
+    def variability(self) -> str:
+        if self.causality == "parameter":
+            return "fixed"
+        if self.type == "Real":
+            return "continuous"
+        return "discrete"
+
+
+class StepError(Exception):
+    """A failure inside a slave hook that must be reported as fmi2Error (message is logged)."""
+
+
+def _coerce(kind: str, value: Any) -> Any:
+    if kind == "Real":
+        return float(value)
+    if kind == "Integer":
+        return int(value)
+    if kind == "Boolean":
+        return bool(value)
+    return str(value)
+
+
+class WmrSlave(Fmi2Slave):
+    """Base class of every wmr-fmu slave: ports, checks, error handling and FMU state."""
+
+    #: Attributes holding internal state, captured (deep-copied) by get/set FMU state.
+    state_attributes: ClassVar[tuple[str, ...]] = ()
+    #: Short description of the FMU (written into modelDescription.xml).
+    description: ClassVar[str] = ""
+    #: Outputs depend directly on inputs at the same communication point: after inputs are
+    #: set, reading an output recomputes :meth:`update_outputs` (lazily, once per change).
+    direct_feedthrough: ClassVar[bool] = False
+    author: ClassVar[str] = "wmr-fmu"
+    license: ClassVar[str] = "MIT"
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.ports: dict[str, Port] = {}
+        self.values: dict[str, Any] = {}
+        self.time = 0.0
+        self.start_time = 0.0
+        self.failed = False
+        self.initialized = False
+        self.outputs_stale = False
+        self.declare()
+
+    # ----------------------------------------------------------------- declaration helpers
+    def declare(self) -> None:  # pragma: no cover - every slave overrides it
+        raise NotImplementedError
+
+    def _port(self, port: Port) -> None:
+        if port.name in self.ports:
+            raise ValueError(f"port {port.name!r} declared twice")
+        self.ports[port.name] = port
+        self.values[port.name] = _coerce(port.type, port.start)
+        name = port.name
+        values = self.values
+        kind = port.type
+
+        def getter() -> Any:
+            return values[name]
+
+        def setter(value: Any) -> None:
+            values[name] = _coerce(kind, value)
+
+        variable_class = _VARIABLE_CLASSES[port.type]
+        initial = None
+        if port.causality == "output":
+            initial = Fmi2Initial.calculated
+        variable = variable_class(
+            name,
+            causality=Fmi2Causality[port.causality],
+            variability=Fmi2Variability[port.variability],
+            description=port.description,
+            initial=initial,
+            getter=getter,
+            setter=setter,
+        )
+        self.register_variable(variable, nested=False)
+
+    def parameter(
+        self,
+        name: str,
+        start: Any,
+        description: str,
+        unit: str | None = None,
+        *,
+        kind: str | None = None,
+        minimum: float | None = None,
+        maximum: float | None = None,
+    ) -> None:
+        kind = kind or _kind_of(start)
+        self._port(Port(name, kind, "parameter", start, description, unit, minimum, maximum))
+
+    def input(
+        self,
+        name: str,
+        start: Any,
+        description: str,
+        unit: str | None = None,
+        *,
+        kind: str | None = None,
+        minimum: float | None = None,
+        maximum: float | None = None,
+    ) -> None:
+        kind = kind or _kind_of(start)
+        self._port(Port(name, kind, "input", start, description, unit, minimum, maximum))
+
+    def output(
+        self,
+        name: str,
+        start: Any,
+        description: str,
+        unit: str | None = None,
+        *,
+        kind: str | None = None,
+        minimum: float | None = None,
+        maximum: float | None = None,
+    ) -> None:
+        kind = kind or _kind_of(start)
+        self._port(Port(name, kind, "output", start, description, unit, minimum, maximum))
+
+    # ---------------------------------------------------------------------- slave hooks
+    def setup(self) -> None:
+        """Build the model objects from the parameters; raise ValueError naming bad ones."""
+
+    def update_outputs(self) -> None:
+        """Compute the outputs at ``self.time`` from the current state and inputs."""
+
+    def advance(self, t: float, h: float) -> None:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    # ---------------------------------------------------------------------- helpers
+    def log_error(self, message: str) -> None:
+        self.log(message, Fmi2Status.error, category="logStatusError")
+
+    def log_warning(self, message: str) -> None:
+        self.log(message, Fmi2Status.warning, category="logStatusWarning")
+
+    def log_info(self, message: str) -> None:
+        self.log(message, Fmi2Status.ok, category="logAll")
+
+    def names(self, causality: str, kind: str | None = None) -> list[str]:
+        return [
+            p.name
+            for p in self.ports.values()
+            if p.causality == causality and (kind is None or p.type == kind)
+        ]
+
+    def vector(self, prefix: str, count: int) -> list[float]:
+        """Values of the ports ``prefix1`` … ``prefix<count>`` (e.g. ``phi_a_initial_``)."""
+        return [float(self.values[f"{prefix}{i}"]) for i in range(1, count + 1)]
+
+    def set_vector(self, prefix: str, values: Iterable[float]) -> None:
+        for i, value in enumerate(values, start=1):
+            self.values[f"{prefix}{i}"] = float(value)
+
+    def _guarded(self, what: str, action: Callable[[], Any], default: Any = None) -> Any:
+        try:
+            return action()
+        except StepError as exc:
+            self.failed = True
+            self.log_error(f"{what}: {exc}")
+        except ValueError as exc:
+            self.failed = True
+            self.log_error(f"{what}: invalid value: {exc}")
+        except Exception as exc:  # anything else: report, never let it reach pythonfmu
+            self.failed = True
+            self.log_error(f"{what}: internal error {type(exc).__name__}: {exc}")
+        return default
+
+    def _check_finite(self, causality: str, what: str) -> None:
+        for name in self.names(causality, "Real"):
+            value = self.values[name]
+            if not math.isfinite(value):
+                raise StepError(f"{what} {name!r} is {value!r}; it must be finite")
+
+    # ---------------------------------------------------------------------- FMI entry points
+    def setup_experiment(
+        self, start_time: float = 0.0, stop_time: float | None = None, tolerance: float | None = None
+    ) -> None:
+        self.start_time = float(start_time)
+        self.time = float(start_time)
+
+    def enter_initialization_mode(self) -> None:
+        self.failed = False
+
+    def exit_initialization_mode(self) -> None:
+        def initialize() -> None:
+            self._check_finite("parameter", "parameter")
+            self.setup()
+            self._check_finite("input", "input")
+            previous = dict(self.values)
+            self.update_outputs()
+            self._check_outputs(previous)
+            self.initialized = True
+
+        self._guarded("initialization failed", initialize)
+
+    def _check_outputs(self, previous: dict[str, Any]) -> None:
+        for name in self.names("output", "Real"):
+            value = self.values[name]
+            if not math.isfinite(value):
+                bad = {n: self.values[n] for n in self.names("output", "Real")
+                       if not math.isfinite(self.values[n])}
+                for n in self.names("output"):
+                    self.values[n] = previous[n]
+                raise StepError(
+                    f"the model produced a non-finite output {name!r} = {value!r} "
+                    f"(all non-finite: {bad}); outputs keep their previous values"
+                )
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self.failed:
+            self.log_error(
+                f"doStep at t={current_time!r}: the instance is in an error state; "
+                "call fmi2Reset or restore a saved FMU state"
+            )
+            return False
+        if not self.initialized:
+            self.log_error("doStep called before initialization completed")
+            return False
+
+        def step() -> bool:
+            if not (math.isfinite(step_size) and step_size > 0.0):
+                raise StepError(f"communication step size must be > 0, got {step_size!r}")
+            self._check_finite("input", "input")
+            previous = dict(self.values)
+            self.advance(current_time, step_size)
+            self.time = current_time + step_size
+            self.outputs_stale = False
+            self.update_outputs()
+            self._check_outputs(previous)
+            return True
+
+        return bool(self._guarded(f"doStep at t={current_time!r}", step, default=False))
+
+    def terminate(self) -> None:
+        pass
+
+    # Getters and setters: never raise into pythonfmu.
+    def _refresh_outputs(self) -> None:
+        """Recompute feedthrough outputs after an input change (skipped on non-finite inputs,
+        which the next doStep reports)."""
+        self.outputs_stale = False
+        if self.failed or not self.initialized:
+            return
+        if any(not math.isfinite(self.values[n]) for n in self.names("input", "Real")):
+            return
+
+        def refresh() -> None:
+            previous = dict(self.values)
+            self.update_outputs()
+            self._check_outputs(previous)
+
+        self._guarded("computing outputs", refresh)
+
+    def _get(self, kind: str, vrs: list[int], fallback: Any) -> list[Any]:
+        if self.outputs_stale:
+            self._refresh_outputs()
+        out = []
+        for vr in vrs:
+            var = self.vars.get(vr)
+            port = self.ports.get(var.name) if var is not None else None
+            if port is None or port.type != kind:
+                self.failed = True
+                self.log_error(f"fmi2Get{kind}: value reference {vr} is not a {kind} variable")
+                out.append(fallback)
+            else:
+                out.append(self.values[port.name])
+        return out
+
+    def _set(self, kind: str, vrs: list[int], values: list[Any]) -> None:
+        for vr, value in zip(vrs, values, strict=False):
+            var = self.vars.get(vr)
+            port = self.ports.get(var.name) if var is not None else None
+            if port is None or port.type != kind:
+                self.log_error(f"fmi2Set{kind}: value reference {vr} is not a {kind} variable")
+                continue
+            if port.causality == "output":
+                self.log_error(f"fmi2Set{kind}: {port.name!r} is an output and cannot be set")
+                continue
+            if port.causality == "parameter" and self.initialized:
+                self.log_error(
+                    f"fmi2Set{kind}: parameter {port.name!r} is fixed after initialization"
+                )
+                continue
+            self.values[port.name] = _coerce(kind, value)
+            if port.causality == "input" and self.direct_feedthrough:
+                self.outputs_stale = True
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        return self._get("Real", vrs, 0.0)
+
+    def get_integer(self, vrs: list[int]) -> list[int]:
+        return self._get("Integer", vrs, 0)
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:
+        return self._get("Boolean", vrs, False)
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        return self._get("String", vrs, "")
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        self._set("Real", vrs, values)
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        self._set("Integer", vrs, values)
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        self._set("Boolean", vrs, values)
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        self._set("String", vrs, values)
+
+    # ---------------------------------------------------------------------- FMU state
+    def _get_fmu_state(self) -> dict[str, Any]:
+        def capture() -> dict[str, Any]:
+            internal = {name: getattr(self, name, None) for name in self.state_attributes}
+            return copy.deepcopy(
+                {
+                    "class": type(self).__name__,
+                    "values": self.values,
+                    "time": self.time,
+                    "start_time": self.start_time,
+                    "failed": self.failed,
+                    "initialized": self.initialized,
+                    "outputs_stale": self.outputs_stale,
+                    "internal": internal,
+                }
+            )
+
+        return self._guarded("fmi2GetFMUstate", capture, default={})
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        def restore() -> None:
+            if state.get("class") != type(self).__name__:
+                raise StepError(
+                    f"the state belongs to {state.get('class')!r}, not {type(self).__name__!r}"
+                )
+            restored = copy.deepcopy(state)
+            self.values.clear()
+            self.values.update(restored["values"])
+            self.time = restored["time"]
+            self.start_time = restored["start_time"]
+            self.failed = restored["failed"]
+            self.initialized = restored["initialized"]
+            self.outputs_stale = restored["outputs_stale"]
+            for name, value in restored["internal"].items():
+                setattr(self, name, value)
+
+        self._guarded("fmi2SetFMUstate", restore)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+        return STATE_MAGIC + pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
+        if not state.startswith(STATE_MAGIC):
+            return {"class": "<not a wmr-fmu FMU state>"}
+        try:
+            return pickle.loads(state[len(STATE_MAGIC):])
+        except Exception as exc:  # a corrupt state is reported by _set_fmu_state
+            return {"class": f"<corrupt wmr-fmu FMU state: {type(exc).__name__}>"}
+
+
+def _kind_of(start: Any) -> str:
+    if isinstance(start, bool):
+        return "Boolean"
+    if isinstance(start, int):
+        return "Integer"
+    if isinstance(start, float):
+        return "Real"
+    return "String"

@@ -1,0 +1,95 @@
+"""The published controller port contract, declared once for every controller FMU.
+
+A kinematic controller FMU (``AvskcController``, ``BaselineController`` or a user's own, built with
+any tool) has exactly these ports; the dynamic controller (``AvsdcController``) extends them.
+Bundled into each FMU next to :mod:`wmr_fmu.fmu_adapter`.
+"""
+
+from __future__ import annotations
+
+from .fmu_adapter import WmrSlave
+from .model.camera import camera_from_preset
+from .model.robot import RobotParameters
+from .model.settings import estimates_with_factors
+
+#: Default estimate settings: the paper's PCC camera, d = 0.3 m, bounds [0.6 φ, 1.3 φ] and
+#: initial estimates 0.8 φ (Section 5). Scenarios set their own.
+DEFAULT_ESTIMATES = estimates_with_factors(
+    camera_from_preset("pcc"), RobotParameters().feature_offset, robot=RobotParameters()
+)
+
+#: (port, unit, description) of the kinematic contract's Real inputs.
+KINEMATIC_INPUTS: tuple[tuple[str, str, str], ...] = (
+    ("u", "px", "measured image point u"),
+    ("v", "px", "measured image point v"),
+    ("u_d", "px", "desired image point u"),
+    ("v_d", "px", "desired image point v"),
+    ("u_d_dot", "px/s", "desired image velocity u"),
+    ("v_d_dot", "px/s", "desired image velocity v"),
+    ("u_d_ddot", "px/s2", "desired image acceleration u"),
+    ("v_d_ddot", "px/s2", "desired image acceleration v"),
+    ("theta", "rad", "robot heading θ (odometry)"),
+    ("x_b", "m", "robot axle midpoint x_b (odometry)"),
+    ("y_b", "m", "robot axle midpoint y_b (odometry)"),
+)
+
+#: Units of the estimated parameter vectors: φ_a = [D11, D12, dD11, dD12, D21, D22, dD21, dD22],
+#: φ_b = [D31, D32, dD31, dD32, D34] (D rows 1-2 in px, row 3 dimensionless per metre of floor).
+PHI_A_UNITS = ("px", "px", "px.m", "px.m", "px", "px", "px.m", "px.m")
+PHI_B_UNITS = ("1", "1", "m", "m", "m")
+#: φ_d = [m, m a, I_c + m a², f_v, f_ω].
+PHI_D_UNITS = ("kg", "kg.m", "kg.m2", "N.s/m", "N.m.s")
+
+
+def declare_kinematic_inputs(slave: WmrSlave) -> None:
+    for name, unit, description in KINEMATIC_INPUTS[:2]:
+        slave.input(name, 0.0, description, unit)
+    slave.input("visible", True,
+                "the image point is valid; when false the controller holds its last command",
+                kind="Boolean")
+    for name, unit, description in KINEMATIC_INPUTS[2:]:
+        slave.input(name, 0.0, description, unit)
+
+
+def declare_logging_outputs(slave: WmrSlave) -> None:
+    slave.output("image_error_u", 0.0, "image error Δu = u − u_d", "px")
+    slave.output("image_error_v", 0.0, "image error Δv = v − v_d", "px")
+    slave.output("image_error_norm", 0.0, "|Δy|", "px", minimum=0.0)
+    slave.output("depth_estimate", 0.0, "estimated depth ẑ of the feature point", "m")
+    for i, unit in enumerate(PHI_A_UNITS, 1):
+        slave.output(f"phi_a_{i}", 0.0, f"estimate of φ_a element {i}", unit)
+    for i, unit in enumerate(PHI_B_UNITS, 1):
+        slave.output(f"phi_b_{i}", 0.0, f"estimate of φ_b element {i}", unit)
+    slave.output("projection_active", False,
+                 "a parameter estimate is held at a bound by the projection (36)-(37)",
+                 kind="Boolean")
+
+
+def declare_estimate_parameters(slave: WmrSlave) -> None:
+    est = DEFAULT_ESTIMATES
+    for vector, units, initial, box in (
+        ("phi_a", PHI_A_UNITS, est.phi_a_initial, est.box_a),
+        ("phi_b", PHI_B_UNITS, est.phi_b_initial, est.box_b),
+    ):
+        for i, unit in enumerate(units, 1):
+            slave.parameter(f"{vector}_initial_{i}", initial[i - 1],
+                            f"initial estimate of {vector} element {i}", unit)
+        for i, unit in enumerate(units, 1):
+            slave.parameter(f"{vector}_lower_{i}", box.lower[i - 1],
+                            f"lower bound of {vector} element {i} (projection)", unit)
+        for i, unit in enumerate(units, 1):
+            slave.parameter(f"{vector}_upper_{i}", box.upper[i - 1],
+                            f"upper bound of {vector} element {i} (projection)", unit)
+
+
+def write_logging_outputs(
+    slave: WmrSlave, error: tuple[float, float], depth: float, phi_a: list[float],
+    phi_b: list[float], projection_active: bool,
+) -> None:
+    out = slave.values
+    out["image_error_u"], out["image_error_v"] = error
+    out["image_error_norm"] = (error[0] ** 2 + error[1] ** 2) ** 0.5
+    out["depth_estimate"] = depth
+    slave.set_vector("phi_a_", phi_a)
+    slave.set_vector("phi_b_", phi_b)
+    out["projection_active"] = bool(projection_active)

@@ -1,0 +1,432 @@
+"""Build the wmr-fmu FMUs: bundle the model under a unique name, post-process the XML, add the shim.
+
+Each FMU is built from its slave script ``fmus/<Name>.py`` with pythonfmu's ``FmuBuilder``, then
+the archive is rewritten:
+
+1. **Isolation.** All pythonfmu FMUs in a process share one interpreter and ``sys.modules``. The
+   slave module is renamed ``<name>_<hash>`` and gets its own copy of the code it imports — the
+   model package, the adapter and pythonfmu itself — inside the package ``wmr_fmu_<name>_<hash>``
+   (``<hash>`` is a digest of every source that goes into the FMU). Imports are rewritten; the
+   model package uses only relative imports, so it works under any name. Two builds from
+   different sources, or a user's FMU with a clashing module name, never share code.
+2. **Metadata.** Units (with ``UnitDefinitions``), min/max, descriptions, ``initial`` and
+   ``InitialUnknowns`` come from the slave's port declarations; the GUID is derived from the
+   content hash; ``canGetAndSetFMUstate``/``canSerializeFMUstate`` are declared (and honoured by
+   the adapter).
+3. **Status shim.** The binary for Linux/macOS is ``fmi_shim/wmr_fmi_shim.c`` compiled here (cached
+   by source hash); pythonfmu's library is shipped next to it as ``pythonfmu-export.<ext>``. The
+   shim turns logged errors into fmi2Error and percent-decodes the resource URI (see the C file).
+   Without a C compiler the stock pythonfmu binary is kept and a warning explains what degrades.
+4. ``resources/requirements.txt`` lists the run-time needs (numpy; ``pythonfmu deploy`` reads it)
+   and ``resources/wmr_fmu_build.json`` records name, version and content hash, which
+   :func:`ensure_built` compares to decide whether a rebuild is needed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import logging
+import os
+import re
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from collections.abc import Iterable
+from pathlib import Path
+
+from . import __version__
+from .errors import WmrFmuError
+
+log = logging.getLogger(__name__)
+
+#: The FMUs this project builds, in dependency-free order.
+FMU_NAMES: tuple[str, ...] = (
+    "WmrPlant",
+    "CameraSensor",
+    "ImageTrajectory",
+    "AvskcController",
+    "AvsdcController",
+    "BaselineController",
+)
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+REPO_ROOT = PACKAGE_DIR.parent.parent
+MODEL_DIR = PACKAGE_DIR / "model"
+ADAPTER_FILE = PACKAGE_DIR / "fmu_adapter.py"
+#: Modules of ``wmr_fmu`` bundled into every FMU besides the model package.
+BUNDLED_MODULES: tuple[Path, ...] = (ADAPTER_FILE, PACKAGE_DIR / "fmu_contract.py")
+SHIM_SOURCE = PACKAGE_DIR / "fmi_shim" / "wmr_fmi_shim.c"
+#: Where the slave scripts live (repository checkout or editable install).
+SLAVE_DIR = REPO_ROOT / "fmus"
+
+_BUILD_RECORD = "resources/wmr_fmu_build.json"
+_GUID_NAMESPACE = uuid.UUID("6f1f6a52-8d0e-4f5e-9a57-2f0c4b8e0a11")
+
+#: Units used by the ports, with their SI base-unit exponents (px has no SI base).
+UNIT_DEFINITIONS: dict[str, dict[str, str]] = {
+    "1": {},
+    "m": {"m": "1"},
+    "m/s": {"m": "1", "s": "-1"},
+    "m/s2": {"m": "1", "s": "-2"},
+    "rad": {"rad": "1"},
+    "rad/s": {"rad": "1", "s": "-1"},
+    "rad/s2": {"rad": "1", "s": "-2"},
+    "s": {"s": "1"},
+    "1/s": {"s": "-1"},
+    "kg": {"kg": "1"},
+    "kg.m": {"kg": "1", "m": "1"},
+    "kg.m2": {"kg": "1", "m": "2"},
+    "N": {"kg": "1", "m": "1", "s": "-2"},
+    "N.m": {"kg": "1", "m": "2", "s": "-2"},
+    "N.s/m": {"kg": "1", "s": "-1"},
+    "N.m.s": {"kg": "1", "m": "2", "s": "-1"},
+    "px": {},
+    "px/s": {"s": "-1"},
+    "px/s2": {"s": "-2"},
+    "px.m": {"m": "1"},
+    "px/m": {"m": "-1"},
+    "1/m": {"m": "-1"},
+}
+
+
+def _is_checkout() -> bool:
+    return SLAVE_DIR.is_dir() and (REPO_ROOT / "pyproject.toml").is_file()
+
+
+def _user_cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME")
+    root = Path(base) if base else Path.home() / ".cache"
+    return root / "wmr-fmu" / __version__ / "fmus"
+
+
+#: Default output directory: ``fmus/build/`` in a checkout (git-ignored), else a user cache dir.
+DEFAULT_BUILD_DIR: Path = SLAVE_DIR / "build" if _is_checkout() else _user_cache_dir()
+
+
+# --------------------------------------------------------------------------- hashing
+def _python_sources(directory: Path) -> list[Path]:
+    return sorted(p for p in directory.rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def _pythonfmu_dir() -> Path:
+    import pythonfmu
+
+    return Path(pythonfmu.__file__).resolve().parent
+
+
+def slave_script(name: str) -> Path:
+    """The slave script of FMU ``name``."""
+    if name not in FMU_NAMES:
+        raise WmrFmuError(f"unknown FMU {name!r}; known: {', '.join(FMU_NAMES)}")
+    script = SLAVE_DIR / f"{name}.py"
+    if not script.is_file():
+        raise WmrFmuError(
+            f"slave script {script} not found (the FMUs are built from a source checkout)"
+        )
+    return script
+
+
+def source_hash(script: Path, model_dir: Path = MODEL_DIR) -> str:
+    """Digest of everything that goes into one FMU (script, model, adapter, shim, builder)."""
+    digest = hashlib.sha256()
+    digest.update(__version__.encode())
+    files = [script, *BUNDLED_MODULES, SHIM_SOURCE, Path(__file__).resolve()]
+    files += _python_sources(model_dir)
+    files += _python_sources(_pythonfmu_dir())
+    for path in files:
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
+# --------------------------------------------------------------------------- shim
+def _shim_extension() -> str | None:
+    if sys.platform.startswith("linux"):
+        return ".so"
+    if sys.platform == "darwin":
+        return ".dylib"
+    return None
+
+
+def _platform_folder() -> str | None:
+    if sys.platform.startswith("linux"):
+        return "linux64"
+    if sys.platform == "darwin":
+        return "darwin64"
+    return None
+
+
+def compile_shim(cache_dir: Path) -> Path | None:
+    """Compile the status shim (cached by source hash); None if no C compiler is available."""
+    ext = _shim_extension()
+    if ext is None:
+        return None
+    import fmpy
+
+    headers = Path(fmpy.__file__).resolve().parent / "c-code"
+    digest = hashlib.sha256(SHIM_SOURCE.read_bytes()).hexdigest()[:12]
+    target = cache_dir / f"wmr_fmi_shim_{digest}{ext}"
+    if target.is_file():
+        return target
+    compiler = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
+    compiler_cmd = compiler.split()
+    if shutil.which(compiler_cmd[0]) is None:
+        compiler_cmd = ["cc"]
+        if shutil.which("cc") is None:
+            return None
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_suffix(f".{os.getpid()}.tmp")
+    cmd = [
+        *compiler_cmd, "-shared", "-fPIC", "-O2", "-I", str(headers),
+        "-o", str(tmp), str(SHIM_SOURCE),
+    ]
+    if sys.platform.startswith("linux"):
+        cmd.append("-ldl")
+    result = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if result.returncode != 0:
+        raise WmrFmuError(f"compiling the FMU status shim failed: {' '.join(cmd)}\n{result.stderr}")
+    os.replace(tmp, target)
+    return target
+
+
+# --------------------------------------------------------------------------- rewriting
+_IMPORT_WMR = re.compile(r"^(\s*(?:from|import)\s+)wmr_fmu\b", re.MULTILINE)
+_IMPORT_PYTHONFMU = re.compile(r"^(\s*(?:from|import)\s+)pythonfmu\b", re.MULTILINE)
+
+
+def _rewrite_imports(source: str, package: str, *, pythonfmu: bool) -> str:
+    source = _IMPORT_WMR.sub(lambda m: m.group(1) + package, source)
+    if pythonfmu:
+        source = _IMPORT_PYTHONFMU.sub(lambda m: m.group(1) + package + ".pythonfmu", source)
+    return source
+
+
+def _stage(name: str, script: Path, model_dir: Path, stage: Path, module: str, package: str) -> Path:
+    """Write the renamed slave module and its bundle package into ``stage``."""
+    pkg = stage / package
+    (pkg / "model").mkdir(parents=True)
+    (pkg / "__init__.py").write_text(
+        f'"""Code bundled into the {name} FMU (wmr-fmu {__version__})."""\n'
+    )
+    for src in _python_sources(model_dir):
+        dest = pkg / "model" / src.relative_to(model_dir)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src, dest)
+    for module_path in BUNDLED_MODULES:
+        shutil.copy2(module_path, pkg / module_path.name)
+    module_file = stage / f"{module}.py"
+    module_file.write_text(_rewrite_imports(script.read_text(), package, pythonfmu=False))
+    return module_file
+
+
+def _port_table(module: str, class_name: str) -> tuple[dict, type]:
+    """Port metadata from the slave class (already imported by the builder)."""
+    cls = getattr(sys.modules[module], class_name)
+    instance = cls(instance_name="wmr-fmu-build", resources="")
+    return instance.ports, cls
+
+
+def _fmt(value: float) -> str:
+    return f"{float(value):.16g}"
+
+
+def _post_process_xml(xml: bytes, name: str, ports: dict, cls: type, digest: str) -> bytes:
+    root = ET.fromstring(xml)
+    root.set("guid", "{" + str(uuid.uuid5(_GUID_NAMESPACE, f"{name}-{digest}")) + "}")
+    root.set("version", f"{__version__}+{digest}")
+    root.set("generationTool", f"{root.get('generationTool', 'PythonFMU')} + wmr-fmu {__version__}")
+    if getattr(cls, "description", ""):
+        root.set("description", cls.description)
+    cs = root.find("CoSimulation")
+    if cs is not None:
+        cs.set("canGetAndSetFMUstate", "true")
+        cs.set("canSerializeFMUstate", "true")
+        cs.set("canHandleVariableCommunicationStepSize", "true")
+        cs.set("canBeInstantiatedOnlyOncePerProcess", "false")
+
+    used_units = sorted({p.unit for p in ports.values() if p.unit})
+    unknown = [u for u in used_units if u not in UNIT_DEFINITIONS]
+    if unknown:
+        raise WmrFmuError(f"{name}: ports use undefined units {unknown}")
+    if used_units:
+        unit_defs = ET.Element("UnitDefinitions")
+        for unit in used_units:
+            element = ET.SubElement(unit_defs, "Unit", name=unit)
+            if UNIT_DEFINITIONS[unit]:
+                ET.SubElement(element, "BaseUnit", UNIT_DEFINITIONS[unit])
+        children = list(root)
+        position = next(
+            (i for i, c in enumerate(children)
+             if c.tag in ("TypeDefinitions", "LogCategories", "DefaultExperiment",
+                          "VendorAnnotations", "ModelVariables")),
+            len(children),
+        )
+        root.insert(position, unit_defs)
+
+    variables = root.find("ModelVariables")
+    output_indices = []
+    for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
+        port = ports[sv.get("name")]
+        sv.set("description", port.description)
+        typed = sv[0]
+        if port.type == "Real":
+            if port.unit:
+                typed.set("unit", port.unit)
+            if port.minimum is not None:
+                typed.set("min", _fmt(port.minimum))
+            if port.maximum is not None:
+                typed.set("max", _fmt(port.maximum))
+        if port.type == "Integer":
+            if port.minimum is not None:
+                typed.set("min", str(int(port.minimum)))
+            if port.maximum is not None:
+                typed.set("max", str(int(port.maximum)))
+        if port.causality == "output":
+            output_indices.append(index)
+            sv.set("initial", "calculated")
+            typed.attrib.pop("start", None)
+
+    input_indices = [
+        str(i) for i, sv in enumerate(variables.findall("ScalarVariable"), start=1)
+        if sv.get("causality") == "input"
+    ]
+    # Direct feed-through: every output depends on every input, or on none (state only).
+    dependencies = " ".join(input_indices) if getattr(cls, "direct_feedthrough", False) else ""
+    structure = root.find("ModelStructure")
+    outputs = structure.find("Outputs")
+    if outputs is not None:
+        for unknown in outputs.findall("Unknown"):
+            unknown.set("dependencies", dependencies)
+    for child in list(structure):
+        if child.tag == "InitialUnknowns":
+            structure.remove(child)
+    if output_indices:
+        initial = ET.SubElement(structure, "InitialUnknowns")
+        for index in output_indices:
+            ET.SubElement(initial, "Unknown", index=str(index))
+    ET.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
+
+
+def _rewrite_archive(
+    built: Path, target: Path, *, name: str, module: str, package: str, digest: str,
+    ports: dict, cls: type, shim: Path | None,
+) -> None:
+    platform_folder = _platform_folder()
+    ext = _shim_extension()
+    stock_binary = f"binaries/{platform_folder}/{name}{ext}" if platform_folder else None
+    bundled = {f"resources/{package}/{path.name}" for path in BUNDLED_MODULES}
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(built) as src, zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            data = src.read(info.filename)
+            arcname = info.filename
+            if arcname == "modelDescription.xml":
+                data = _post_process_xml(data, name, ports, cls, digest)
+            elif arcname.startswith("resources/pythonfmu/"):
+                arcname = f"resources/{package}/pythonfmu/" + arcname[len("resources/pythonfmu/"):]
+            elif arcname == f"resources/{module}.py" or arcname in bundled:
+                data = _rewrite_imports(data.decode(), package, pythonfmu=True).encode()
+            elif shim is not None and arcname == stock_binary:
+                dst.writestr(f"binaries/{platform_folder}/pythonfmu-export{ext}", data)
+                data = shim.read_bytes()
+            if arcname.endswith("/") or "__pycache__" in arcname:
+                continue
+            out_info = zipfile.ZipInfo(arcname, date_time=info.date_time)
+            out_info.external_attr = info.external_attr
+            out_info.compress_type = zipfile.ZIP_DEFLATED
+            dst.writestr(out_info, data)
+        dst.writestr("resources/requirements.txt", "numpy>=1.26\n")
+        record = {
+            "name": name, "version": __version__, "source_hash": digest,
+            "module": module, "package": package, "status_shim": shim is not None,
+        }
+        dst.writestr(_BUILD_RECORD, json.dumps(record, indent=2) + "\n")
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(buffer.getvalue())
+    os.replace(tmp, target)
+
+
+# --------------------------------------------------------------------------- public API
+def build_fmu(
+    name: str,
+    out: Path | None = None,
+    *,
+    script: Path | None = None,
+    model_dir: Path = MODEL_DIR,
+) -> Path:
+    """Build one FMU into ``out`` and return its path. ``script`` overrides the slave script."""
+    from pythonfmu.builder import FmuBuilder
+
+    out = Path(out) if out is not None else DEFAULT_BUILD_DIR
+    out.mkdir(parents=True, exist_ok=True)
+    script = Path(script) if script is not None else slave_script(name)
+    digest = source_hash(script, model_dir)
+    module = f"{name.lower()}_{digest}"
+    package = f"wmr_fmu_{name.lower()}_{digest}"
+    shim = compile_shim(out / ".shim")
+    if shim is None:
+        log.warning(
+            "%s: no C compiler / unsupported platform: keeping pythonfmu's stock binary; errors "
+            "are then reported as fmi2Discard (doStep) or only logged (initialization)", name,
+        )
+    with tempfile.TemporaryDirectory(prefix=f"wmr_fmu_build_{name}_") as tmpdir:
+        stage = Path(tmpdir) / "stage"
+        stage.mkdir()
+        module_file = _stage(name, script, model_dir, stage, module, package)
+        built_dir = Path(tmpdir) / "built"
+        built = FmuBuilder.build_FMU(
+            module_file,
+            dest=built_dir / f"{name}.fmu",
+            project_files=[stage / package],
+            canGetAndSetFMUstate=True,
+            canSerializeFMUstate=True,
+        )
+        try:
+            ports, cls = _port_table(module, name)
+        finally:
+            if str(stage) in sys.path:
+                sys.path.remove(str(stage))
+        target = out / f"{name}.fmu"
+        _rewrite_archive(
+            Path(built), target, name=name, module=module, package=package, digest=digest,
+            ports=ports, cls=cls, shim=shim,
+        )
+    log.info("built %s", target)
+    return target
+
+
+def build_record(fmu: Path) -> dict | None:
+    """The build record stored in an FMU, or None if absent/unreadable."""
+    try:
+        with zipfile.ZipFile(fmu) as archive:
+            return json.loads(archive.read(_BUILD_RECORD))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+
+
+def ensure_built(name: str, out: Path | None = None) -> Path:
+    """Path of FMU ``name`` in ``out``, (re)built if missing or built from other sources."""
+    out = Path(out) if out is not None else DEFAULT_BUILD_DIR
+    target = out / f"{name}.fmu"
+    script = slave_script(name)
+    record = build_record(target) if target.is_file() else None
+    if record is None or record.get("source_hash") != source_hash(script):
+        return build_fmu(name, out)
+    return target
+
+
+def build_all(out: Path | None = None, names: Iterable[str] | None = None) -> dict[str, Path]:
+    """Build the named FMUs (default: all of :data:`FMU_NAMES`) into ``out``."""
+    selected = list(names) if names is not None else list(FMU_NAMES)
+    for name in selected:
+        if name not in FMU_NAMES:
+            raise WmrFmuError(f"unknown FMU {name!r}; known: {', '.join(FMU_NAMES)}")
+    return {name: build_fmu(name, out) for name in selected}
