@@ -21,6 +21,9 @@ COMMAND_MODULES: tuple[str, ...] = (
     "wmr_fmu.commands.reference",
     "wmr_fmu.commands.run",
     "wmr_fmu.commands.plot",
+    "wmr_fmu.commands.build",
+    "wmr_fmu.commands.validate",
+    "wmr_fmu.commands.info",
 )
 
 

@@ -1,0 +1,34 @@
+"""``wmr-fmu build [--out DIR] [NAME ...]``: build the FMUs (all by default)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .. import fmubuild
+
+
+def run(args: argparse.Namespace) -> int:
+    names = args.names or None
+    built = fmubuild.build_all(args.out, names)
+    for name, path in built.items():
+        record = fmubuild.build_record(path) or {}
+        shim = "status shim" if record.get("status_shim") else "stock pythonfmu binary"
+        print(f"{name:20s} {path}  ({record.get('source_hash', '?')}, {shim})")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "build",
+        help="build the FMI 2.0 co-simulation FMUs",
+        description="Build the FMUs from fmus/*.py with pythonfmu: the model code is bundled "
+        "under a unique module name, modelDescription.xml gets units, descriptions and "
+        "min/max, and the FMU status shim is compiled in. Each .fmu needs only a Python with "
+        "numpy at run time.",
+    )
+    p.add_argument("names", nargs="*", metavar="NAME",
+                   help=f"FMUs to build (default: all of {', '.join(fmubuild.FMU_NAMES)})")
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"output directory (default: {fmubuild.DEFAULT_BUILD_DIR})")
+    p.set_defaults(func=run)

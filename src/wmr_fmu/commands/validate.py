@@ -1,0 +1,83 @@
+"""``wmr-fmu validate [FMU ...]``: ``fmpy validate`` plus the project's metadata rules."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu
+
+from .. import fmubuild
+from ..errors import WmrFmuError
+
+
+def resolve_fmu(text: str, build_dir: Path | None = None) -> Path:
+    """A path to an .fmu, or the name of one of ours (looked up in the build directory)."""
+    if text in fmubuild.FMU_NAMES:
+        path = (build_dir or fmubuild.DEFAULT_BUILD_DIR) / f"{text}.fmu"
+        if not path.is_file():
+            raise WmrFmuError(f"FMU {text}: {path} does not exist; run 'wmr-fmu build' first")
+        return path
+    path = Path(text)
+    if not path.is_file():
+        raise WmrFmuError(
+            f"FMU '{text}': no such file and not one of ours ({', '.join(fmubuild.FMU_NAMES)})"
+        )
+    return path
+
+
+def metadata_problems(path: Path) -> list[str]:
+    """Project rules beyond the FMI schema: descriptions everywhere, units on every Real."""
+    md = read_model_description(str(path))
+    problems = []
+    for var in md.modelVariables:
+        if not var.description:
+            problems.append(f"variable {var.name!r} has no description")
+        if var.type == "Real" and not (var.unit or (var.declaredType and var.declaredType.unit)):
+            problems.append(f"Real variable {var.name!r} has no unit")
+    if md.coSimulation is None:
+        problems.append("not a co-simulation FMU")
+    elif not md.coSimulation.canGetAndSetFMUstate:
+        problems.append("canGetAndSetFMUstate is not declared")
+    return problems
+
+
+def validate_one(path: Path) -> list[str]:
+    problems = list(validate_fmu(str(path)))
+    if not problems:  # the metadata checks need a readable model description
+        problems += metadata_problems(path)
+    return problems
+
+
+def run(args: argparse.Namespace) -> int:
+    targets = args.fmus or list(fmubuild.FMU_NAMES)
+    failed = 0
+    for text in targets:
+        path = resolve_fmu(text, args.dir)
+        problems = validate_one(path)
+        if problems:
+            failed += 1
+            print(f"{path}: {len(problems)} problem(s)")
+            for problem in problems:
+                print(f"  - {problem}")
+        else:
+            print(f"{path}: no problems found")
+    if failed:
+        raise WmrFmuError(f"{failed} of {len(targets)} FMU(s) have problems")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "validate",
+        help="validate FMUs (fmpy validate + units/descriptions/state rules)",
+        description="Run FMPy's validation (schema, ModelStructure, start values, "
+        "causality/variability, units) and check that every variable has a description, "
+        "every Real a unit and that FMU state is supported. Default: all our built FMUs.",
+    )
+    p.add_argument("fmus", nargs="*", metavar="FMU",
+                   help="FMU file or one of our FMU names (default: all of ours)")
+    p.add_argument("--dir", type=Path, default=None,
+                   help=f"where our FMUs are built (default: {fmubuild.DEFAULT_BUILD_DIR})")
+    p.set_defaults(func=run)
