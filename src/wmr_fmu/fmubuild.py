@@ -392,8 +392,13 @@ def build_fmu(
         try:
             ports, cls = _port_table(module, name)
         finally:
-            if str(stage) in sys.path:
+            # The builder imported the staged copy; an FMU of the same build loaded later in
+            # this process must import its own resources, not these build-time modules.
+            while str(stage) in sys.path:
                 sys.path.remove(str(stage))
+            for loaded in [m for m in sys.modules
+                           if m in (module, package) or m.startswith(package + ".")]:
+                del sys.modules[loaded]
         target = out / f"{name}.fmu"
         _rewrite_archive(
             Path(built), target, name=name, module=module, package=package, digest=digest,

@@ -81,6 +81,8 @@ typedef struct {
 
 static InnerApi api;
 static int api_loaded = 0;
+static int live_instances = 0; /* pythonfmu's library is unloaded when the last one is freed */
+static int any_dead = 0;       /* ... unless an instance died (its remains are never freed) */
 
 static char *copy_string(const char *s) {
     size_t n = strlen(s) + 1;
@@ -207,7 +209,10 @@ static int load_inner(char *error, size_t error_size) {
 
 static fmi2Status finish(Shim *s, fmi2Status status) {
     if (s->worst > status) status = s->worst;
-    if (status == fmi2Fatal) s->dead = 1;
+    if (status == fmi2Fatal) {
+        s->dead = 1;
+        any_dead = 1;
+    }
     return status;
 }
 
@@ -259,6 +264,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         free(s);
         return NULL;
     }
+    live_instances++;
     return (fmi2Component)s;
 }
 
@@ -270,6 +276,10 @@ void fmi2FreeInstance(fmi2Component c) {
     free(s->categories);
     free(s->instance_name);
     free(s);
+    if (--live_instances == 0 && api_loaded && !any_dead) {
+        dlclose(api.library);
+        api_loaded = 0;
+    }
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
