@@ -28,7 +28,7 @@ SPECS: dict[str, dict[str, dict[str, object]]] = {
             "steps", "last_time", "last_step", "end_time", "seen", "seen_flag", "seen_count",
             "odd")},
     },
-    "wmrtest_failing": {"units": {"y": "s", "fail_at": "s"}, "deps": {"y": []}},
+    "wmrtest_failing": {"units": {"y": "m", "fail_at": "s"}, "deps": {"y": []}},
 }
 
 

@@ -87,7 +87,10 @@ def _image_error(d: RunData) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def make_plots(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
-    """Write the PNGs of a run directory (into ``out_dir``, default the run directory)."""
+    """Write the PNGs of a run directory (into ``out_dir``, default the run directory).
+
+    Returns the files written (empty when none of the plotted signals was recorded).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -199,6 +202,4 @@ def make_plots(run_dir: str | Path, out_dir: str | Path | None = None) -> list[P
         fig.tight_layout()
         written.append(_save(fig, dest / "floor_path.png"))
 
-    if not written:
-        raise WmrFmuError(f"{run / 'result.csv'}: none of the plotted signals is recorded")
     return written

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..errors import WmrFmuError
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -22,5 +24,7 @@ def run(args: argparse.Namespace) -> int:
     from ..plots import make_plots
 
     written = make_plots(args.run_dir, args.out)
+    if not written:
+        raise WmrFmuError(f"{args.run_dir / 'result.csv'}: none of the plotted signals is recorded")
     print(f"plot: wrote {len(written)} figures: " + ", ".join(str(p) for p in written))
     return 0

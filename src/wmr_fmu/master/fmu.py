@@ -40,6 +40,11 @@ from ..errors import WmrFmuError
 STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 
+#: Logger callbacks handed to FMUs stay alive for the whole process: an FMU may keep the pointer
+#: and call it after its instance was freed (pythonfmu does when an instance failed), and a freed
+#: ctypes thunk would then crash the interpreter.
+_CALLBACKS_KEEPALIVE: list[Any] = []
+
 _SAFE_PATH = re.compile(r"^[A-Za-z0-9_./-]+$")
 _LOG_LEVELS = (logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.ERROR,
                logging.INFO)
@@ -220,6 +225,7 @@ class FmuInstance:
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(ctypes.byref(cb))
         self._callbacks = cb
+        _CALLBACKS_KEEPALIVE.append((cb, self._logger_ref, self._log))
         try:
             self.slave.instantiate(callbacks=cb, loggingOn=True)
         except Exception:
@@ -261,13 +267,10 @@ class FmuInstance:
                     self.logger.warning("fmi2Terminate returned %s", status_name(status))
         finally:
             self.instantiated = False
-            try:
-                self.slave.fmi2FreeInstance(self.component)
-            finally:
-                try:
-                    self.slave.freeLibrary()
-                except Exception:  # pragma: no cover - unloading is best effort
-                    self.logger.debug("could not unload the library", exc_info=True)
+            # The shared library is deliberately not unloaded (dlclose): Python objects created
+            # by a pythonfmu FMU can outlive the instance, and unloading the code they point
+            # into makes the garbage collector crash later in the process.
+            self.slave.fmi2FreeInstance(self.component)
 
     # -- set-up helpers (not on the hot path) ------------------------------------------------
 

@@ -131,6 +131,15 @@ def build_time_base(
             f"stop_time {format_seconds(stop)} s must be greater than start_time "
             f"{format_seconds(start)} s"
         )
+    periods = [*steps.values(), output_interval]
+    tick = fraction_gcd([*periods, start])
+    if tick < MIN_TICK:
+        listed = ", ".join(f"{n} {format_seconds(s)} s" for n, s in steps.items())
+        raise TimeBaseError(
+            f"steps are not commensurate: their common tick {format_seconds(tick)} s is finer "
+            f"than {format_seconds(MIN_TICK)} s ({listed}, output_interval "
+            f"{format_seconds(output_interval)} s, start {format_seconds(start)} s)"
+        )
     duration = stop - start
     for name, step in steps.items():
         if (duration / step).denominator != 1:
@@ -142,15 +151,6 @@ def build_time_base(
         raise TimeBaseError(
             f"the duration {format_seconds(duration)} s is not a whole number of output "
             f"intervals of {format_seconds(output_interval)} s"
-        )
-    periods = [*steps.values(), output_interval]
-    tick = fraction_gcd([*periods, start])
-    if tick < MIN_TICK:
-        listed = ", ".join(f"{n} {format_seconds(s)} s" for n, s in steps.items())
-        raise TimeBaseError(
-            f"steps are not commensurate: their common tick {format_seconds(tick)} s is finer "
-            f"than {format_seconds(MIN_TICK)} s ({listed}, output_interval "
-            f"{format_seconds(output_interval)} s, start {format_seconds(start)} s)"
         )
     ticks = {name: int(step / tick) for name, step in steps.items()}
     output_ticks = int(output_interval / tick)
