@@ -65,6 +65,11 @@ class SimulationFailedError(WmrFmuError):
         self.meta = meta
 
 
+def _a(word: str) -> str:
+    """``word`` with its indefinite article."""
+    return f"{'an' if word[:1] in 'aeiou' else 'a'} {word}"
+
+
 def default_fmu_resolver(name: str) -> Path:
     """Path of one of our FMUs by name, building it when missing."""
     try:
@@ -175,12 +180,12 @@ def load_system(scenario: Scenario, resolve_fmu: FmuResolver | None = None) -> L
         dst = var_of(conn.target.instance, conn.target.variable, item, "target")
         if src.causality != "output":
             raise WmrFmuError(
-                f"{scenario.where(item)}: source '{conn.source}' is a {src.causality}, "
+                f"{scenario.where(item)}: source '{conn.source}' is {_a(src.causality)}, "
                 "not an output"
             )
         if dst.causality != "input":
             raise WmrFmuError(
-                f"{scenario.where(item)}: target '{conn.target}' is a {dst.causality}, "
+                f"{scenario.where(item)}: target '{conn.target}' is {_a(dst.causality)}, "
                 "not an input"
             )
         if src.type != dst.type:
@@ -212,7 +217,7 @@ def load_system(scenario: Scenario, resolve_fmu: FmuResolver | None = None) -> L
                 )
             if var.causality != "parameter":
                 raise WmrFmuError(
-                    f"{scenario.where(item)}: '{name}.{pname}' is a {var.causality}, "
+                    f"{scenario.where(item)}: '{name}.{pname}' is {_a(var.causality)}, "
                     "not a parameter"
                 )
             values.append((var, _check_parameter_value(scenario.where(item), var, value)))
@@ -228,7 +233,7 @@ def load_system(scenario: Scenario, resolve_fmu: FmuResolver | None = None) -> L
             var = var_of(ref.instance, ref.variable, f"record[{i}]", "recorded signal")
             if var.causality != "output":
                 raise WmrFmuError(
-                    f"{scenario.where(f'record[{i}]')}: '{ref}' is a {var.causality}; only "
+                    f"{scenario.where(f'record[{i}]')}: '{ref}' is {_a(var.causality)}; only "
                     "outputs can be recorded"
                 )
             if var.type not in _NUMERIC:
