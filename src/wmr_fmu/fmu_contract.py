@@ -7,6 +7,8 @@ Bundled into each FMU next to :mod:`wmr_fmu.fmu_adapter`.
 
 from __future__ import annotations
 
+import math
+
 from .fmu_adapter import WmrSlave
 from .model.camera import camera_from_preset
 from .model.robot import RobotParameters
@@ -88,7 +90,7 @@ def write_logging_outputs(
 ) -> None:
     out = slave.values
     out["image_error_u"], out["image_error_v"] = error
-    out["image_error_norm"] = (error[0] ** 2 + error[1] ** 2) ** 0.5
+    out["image_error_norm"] = math.hypot(error[0], error[1])
     out["depth_estimate"] = depth
     slave.set_vector("phi_a_", phi_a)
     slave.set_vector("phi_b_", phi_b)

@@ -317,8 +317,9 @@ def _post_process_xml(xml: bytes, name: str, ports: dict, cls: type, digest: str
 
 def _rewrite_archive(
     built: Path, target: Path, *, name: str, module: str, package: str, digest: str,
-    ports: dict, cls: type, shim: Path | None,
+    ports: dict, cls: type, shim: Path | None, staged: tuple[str, str],
 ) -> None:
+    stage_module, stage_package = staged
     platform_folder = _platform_folder()
     ext = _shim_extension()
     stock_binary = f"binaries/{platform_folder}/{name}{ext}" if platform_folder else None
@@ -328,6 +329,13 @@ def _rewrite_archive(
         for info in src.infolist():
             data = src.read(info.filename)
             arcname = info.filename
+            if arcname == f"resources/{stage_module}.py":
+                arcname = f"resources/{module}.py"
+                data = data.replace(stage_package.encode(), package.encode())
+            elif arcname.startswith(f"resources/{stage_package}/"):
+                arcname = f"resources/{package}/" + arcname[len(f"resources/{stage_package}/"):]
+            elif arcname == "resources/slavemodule.txt":
+                data = module.encode()
             if arcname == "modelDescription.xml":
                 data = _post_process_xml(data, name, ports, cls, digest)
             elif arcname.startswith("resources/pythonfmu/"):
@@ -380,29 +388,32 @@ def build_fmu(
     with tempfile.TemporaryDirectory(prefix=f"wmr_fmu_build_{name}_") as tmpdir:
         stage = Path(tmpdir) / "stage"
         stage.mkdir()
-        module_file = _stage(name, script, model_dir, stage, module, package)
+        # Staged under build-only names, so the build never meets a loaded instance's modules
+        # in sys.modules (and vice versa); the archive rewrite gives the run-time names.
+        stage_module, stage_package = f"wmrbuild_{module}", f"wmrbuild_{package}"
+        module_file = _stage(name, script, model_dir, stage, stage_module, stage_package)
         built_dir = Path(tmpdir) / "built"
         built = FmuBuilder.build_FMU(
             module_file,
             dest=built_dir / f"{name}.fmu",
-            project_files=[stage / package],
+            project_files=[stage / stage_package],
             canGetAndSetFMUstate=True,
             canSerializeFMUstate=True,
         )
         try:
-            ports, cls = _port_table(module, name)
+            ports, cls = _port_table(stage_module, name)
         finally:
             # The builder imported the staged copy; an FMU of the same build loaded later in
             # this process must import its own resources, not these build-time modules.
             while str(stage) in sys.path:
                 sys.path.remove(str(stage))
-            for loaded in [m for m in sys.modules
-                           if m in (module, package) or m.startswith(package + ".")]:
+            for loaded in [m for m in sys.modules if m in (stage_module, stage_package)
+                           or m.startswith(stage_package + ".")]:
                 del sys.modules[loaded]
         target = out / f"{name}.fmu"
         _rewrite_archive(
             Path(built), target, name=name, module=module, package=package, digest=digest,
-            ports=ports, cls=cls, shim=shim,
+            ports=ports, cls=cls, shim=shim, staged=(stage_module, stage_package),
         )
     log.info("built %s", target)
     return target
