@@ -1,0 +1,289 @@
+"""The worker side of a sweep: FMUs extracted once per worker process, one co-simulation per task.
+
+The client ships the bytes of every FMU the sweep uses in a :class:`FmuBundle` worker plugin
+(so a worker on another machine needs no shared file system); each worker process writes and
+extracts every FMU once and reuses the extraction for all its runs. FMUs are never pickled.
+
+A run (:func:`run_one`) is the master's full co-simulation (:class:`wmr_fmu.master.Master`) with a
+:class:`RunGuard` on the FMI calls:
+
+* before every ``fmi2DoStep`` the wall clock is checked against the per-run timeout; past it the
+  call is not made and Error is returned, so the master stops cleanly, frees every instance and
+  the run is recorded as ``timeout``;
+* after every ``fmi2GetReal`` of the controller its ``image_error_norm`` is checked against the
+  divergence bound (and for NaN); beyond it Error is returned and the run is ``diverged``.
+
+A run stuck inside one FMU call cannot be stopped from inside its process: the client restarts
+that worker after the timeout plus a grace period (see :mod:`.driver`). Every run's instances are
+freed by the master before the task returns, so a worker never exits holding an FMU instance.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import shutil
+import time
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from distributed import WorkerPlugin
+
+from ..errors import WmrFmuError
+from ..master import Master, SimulationFailedError, load_system
+from ..master.fmu import ERROR, LoadedFmu, safe_temp_dir
+from .metrics import METRIC_COLUMNS, run_metrics
+from .spec import RunLimits, RunSpec
+
+log = logging.getLogger(__name__)
+
+PLUGIN_NAME = "wmr-fmu-sweep-fmus"
+START_TOPIC = "wmr-fmu-sweep-start"
+
+
+def fmu_key(name: str, data: bytes) -> str:
+    """Content-addressed name of an FMU in a bundle (not a path: no '/' and no '.fmu')."""
+    return f"{name}-{hashlib.sha256(data).hexdigest()[:16]}"
+
+
+class FmuBundle(WorkerPlugin):
+    """Worker plugin holding the FMUs of a sweep; writes them once per worker process.
+
+    ``setup`` runs when the plugin is registered and on every worker that joins or is restarted
+    later; ``teardown`` (worker shutdown) deletes the extractions.
+    """
+
+    name = PLUGIN_NAME
+
+    def __init__(self, fmus: dict[str, bytes]) -> None:
+        self.fmus = fmus
+        self.directory: Path | None = None
+        self.paths: dict[str, Path] = {}
+        self.loaded: dict[Path, LoadedFmu] = {}
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"fmus": self.fmus}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["fmus"])  # type: ignore[misc]
+
+    def setup(self, worker: Any = None) -> None:
+        self.directory = safe_temp_dir("wmr_fmu_sweep_")
+        for key, data in self.fmus.items():
+            path = self.directory / f"{key}.fmu"
+            path.write_bytes(data)
+            self.paths[key] = path
+
+    def teardown(self, worker: Any = None) -> None:
+        for fmu in self.loaded.values():
+            fmu.cleanup()
+        self.loaded.clear()
+        if self.directory is not None:
+            shutil.rmtree(self.directory, ignore_errors=True)
+            self.directory = None
+
+    @property
+    def scratch(self) -> Path:
+        """Where this worker's runs write their (temporary) result files."""
+        if self.directory is None:
+            self.setup()
+        assert self.directory is not None
+        d = self.directory / "runs"
+        d.mkdir(exist_ok=True)
+        return d
+
+    def resolve(self, name: str) -> Path:
+        if self.directory is None:
+            self.setup()
+        try:
+            return self.paths[name]
+        except KeyError:
+            raise WmrFmuError(f"FMU '{name}' is not in the sweep's bundle") from None
+
+    def share_extractions(self, system: Any) -> None:
+        """Make a freshly loaded system use this worker's extracted FMUs (extracted once)."""
+        for name, fmu in list(system.instance_fmu.items()):
+            cached = self.loaded.setdefault(fmu.path, fmu)
+            system.instance_fmu[name] = cached
+        system.fmus = {}  # the master's cleanup must not delete the shared extractions
+
+
+class RunGuard:
+    """Wraps the FMI functions of one run (the master's ``timer`` hook): timeout and divergence."""
+
+    def __init__(self, deadline: float, controller: str, bound: float) -> None:
+        self.deadline = deadline
+        self.controller = controller
+        self.bound = bound
+        self.master: Master | None = None
+        self.timed_out = False
+        self.diverged: tuple[float, float] | None = None  # (|Δy|, time of the step)
+        self._error_vr: int | None = None
+        self._positions: dict[int, int] = {}
+        self._sim_time = 0.0
+
+    def __call__(self, fn: Callable[..., int]) -> Callable[..., int]:
+        name = getattr(fn, "__name__", "")
+        if name == "fmi2DoStep":
+            return self._do_step(fn)
+        if name == "fmi2GetReal":
+            return self._get_real(fn)
+        return fn
+
+    def _do_step(self, fn: Callable[..., int]) -> Callable[..., int]:
+        def do_step(component: Any, t: float, h: float, flag: int) -> int:
+            if time.perf_counter() > self.deadline:
+                self.timed_out = True
+                return ERROR
+            self._sim_time = t
+            return fn(component, t, h, flag)
+
+        return do_step
+
+    def _controller_component(self) -> Any:
+        if self.master is None:
+            return None
+        inst = self.master.instances.get(self.controller)
+        if inst is None or not inst.instantiated:
+            return None
+        if self._error_vr is None:
+            var = inst.fmu.variables.get("image_error_norm")
+            self._error_vr = -1 if var is None else var.value_reference
+        return inst.component
+
+    def _get_real(self, fn: Callable[..., int]) -> Callable[..., int]:
+        def get_real(component: Any, vrs: Any, n: int, values: Any) -> int:
+            status = fn(component, vrs, n, values)
+            if status >= ERROR or component != self._controller_component() or self._error_vr < 0:
+                return status
+            pos = self._positions.get(id(vrs))
+            if pos is None:
+                refs = list(vrs)
+                pos = refs.index(self._error_vr) if self._error_vr in refs else -1
+                self._positions[id(vrs)] = pos
+            if pos >= 0:
+                err = values[pos]
+                if not math.isfinite(err) or err > self.bound:
+                    self.diverged = (float(err), self._sim_time)
+                    return ERROR
+            return status
+
+        return get_real
+
+
+@dataclass
+class RunOutcome:
+    """What a worker sends back for one run (plain data, small)."""
+
+    index: int
+    status: str  # ok | diverged | failed | timeout | invalid | error
+    message: str
+    metrics: dict[str, Any]
+    wall_time_s: float
+    worker: str
+    series_csv: bytes | None = None  # zlib-compressed result.csv, when asked for
+
+
+def _read_series(csv_path: Path) -> dict[str, np.ndarray]:
+    with open(csv_path, encoding="utf-8") as f:
+        header = [h.strip('"') for h in f.readline().rstrip("\n").split(",")]
+    data = np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2)
+    if data.size == 0:
+        return {h: np.empty(0) for h in header}
+    return {h: data[:, i] for i, h in enumerate(header)}
+
+
+def _bundle() -> FmuBundle:
+    from distributed import get_worker
+
+    worker = get_worker()
+    plugin = worker.plugins.get(PLUGIN_NAME)
+    if plugin is None:
+        raise WmrFmuError("this worker has no FMU bundle (the sweep's plugin was not registered)")
+    return plugin
+
+
+def _worker_address() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address)
+    except (ImportError, ValueError):
+        return "local"
+
+
+def announce_start(key: str, index: int) -> None:
+    """Tell the client (through the scheduler's event log) that a run started, and where."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except (ImportError, ValueError):
+        return
+    worker.log_event(START_TOPIC, {"key": key, "index": index, "worker": worker.address})
+
+
+def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, scratch: Path,
+                keep_series: bool) -> RunOutcome:
+    """One co-simulation with metrics; never raises for a failed run."""
+    wall0 = time.perf_counter()
+    worker = _worker_address()
+    nan_metrics: dict[str, Any] = dict.fromkeys(METRIC_COLUMNS, math.nan)
+    if run.scenario is None:
+        return RunOutcome(run.index, "invalid", run.error, nan_metrics, 0.0, worker)
+    out_dir = scratch / f"run-{run.index}"
+    guard = RunGuard(wall0 + limits.timeout, limits.controller, limits.divergence_bound)
+    status, message = "ok", ""
+    try:
+        system = load_system(run.scenario, bundle.resolve)
+        bundle.share_extractions(system)
+        master = Master(system, out_dir, progress=False, timer=guard)
+        guard.master = master
+        result = master.run()
+        csv_path = result.csv_path
+    except SimulationFailedError as exc:
+        csv_path = out_dir / "result.csv"
+        if guard.timed_out:
+            status = "timeout"
+            message = (f"wall-clock timeout: stopped after {limits.timeout:g} s at t = "
+                       f"{exc.meta.get('simulated_until', 0.0):g} s")
+        elif guard.diverged is not None:
+            status = "diverged"
+            err, t = guard.diverged
+            message = (f"|Δy| = {err:.4g} px exceeds the divergence bound "
+                       f"{limits.divergence_bound:g} px at t = {t:g} s")
+        else:
+            status = "failed"
+            message = str(exc).split(": ", 1)[-1]
+    except WmrFmuError as exc:
+        shutil.rmtree(out_dir, ignore_errors=True)
+        return RunOutcome(run.index, "invalid", str(exc).splitlines()[0], nan_metrics,
+                          time.perf_counter() - wall0, worker)
+    metrics = nan_metrics
+    series_bytes = None
+    try:
+        if csv_path.is_file():
+            series = _read_series(csv_path)
+            metrics = run_metrics(series, limits.controller, limits.camera,
+                                  window=limits.metrics_window,
+                                  settle_threshold=limits.settle_threshold)
+            if keep_series:
+                series_bytes = zlib.compress(csv_path.read_bytes(), 6)
+    finally:
+        shutil.rmtree(out_dir, ignore_errors=True)
+    if status == "ok" and not math.isfinite(metrics.get("final_error_px", math.nan)):
+        status, message = "diverged", "the image error is not finite at the end of the run"
+    return RunOutcome(run.index, status, message, metrics, time.perf_counter() - wall0, worker,
+                      series_bytes)
+
+
+def run_one(run: RunSpec, limits: RunLimits, key: str, keep_series: bool) -> RunOutcome:
+    """Dask task: announce the start, run, and return the outcome (plain data)."""
+    announce_start(key, run.index)
+    bundle = _bundle()
+    return execute_run(run, limits, bundle, bundle.scratch, keep_series)
