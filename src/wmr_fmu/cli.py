@@ -24,6 +24,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "wmr_fmu.commands.build",
     "wmr_fmu.commands.validate",
     "wmr_fmu.commands.info",
+    "wmr_fmu.commands.sweep",
+    "wmr_fmu.commands.sweep_report",
 )
 
 

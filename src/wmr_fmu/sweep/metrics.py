@@ -20,6 +20,7 @@ METRIC_COLUMNS = (
     *(f"peak_{c}" for c in COMMAND_OUTPUTS),
     "projection_active",
     "projection_active_fraction",
+    "bounds_hit",
     "visible_fraction",
     "simulated_until_s",
 )
@@ -73,7 +74,31 @@ def run_metrics(series: Mapping[str, np.ndarray], controller: str, camera: str, 
     else:
         out["projection_active"] = False
         out["projection_active_fraction"] = math.nan
+    out["bounds_hit"] = math.nan
     vis = series.get(f"{camera}.visible")
     out["visible_fraction"] = float(np.mean(np.asarray(vis) > 0.5)) if vis is not None else math.nan
     out["simulated_until_s"] = t_end
     return out
+
+
+def bounds_hit(series: Mapping[str, np.ndarray], controller: str,
+               parameters: Mapping[str, object]) -> float:
+    """How many estimates touched a bound of a non-degenerate box (lower < upper) during the run.
+
+    The controllers' ``projection_active`` is also true while a parameter with the box {0} (a zero
+    nominal value) is held, which with the PCC/UPCC cameras is always; this count is not.
+    NaN when the scenario does not set the bounds explicitly.
+    """
+    hits = 0
+    for vec, n in (("phi_a", 8), ("phi_b", 5)):
+        for i in range(1, n + 1):
+            lo, hi = parameters.get(f"{vec}_lower_{i}"), parameters.get(f"{vec}_upper_{i}")
+            col = series.get(f"{controller}.{vec}_{i}")
+            if not isinstance(lo, int | float) or not isinstance(hi, int | float) or col is None:
+                return math.nan
+            if hi <= lo or col.size == 0:
+                continue
+            tol = 1e-9 * max(abs(lo), abs(hi))
+            if np.any(col <= lo + tol) or np.any(col >= hi - tol):
+                hits += 1
+    return float(hits)

@@ -37,7 +37,7 @@ from distributed import WorkerPlugin
 from ..errors import WmrFmuError
 from ..master import Master, SimulationFailedError, load_system
 from ..master.fmu import ERROR, LoadedFmu, safe_temp_dir
-from .metrics import METRIC_COLUMNS, run_metrics
+from .metrics import METRIC_COLUMNS, bounds_hit, run_metrics
 from .spec import RunLimits, RunSpec
 
 log = logging.getLogger(__name__)
@@ -272,6 +272,9 @@ def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, scratch: Pat
             metrics = run_metrics(series, limits.controller, limits.camera,
                                   window=limits.metrics_window,
                                   settle_threshold=limits.settle_threshold)
+            ctrl = run.scenario.instances.get(limits.controller)
+            if ctrl is not None:
+                metrics["bounds_hit"] = bounds_hit(series, limits.controller, ctrl.parameters)
             if keep_series:
                 series_bytes = zlib.compress(csv_path.read_bytes(), 6)
     finally:
