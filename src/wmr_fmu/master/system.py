@@ -572,79 +572,162 @@ class Master:
             self._hold(s)
         return True
 
-    def _step_loop(self, recorder: CsvRecorder, progress: Callable[[int], None]) -> bool:
+    def _make_stepper(self, s: _Slot) -> tuple[Callable[[], tuple[int, str | None]],
+                                               Callable[[float], tuple[int, str | None]],
+                                               Callable[[], tuple[int, str | None]]]:
+        """Closures for one instance: set inputs, do one step, read outputs.
+
+        Built once per run with every lookup bound, so the hot loop makes no attribute lookups
+        and allocates nothing but the status tuple of a failure.
+        """
+        comp = s.inst.component
+        inst = s.inst
+        take = np.take
+        setters = []
+        for g, fn, name, src in ((s.in_real, inst.raw_set_real, "fmi2SetReal", self.real_np),
+                                 (s.in_int, inst.raw_set_integer, "fmi2SetInteger", self.int_np),
+                                 (s.in_bool, inst.raw_set_boolean, "fmi2SetBoolean",
+                                  self.int_np)):
+            if g.count:
+                setters.append((src, g.src_index, g.np_values, fn, g.vrs, g.count, g.values,
+                                name))
+        getters = []
+        for g, fn, name in ((s.out_real, inst.raw_get_real, "fmi2GetReal"),
+                            (s.out_int, inst.raw_get_integer, "fmi2GetInteger"),
+                            (s.out_bool, inst.raw_get_boolean, "fmi2GetBoolean")):
+            if g.count:
+                getters.append((fn, g.vrs, g.count, g.values, name))
+        setters_t = tuple(setters)
+        getters_t = tuple(getters)
+        do_step = inst.raw_do_step
+        h = s.step_seconds
+        ok: tuple[int, str | None] = (0, None)
+
+        def write_inputs() -> tuple[int, str | None]:
+            for src, idx, out, fn, vrs, n, vals, name in setters_t:
+                take(src, idx, out=out)
+                st = fn(comp, vrs, n, vals)
+                if st > 1:
+                    return st, name
+            return ok
+
+        def step(t: float) -> tuple[int, str | None]:
+            st = do_step(comp, t, h, 1)
+            if st > 1:
+                return st, "fmi2DoStep"
+            return ok
+
+        def read_outputs() -> tuple[int, str | None]:
+            for fn, vrs, n, vals, name in getters_t:
+                st = fn(comp, vrs, n, vals)
+                if st > 1:
+                    return st, name
+            return ok
+
+        return write_inputs, step, read_outputs
+
+    def _plan(self) -> tuple[int, list[tuple[int, tuple[int, ...], tuple[int, ...], bool]]]:
+        """The repeating pattern with, per point, the due instances in coupling order and the
+        instances whose outputs must be kept for recording (a record point at this point or
+        before their next communication point)."""
         tb = self.tb
-        order = [next(s for s in self.slots if s.name == n) for n in self.system.order]
-        rank = {s.index: k for k, s in enumerate(order)}
+        rank = {name: k for k, name in enumerate(self.system.order)}
         step_ticks = [s.step_ticks for s in self.slots]
         length, pattern = build_pattern(step_ticks, tb.output_ticks)
-        plan = [
-            (p.offset, tuple(sorted((self.slots[i] for i in p.due), key=lambda s: rank[s.index])),
-             p.record)
-            for p in pattern
-        ]
+        out = tb.output_ticks
+        plan = []
+        for p in pattern:
+            due = tuple(sorted(p.due, key=lambda i: rank[self.slots[i].name]))
+            keep = []
+            for i in due:
+                h = step_ticks[i]
+                first_record_after = (p.offset // out + 1) * out
+                if p.record or first_record_after < p.offset + h:
+                    keep.append(i)
+            plan.append((p.offset, due, tuple(keep), p.record))
+        return length, plan
+
+    def _step_loop(self, recorder: CsvRecorder, progress: Callable[[int], None]) -> bool:
+        tb = self.tb
+        length, plan = self._plan()
+        steppers = [self._make_stepper(s) for s in self.slots]
+        holds = []
+        for s in self.slots:
+            rs, ints, held_ints = s.real_slice, s.int_slice, s.held_int_slice
+            holds.append((rs, ints if ints.stop > ints.start else None, held_ints))
         jacobi = self.scenario.coupling == "jacobi"
         start, stop = tb.start_ticks, tb.stop_ticks
         num, den = tb.tick_num, tb.tick_den
         held, rec_index = self.held, self.rec_index
-        hold = self._hold
-        write_inputs, read_outputs = self._write_inputs, self._read_outputs
+        real_np, int_np = self.real_np, self.int_np
+        rec_out = None
+        slots = self.slots
+        counts = [0] * len(slots)
         progress_every = max(1, (stop - start) // 200)
         next_progress = start + progress_every
         self.phase = "step"
         base = start
-        while True:
-            for offset, due, record in plan:
-                ticks = base + offset
-                if ticks > stop:
-                    return True
-                t = (ticks * num) / den
-                for s in due:
-                    hold(s)
-                if record:
-                    row = recorder.row()
-                    row[0] = t
-                    np.take(held, rec_index, out=row[1:])
-                    recorder.commit()
-                if ticks == stop:
-                    return True
-                self.last_good_ticks = ticks
-                if jacobi:
-                    for s in due:
-                        st, fn = write_inputs(s)
-                        if st > WARNING:
-                            self._fail(s, fn, st, ticks)
-                            return False
-                    for s in due:
-                        st = s.inst.raw_do_step(s.inst.component, t, s.step_seconds, 1)
-                        if st > WARNING:
-                            self._fail(s, "fmi2DoStep", st, ticks)
-                            return False
-                        s.steps_done += 1
-                    for s in due:
-                        st, fn = read_outputs(s)
-                        if st > WARNING:
-                            self._fail(s, fn, st, ticks)
-                            return False
-                else:
-                    for s in due:
-                        st, fn = write_inputs(s)
-                        if st > WARNING:
-                            self._fail(s, fn, st, ticks)
-                            return False
-                        st = s.inst.raw_do_step(s.inst.component, t, s.step_seconds, 1)
-                        if st > WARNING:
-                            self._fail(s, "fmi2DoStep", st, ticks)
-                            return False
-                        s.steps_done += 1
-                        st, fn = read_outputs(s)
-                        if st > WARNING:
-                            self._fail(s, fn, st, ticks)
-                            return False
-                if ticks >= next_progress:
-                    progress(ticks - start)
-                    next_progress = ticks + progress_every
-            base += length
+        try:
+            while True:
+                for offset, due, keep, record in plan:
+                    ticks = base + offset
+                    if ticks > stop:
+                        return True
+                    t = (ticks * num) / den
+                    for i in keep:
+                        rs, ints, held_ints = holds[i]
+                        held[rs] = real_np[rs]
+                        if ints is not None:
+                            held[held_ints] = int_np[ints]
+                    if record:
+                        row = recorder.row()
+                        row[0] = t
+                        rec_out = row[1:]
+                        np.take(held, rec_index, out=rec_out)
+                        recorder.commit()
+                    if ticks == stop:
+                        return True
+                    self.last_good_ticks = ticks
+                    if jacobi:
+                        for i in due:
+                            st, fn = steppers[i][0]()
+                            if st > WARNING:
+                                self._fail(slots[i], fn or "", st, ticks)
+                                return False
+                        for i in due:
+                            st, fn = steppers[i][1](t)
+                            if st > WARNING:
+                                self._fail(slots[i], fn or "", st, ticks)
+                                return False
+                            counts[i] += 1
+                        for i in due:
+                            st, fn = steppers[i][2]()
+                            if st > WARNING:
+                                self._fail(slots[i], fn or "", st, ticks)
+                                return False
+                    else:
+                        for i in due:
+                            write_inputs, step, read_outputs = steppers[i]
+                            st, fn = write_inputs()
+                            if st > WARNING:
+                                self._fail(slots[i], fn or "", st, ticks)
+                                return False
+                            st, fn = step(t)
+                            if st > WARNING:
+                                self._fail(slots[i], fn or "", st, ticks)
+                                return False
+                            counts[i] += 1
+                            st, fn = read_outputs()
+                            if st > WARNING:
+                                self._fail(slots[i], fn or "", st, ticks)
+                                return False
+                    if ticks >= next_progress:
+                        progress(ticks - start)
+                        next_progress = ticks + progress_every
+                base += length
+        finally:
+            for s, n in zip(slots, counts, strict=True):
+                s.steps_done += n
 
     # -- the whole run --------------------------------------------------------------------------
 
