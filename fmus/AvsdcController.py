@@ -24,8 +24,6 @@ At the paper's gains the loop needs a controller step below ≈ 0.3 ms whatever 
 estimator, or lower ``beta_y`` for a realistic rate.
 """
 
-import copy
-
 from pythonfmu import DefaultExperiment
 
 from wmr_fmu.fmu_adapter import WmrSlave
@@ -113,20 +111,26 @@ class AvsdcController(WmrSlave):
 
     def update_outputs(self) -> None:
         if self.values["visible"]:
-            # The command of this sample, from a copy: only fmi2DoStep advances the law.
-            preview = copy.deepcopy(self.law)
-            preview.step(0.0, *self._measurement())
-            law = preview
-            command, error, velocity = law.command, law.image_error, law.image_velocity
+            # The command of this sample; only fmi2DoStep advances the law, so the law's state
+            # is saved, stepped by 0 (which updates the velocity estimator and the command)
+            # and restored.
+            law = self.law
+            saved = law.get_state()
+            try:
+                law.step(0.0, *self._measurement())
+                command, error, velocity = law.command, law.image_error, law.image_velocity
+                depth, active = law.depth_estimate, law.projection_active
+            finally:
+                law.set_state(saved)
         else:
             law = self.law
             command, error, velocity = self.held_command, self.held_error, self.held_velocity
+            depth, active = law.depth_estimate, law.projection_active
         out = self.values
         out["force_cmd"], out["torque_cmd"] = command
         out["image_velocity_u"], out["image_velocity_v"] = velocity
-        write_logging_outputs(self, error, law.depth_estimate, self.law.phi_a, self.law.phi_b,
-                              law.projection_active)
-        self.set_vector("phi_d_", self.law.phi_d)
+        write_logging_outputs(self, error, depth, law.phi_a, law.phi_b, active)
+        self.set_vector("phi_d_", law.phi_d)
 
     def advance(self, t: float, h: float) -> None:
         if not self.values["visible"]:

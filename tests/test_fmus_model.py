@@ -210,3 +210,17 @@ def test_avsdc_matches_model(built_fmus, fmu_instance, estimator: str, frame_per
         assert velocity == law.image_velocity
         assert [inst.get(f"phi_d_{i}") for i in range(1, 6)] == law.phi_d
         assert [inst.get(f"phi_b_{i}") for i in range(1, 6)] == law.phi_b
+
+
+def test_initial_unknowns_readable_in_initialization_mode(built_fmus, fmu_instance) -> None:
+    """FMI 2.0 lets a master read outputs in Initialization Mode (initial-value propagation)."""
+    inst = fmu_instance(built_fmus["CameraSensor"])
+    inst.fmu.setupExperiment(startTime=0.0)
+    assert inst.status("EnterInitializationMode") == FMI_OK
+    inst.set(preset="upcc", x_p=0.7, y_p=0.5)
+    u, v, depth = camera_from_preset("upcc").project(0.7, 0.5)
+    assert (inst.get("u"), inst.get("v"), inst.get("depth")) == (u, v, depth)
+    inst.set(x_p=0.4, y_p=0.1)  # inputs may still change before leaving the mode
+    assert inst.get("u") == camera_from_preset("upcc").project(0.4, 0.1)[0]
+    assert inst.status("ExitInitializationMode") == FMI_OK
+    assert inst.get("u") == camera_from_preset("upcc").project(0.4, 0.1)[0]

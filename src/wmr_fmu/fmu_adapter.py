@@ -110,6 +110,9 @@ class WmrSlave(Fmi2Slave):
         self.failed = False
         self.initialized = False
         self.outputs_stale = False
+        self.in_initialization = False  # initial unknowns in Initialization Mode (see below)
+        self.initial_outputs_stale = False
+        self._names_cache: dict[tuple, tuple[str, ...]] = {}
         self.declare()
 
     # ----------------------------------------------------------------- declaration helpers
@@ -208,12 +211,22 @@ class WmrSlave(Fmi2Slave):
     def log_info(self, message: str) -> None:
         self.log(message, Fmi2Status.ok, category="logAll")
 
-    def names(self, causality: str, kind: str | None = None) -> list[str]:
-        return [
-            p.name
-            for p in self.ports.values()
-            if p.causality == causality and (kind is None or p.type == kind)
-        ]
+    def names(self, causality: str, kind: str | None = None) -> tuple[str, ...]:
+        """Port names of one causality (and type), in declaration order (cached)."""
+        key = (causality, kind, len(self.ports))
+        cached = self._names_cache.get(key)
+        if cached is None:
+            cached = tuple(
+                p.name
+                for p in self.ports.values()
+                if p.causality == causality and (kind is None or p.type == kind)
+            )
+            self._names_cache[key] = cached
+        return cached
+
+    def _output_snapshot(self) -> dict[str, Any]:
+        values = self.values
+        return {n: values[n] for n in self.names("output")}
 
     def vector(self, prefix: str, count: int) -> list[float]:
         """Values of the ports ``prefix1`` … ``prefix<count>`` (e.g. ``phi_a_initial_``)."""
@@ -252,13 +265,17 @@ class WmrSlave(Fmi2Slave):
 
     def enter_initialization_mode(self) -> None:
         self.failed = False
+        self.in_initialization = True
+        self.initial_outputs_stale = True
 
     def exit_initialization_mode(self) -> None:
+        self.in_initialization = False
+
         def initialize() -> None:
             self._check_finite("parameter", "parameter")
             self.setup()
             self._check_finite("input", "input")
-            previous = dict(self.values)
+            previous = self._output_snapshot()
             self.update_outputs()
             self._check_outputs(previous)
             self.initialized = True
@@ -266,8 +283,9 @@ class WmrSlave(Fmi2Slave):
         self._guarded("initialization failed", initialize)
 
     def _check_outputs(self, previous: dict[str, Any]) -> None:
+        values = self.values
         for name in self.names("output", "Real"):
-            value = self.values[name]
+            value = values[name]
             if not math.isfinite(value):
                 bad = {n: self.values[n] for n in self.names("output", "Real")
                        if not math.isfinite(self.values[n])}
@@ -293,7 +311,7 @@ class WmrSlave(Fmi2Slave):
             if not (math.isfinite(step_size) and step_size > 0.0):
                 raise StepError(f"communication step size must be > 0, got {step_size!r}")
             self._check_finite("input", "input")
-            previous = dict(self.values)
+            previous = self._output_snapshot()
             self.advance(current_time, step_size)
             self.time = current_time + step_size
             self.outputs_stale = False
@@ -317,13 +335,36 @@ class WmrSlave(Fmi2Slave):
             return
 
         def refresh() -> None:
-            previous = dict(self.values)
+            previous = self._output_snapshot()
             self.update_outputs()
             self._check_outputs(previous)
 
         self._guarded("computing outputs", refresh)
 
+    def _initial_outputs(self) -> None:
+        """Outputs in Initialization Mode, from the parameters and inputs set so far.
+
+        FMI 2.0 (4.2.4) lets a master read the initial unknowns in Initialization Mode; masters
+        such as libcosim propagate initial values that way before leaving it. Failures are left to
+        ``fmi2ExitInitializationMode`` (which recomputes everything and reports them), so here
+        they only keep the outputs as they were.
+        """
+        self.initial_outputs_stale = False
+        if self.failed:
+            return
+        values = dict(self.values)
+        try:
+            self._check_finite("parameter", "parameter")
+            self._check_finite("input", "input")
+            self.setup()
+            self.update_outputs()
+            self._check_outputs(values)
+        except Exception:  # reported by fmi2ExitInitializationMode
+            self.values.update(values)
+
     def _get(self, kind: str, vrs: list[int], fallback: Any) -> list[Any]:
+        if self.in_initialization and self.initial_outputs_stale:
+            self._initial_outputs()
         if self.outputs_stale:
             self._refresh_outputs()
         out = []
@@ -356,6 +397,8 @@ class WmrSlave(Fmi2Slave):
             self.values[port.name] = _coerce(kind, value)
             if port.causality == "input" and self.direct_feedthrough:
                 self.outputs_stale = True
+            if self.in_initialization:
+                self.initial_outputs_stale = True
 
     def get_real(self, vrs: list[int]) -> list[float]:
         return self._get("Real", vrs, 0.0)
