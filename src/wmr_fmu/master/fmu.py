@@ -45,6 +45,9 @@ OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 #: ctypes thunk would then crash the interpreter.
 _CALLBACKS_KEEPALIVE: list[Any] = []
 
+#: Instances by name while they exist (for routing log messages).
+_LIVE_INSTANCES: dict[str, FmuInstance] = {}
+
 _SAFE_PATH = re.compile(r"^[A-Za-z0-9_./-]+$")
 _LOG_LEVELS = (logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.ERROR,
                logging.INFO)
@@ -194,12 +197,16 @@ class FmuInstance:
 
     def _log(self, env: Any, instance: bytes | None, status: int, category: bytes | None,
              message: bytes | None) -> None:
+        # Route by the instance name the FMU passes, not by which callback was called: FMUs
+        # sharing one native library (pythonfmu's) may call the latest-registered callback.
+        name = instance.decode("utf-8", "replace") if instance else self.name
+        target = _LIVE_INSTANCES.get(name, self)
         text = message.decode("utf-8", "replace") if message else ""
         cat = category.decode("utf-8", "replace") if category else ""
         level = _LOG_LEVELS[status] if 0 <= status < len(_LOG_LEVELS) else logging.ERROR
         if status >= ERROR:
-            self.last_error_message = text
-        self.logger.log(level, "[%s%s] %s", status_name(status), f" {cat}" if cat else "", text)
+            target.last_error_message = text
+        target.logger.log(level, "[%s%s] %s", status_name(status), f" {cat}" if cat else "", text)
 
     # -- life cycle --------------------------------------------------------------------------
 
@@ -225,6 +232,7 @@ class FmuInstance:
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(ctypes.byref(cb))
         self._callbacks = cb
+        _LIVE_INSTANCES[self.name] = self
         _CALLBACKS_KEEPALIVE.append((cb, self._logger_ref, self._log))
         try:
             self.slave.instantiate(callbacks=cb, loggingOn=True)
@@ -271,6 +279,8 @@ class FmuInstance:
             # by a pythonfmu FMU can outlive the instance, and unloading the code they point
             # into makes the garbage collector crash later in the process.
             self.slave.fmi2FreeInstance(self.component)
+            if _LIVE_INSTANCES.get(self.name) is self:
+                del _LIVE_INSTANCES[self.name]
 
     # -- set-up helpers (not on the hot path) ------------------------------------------------
 
