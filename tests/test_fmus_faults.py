@@ -146,3 +146,19 @@ def test_unusual_unzip_paths(built_fmus, fmu_instance, tmp_path: Path, directory
     assert inst.get("u_d") == pytest.approx(310.0 + 10.0 * math.sin(0.1))
     inst.free()
     shutil.rmtree(unzip, ignore_errors=True)
+
+
+def test_errors_reach_the_host_with_logging_off(built_fmus, fmu_instance) -> None:
+    inst = fmu_instance(built_fmus["WmrPlant"], logging_on=False)
+    assert inst.initialize(inertia=-0.5) == FMI_ERROR
+    assert any("inertia" in m and "-0.5" in m for m in inst.errors()), inst.messages
+    assert all(status >= FMI_ERROR for status, _ in inst.messages)  # nothing below error
+
+
+def test_warnings_are_filtered_by_debug_logging_categories(built_fmus, fmu_instance) -> None:
+    inst = fmu_instance(built_fmus["CameraSensor"])
+    inst.fmu.setDebugLogging(True, ["logStatusError"])
+    assert inst.initialize(x_p=0.4, y_p=0.1) == FMI_OK
+    inst.set(x_p=30.0)
+    assert inst.step(0.01) == FMI_WARNING  # the status is kept ...
+    assert not [m for s, m in inst.messages if s == FMI_WARNING]  # ... the message filtered

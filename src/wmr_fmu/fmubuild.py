@@ -432,6 +432,8 @@ def ensure_built(name: str, out: Path | None = None) -> Path:
     """Path of FMU ``name`` in ``out``, (re)built if missing or built from other sources."""
     out = Path(out) if out is not None else DEFAULT_BUILD_DIR
     target = out / f"{name}.fmu"
+    if not SLAVE_DIR.is_dir() and target.is_file() and name in FMU_NAMES:
+        return target  # installed without the sources: use the FMU that is there
     script = slave_script(name)
     record = build_record(target) if target.is_file() else None
     if record is None or record.get("source_hash") != source_hash(script):
