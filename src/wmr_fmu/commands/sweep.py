@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 from pathlib import Path
 
 
@@ -34,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..sweep import load_sweep, run_sweep
 
+    if not getattr(args, "verbose", False):
+        for name in ("distributed", "bokeh", "tornado"):
+            logging.getLogger(name).setLevel(logging.WARNING)
     sweep = load_sweep(args.sweep)
     out = args.out if args.out is not None else Path("results") / "sweeps" / sweep.name
     summary = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,

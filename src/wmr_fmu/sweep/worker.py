@@ -192,9 +192,10 @@ class RunOutcome:
 def _read_series(csv_path: Path) -> dict[str, np.ndarray]:
     with open(csv_path, encoding="utf-8") as f:
         header = [h.strip('"') for h in f.readline().rstrip("\n").split(",")]
-    data = np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2)
-    if data.size == 0:
+        has_rows = bool(f.readline().strip())
+    if not has_rows:
         return {h: np.empty(0) for h in header}
+    data = np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2)
     return {h: data[:, i] for i, h in enumerate(header)}
 
 
@@ -239,6 +240,7 @@ def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, scratch: Pat
     out_dir = scratch / f"run-{run.index}"
     guard = RunGuard(wall0 + limits.timeout, limits.controller, limits.divergence_bound)
     status, message = "ok", ""
+    simulated_until = math.nan
     try:
         system = load_system(run.scenario, bundle.resolve)
         bundle.share_extractions(system)
@@ -248,6 +250,7 @@ def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, scratch: Pat
         csv_path = result.csv_path
     except SimulationFailedError as exc:
         csv_path = out_dir / "result.csv"
+        simulated_until = float(exc.meta.get("simulated_until", math.nan))
         if guard.timed_out:
             status = "timeout"
             message = (f"wall-clock timeout: stopped after {limits.timeout:g} s at t = "
@@ -279,6 +282,8 @@ def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, scratch: Pat
                 series_bytes = zlib.compress(csv_path.read_bytes(), 6)
     finally:
         shutil.rmtree(out_dir, ignore_errors=True)
+    if math.isnan(metrics.get("simulated_until_s", math.nan)):
+        metrics = {**metrics, "simulated_until_s": simulated_until}
     if status == "ok" and not math.isfinite(metrics.get("final_error_px", math.nan)):
         status, message = "diverged", "the image error is not finite at the end of the run"
     return RunOutcome(run.index, status, message, metrics, time.perf_counter() - wall0, worker,
