@@ -26,6 +26,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "wmr_fmu.commands.info",
     "wmr_fmu.commands.sweep",
     "wmr_fmu.commands.sweep_report",
+    "wmr_fmu.commands.export_ssp",
+    "wmr_fmu.commands.export_osp",
 )
 
 

@@ -36,7 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "OUT/meta.json and PNG plots.",
     )
     p.add_argument("scenario", metavar="SCENARIO",
-                   help="scenario file (TOML) or the name of a shipped one, e.g. upcc")
+                   help="scenario file (TOML), an SSP archive (.ssp) or the name of a shipped "
+                   "scenario, e.g. upcc")
     p.add_argument("--out", type=Path, default=None,
                    help="output folder (default: results/<scenario name>)")
     p.add_argument("--stop-time", default=None, metavar="T", help="override the stop time [s]")
@@ -50,8 +51,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..master import run_scenario
     from ..scenario import load_scenario, with_overrides
+    from ..ssp import is_ssp_path, load_ssp  # SSP archives (wmr_fmu.ssp, issue 5)
 
-    scenario = load_scenario(find_scenario(args.scenario))
+    if is_ssp_path(args.scenario):
+        scenario = load_ssp(args.scenario)
+    else:
+        scenario = load_scenario(find_scenario(args.scenario))
     if args.sets or args.stop_time is not None:
         scenario = with_overrides(scenario, args.sets, args.stop_time)
     out = args.out if args.out is not None else Path("results") / scenario.name
