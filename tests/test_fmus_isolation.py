@@ -125,3 +125,24 @@ def test_rebuilt_fmu_loads_in_the_building_process(fmu_instance, tmp_path: Path,
     path = fmubuild.build_fmu(name, tmp_path)
     inst = fmu_instance(path)
     assert inst.initialize() == FMI_OK and inst.step(0.01) == FMI_OK
+
+
+def test_noisy_cameras_interleaved_keep_their_own_generators(built_fmus, fmu_instance) -> None:
+    def sequence(instances, seed_of) -> dict[str, list[float]]:
+        seen: dict[str, list[float]] = {name: [] for name in instances}
+        for name, inst in instances.items():
+            assert inst.initialize(noise_std=1.0, noise_seed=seed_of[name], x_p=0.4,
+                                   y_p=0.1) == FMI_OK
+        for _ in range(5):
+            for name, inst in instances.items():
+                seen[name].append(inst.get("u"))
+                assert inst.step(0.01) == FMI_OK
+        return seen
+
+    alone = sequence({"a": fmu_instance(built_fmus["CameraSensor"])}, {"a": 1})["a"]
+    together = sequence(
+        {n: fmu_instance(built_fmus["CameraSensor"], name=n) for n in ("a", "b", "c")},
+        {"a": 1, "b": 2, "c": 1},
+    )
+    assert together["a"] == together["c"] == alone
+    assert together["b"] != alone
