@@ -48,6 +48,7 @@ class AvsdcController(WmrSlave):
     )
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=0.0001)
     direct_feedthrough = True
+    lazy_outputs_after_step = True
     state_attributes = ("law", "held_command", "held_error", "held_velocity")
 
     def declare(self) -> None:

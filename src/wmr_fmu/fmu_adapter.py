@@ -98,6 +98,10 @@ class WmrSlave(Fmi2Slave):
     #: Outputs depend directly on inputs at the same communication point: after inputs are
     #: set, reading an output recomputes :meth:`update_outputs` (lazily, once per change).
     direct_feedthrough: ClassVar[bool] = False
+    #: With direct feed-through, compute the outputs after ``fmi2DoStep`` only when they are
+    #: read (the master usually sets the new inputs first, which would make them stale at
+    #: once). A model failure then surfaces from that ``fmi2Get*`` call, as fmi2Error.
+    lazy_outputs_after_step: ClassVar[bool] = False
     author: ClassVar[str] = "wmr-fmu"
     license: ClassVar[str] = "MIT"
 
@@ -113,6 +117,7 @@ class WmrSlave(Fmi2Slave):
         self.in_initialization = False  # initial unknowns in Initialization Mode (see below)
         self.initial_outputs_stale = False
         self._names_cache: dict[tuple, tuple[str, ...]] = {}
+        self._ports_by_vr: dict[str, dict[int, Port]] = {kind: {} for kind in _VARIABLE_CLASSES}
         self.declare()
 
     # ----------------------------------------------------------------- declaration helpers
@@ -148,6 +153,7 @@ class WmrSlave(Fmi2Slave):
             setter=setter,
         )
         self.register_variable(variable, nested=False)
+        self._ports_by_vr[port.type][variable.value_reference] = port
 
     def parameter(
         self,
@@ -314,6 +320,9 @@ class WmrSlave(Fmi2Slave):
             previous = self._output_snapshot()
             self.advance(current_time, step_size)
             self.time = current_time + step_size
+            if self.direct_feedthrough and self.lazy_outputs_after_step:
+                self.outputs_stale = True
+                return True
             self.outputs_stale = False
             self.update_outputs()
             self._check_outputs(previous)
@@ -367,23 +376,28 @@ class WmrSlave(Fmi2Slave):
             self._initial_outputs()
         if self.outputs_stale:
             self._refresh_outputs()
+        by_vr = self._ports_by_vr[kind]
+        values = self.values
+        try:  # the hot path: every reference valid
+            return [values[by_vr[vr].name] for vr in vrs]
+        except KeyError:
+            pass
         out = []
         for vr in vrs:
-            var = self.vars.get(vr)
-            port = self.ports.get(var.name) if var is not None else None
-            if port is None or port.type != kind:
+            port = by_vr.get(vr)
+            if port is None:
                 self.failed = True
                 self.log_error(f"fmi2Get{kind}: value reference {vr} is not a {kind} variable")
                 out.append(fallback)
             else:
-                out.append(self.values[port.name])
+                out.append(values[port.name])
         return out
 
     def _set(self, kind: str, vrs: list[int], values: list[Any]) -> None:
+        by_vr = self._ports_by_vr[kind]
         for vr, value in zip(vrs, values, strict=False):
-            var = self.vars.get(vr)
-            port = self.ports.get(var.name) if var is not None else None
-            if port is None or port.type != kind:
+            port = by_vr.get(vr)
+            if port is None:
                 self.log_error(f"fmi2Set{kind}: value reference {vr} is not a {kind} variable")
                 continue
             if port.causality == "output":
