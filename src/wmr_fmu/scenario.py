@@ -14,7 +14,8 @@ A scenario is a TOML file read with :mod:`tomllib` (no code execution). Layout::
     record = ["camera.u", ...]         # optional, default: every output of every instance
 
     [instances.plant]
-    fmu = "WmrPlant"                   # one of ours (built on demand) or a path to a .fmu
+    fmu = "WmrPlant"                   # one of ours (built on demand), a path to a .fmu, or
+                                       # a pythonfmu slave script (.py, built on demand)
     step = 0.001                       # communication step, s (number or "1/300")
     [instances.plant.parameters]
     mode = "kinematic"
@@ -129,7 +130,7 @@ class Scenario:
 
 def is_fmu_path(text: str) -> bool:
     """Whether an instance's ``fmu`` value is a file path rather than the name of one of ours."""
-    return text.endswith(".fmu") or "/" in text or "\\" in text
+    return text.endswith((".fmu", ".py")) or "/" in text or "\\" in text
 
 
 def _fail(path: Path, item: str, what: str) -> WmrFmuError:
@@ -400,3 +401,22 @@ def with_overrides(
         what = "--stop-time" if stop_time is not None else f"{scenario.path}: steps"
         raise WmrFmuError(f"{what}: {exc}") from None
     return replace(scenario, instances=instances, stop_time=stop, time_base=time_base)
+
+
+def with_steps_divided(scenario: Scenario, divisor: int) -> Scenario:
+    """Every instance's communication step divided by ``divisor`` (output interval unchanged).
+
+    Parameters that mirror a step (e.g. an AVSDC's ``frame_period``) are not touched: override
+    them with :func:`with_overrides`.
+    """
+    if isinstance(divisor, bool) or not isinstance(divisor, int) or divisor < 1:
+        raise WmrFmuError(f"step divisor must be a positive integer, got {divisor!r}")
+    instances = {n: replace(s, step=s.step / divisor) for n, s in scenario.instances.items()}
+    try:
+        time_base = build_time_base(
+            scenario.start_time, scenario.stop_time, {n: s.step for n, s in instances.items()},
+            scenario.output_interval,
+        )
+    except TimeBaseError as exc:
+        raise WmrFmuError(f"{scenario.path}: steps / {divisor}: {exc}") from None
+    return replace(scenario, instances=instances, time_base=time_base)

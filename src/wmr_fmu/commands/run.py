@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"run {scenario.name}: {meta['status']}, {meta['rows']} rows to t = "
         f"{meta['simulated_until']:g} s in {meta['wall_time_s']:.2f} s "
-        f"({rtf:.0f}x real time); wrote {result.csv_path}, {result.meta_path}"
+        f"({rtf:.0f}x real time while stepping); wrote {result.csv_path}, {result.meta_path}"
         + (f" and {len(plots)} plots" if plots else "")
     )
     return 0

@@ -46,6 +46,7 @@ from ..errors import WmrFmuError
 from .fmu import WARNING, FmuInstance, LoadedFmu, Variable, status_name
 from .graph import Edge, find_algebraic_loop, gauss_seidel_order, initialization_groups
 from .recorder import CsvRecorder, write_json_atomic
+from .scripts import build_script_fmu
 from .timebase import build_pattern, format_seconds
 
 if TYPE_CHECKING:
@@ -151,7 +152,9 @@ def load_system(scenario: Scenario, resolve_fmu: FmuResolver | None = None) -> L
     instance_fmu: dict[str, LoadedFmu] = {}
     for name, spec in scenario.instances.items():
         where = scenario.where(f"instances.{name}.fmu")
-        if spec.fmu_is_path:
+        if spec.fmu.endswith(".py"):
+            path = build_script_fmu(scenario.resolve_fmu_path(spec), where)
+        elif spec.fmu_is_path:
             path = scenario.resolve_fmu_path(spec)
         else:
             try:
