@@ -13,6 +13,9 @@
   that dies (segfault, abort) is replaced by its nanny; its run is retried once under a new key,
   then recorded as ``worker_died``. A run that does not come back ``kill_grace`` seconds after its
   timeout (stuck inside one FMU call) is recorded as ``timeout`` and its worker is restarted.
+  After a run whose FMU returned Error/Fatal (status ``failed``) its worker is restarted too:
+  measured here, the next run in a process where a slave raised can segfault. A run killed by
+  such a restart we asked for is requeued without counting an attempt.
 """
 
 from __future__ import annotations
@@ -217,6 +220,17 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
             bar = _progress_bar(len(queue), progress)
             stack.callback(bar.close)
             inflight: dict[Any, tuple[RunSpec, int, str]] = {}
+            victims: set[str] = set()  # keys killed by a restart we asked for: not their fault
+
+            def restart(addr: str, but: str) -> None:
+                for _, _, other in inflight.values():
+                    start = starts.get(other)
+                    if other != but and start is not None and start[1] == addr:
+                        victims.add(other)
+                try:
+                    client.restart_workers([addr], raise_for_error=False)
+                except Exception as exc:  # the worker may already be gone
+                    log.warning("restarting %s: %s", addr, exc)
 
             def finish(run: RunSpec, outcome: RunOutcome, attempts: int) -> None:
                 record(run, outcome, attempts)
@@ -239,11 +253,21 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
                 for fut in done:
                     run, attempt, key = inflight.pop(fut)
                     if fut.status == "finished":
-                        finish(run, fut.result(), attempt)
+                        outcome = fut.result()
+                        fut.release()  # a result left on a worker that dies would be recomputed
+                        finish(run, outcome, attempt)
+                        if outcome.status == "failed" and outcome.worker:
+                            # an FMU that returned Error/Fatal (a Python exception in a slave) can
+                            # leave its process unsafe: the next run there may segfault
+                            restart(outcome.worker, key)
                         continue
                     exc = fut.exception() if fut.status == "error" else None
+                    fut.release()
                     died = fut.status == "cancelled" or isinstance(exc, KilledWorker)
-                    if died and attempt < 2:
+                    if died and key in victims:
+                        victims.discard(key)
+                        queue.appendleft((run, attempt))
+                    elif died and attempt < 2:
                         log.warning("run %d: its worker died; retrying once", run.index)
                         queue.appendleft((run, attempt + 1))
                     elif died:
@@ -268,10 +292,7 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
                     addr = start[1]
                     log.warning("run %d: no answer %.0f s after its start; restarting worker %s",
                                 run.index, now - start[0], addr)
-                    try:
-                        client.restart_workers([addr], raise_for_error=False)
-                    except Exception as exc:  # the worker may already be gone
-                        log.warning("restarting %s: %s", addr, exc)
+                    restart(addr, key)
                     finish(run, RunOutcome(
                         run.index, "timeout",
                         f"no answer {now - start[0]:.0f} s after its start (timeout "
