@@ -240,6 +240,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2Boolean loggingOn) {
     char error[4200];
     const char *name = instanceName ? instanceName : "";
+    if (functions == NULL) return NULL; /* FMI 2.0 requires the callback functions */
     if (!load_inner(error, sizeof error)) {
         if (functions && functions->logger)
             functions->logger(functions->componentEnvironment, name, fmi2Fatal, "logStatusFatal",
