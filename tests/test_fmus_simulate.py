@@ -38,3 +38,39 @@ def test_simulate_fmu_alone(built_fmus, name: str) -> None:
         assert result["u_d"][-1] == pytest.approx(310.0 + 3.0 * 0.05)
     if name == "AvskcController":
         assert math.isclose(result["image_error_norm"][0], math.hypot(20.0, 10.0))
+
+
+BLOCKED_RUN = """
+import sys
+from importlib.abc import MetaPathFinder
+
+
+class NoWmrFmu(MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name == "wmr_fmu" or name.startswith("wmr_fmu.") or name == "pythonfmu":
+            raise ImportError(f"{name} is blocked: the FMU must bring its own code")
+        return None
+
+
+sys.meta_path.insert(0, NoWmrFmu())
+from fmpy import simulate_fmu
+
+for path in sys.argv[1:]:
+    result = simulate_fmu(path, stop_time=0.02, output_interval=0.01)
+    print(path, len(result))
+"""
+
+
+def test_fmus_run_without_wmr_fmu_or_pythonfmu_installed(built_fmus, tmp_path) -> None:
+    """In a fresh process where ``wmr_fmu`` and ``pythonfmu`` cannot be imported, every FMU
+    still runs: each bundles the model, the adapter and pythonfmu under its own names."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "blocked.py"
+    script.write_text(BLOCKED_RUN)
+    paths = [str(p) for p in built_fmus.values()]
+    done = subprocess.run([sys.executable, str(script), *paths], capture_output=True,
+                          text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.count(" 3\n") == len(paths), done.stdout
