@@ -110,3 +110,14 @@ def test_reset_returns_to_start_values(built_fmus, fmu_instance, name: str) -> N
     assert {n: inst.get(n) for n in start_values} == start_values
     assert inst.initialize(**parameters, **inputs(0)) == FMI_OK
     assert _run(inst, inputs, 0, 5) == reference
+
+
+def test_state_of_another_fmu_is_refused(built_fmus, fmu_instance) -> None:
+    plant = fmu_instance(built_fmus["WmrPlant"])
+    camera = fmu_instance(built_fmus["CameraSensor"])
+    assert plant.initialize() == FMI_OK and camera.initialize() == FMI_OK
+    state = plant.fmu.getFMUstate()
+    assert camera.status("SetFMUstate", state) == FMI_ERROR
+    assert "belongs to 'WmrPlant'" in camera.errors()[-1]
+    plant.fmu.freeFMUstate(state)
+    assert camera.status("Reset") == FMI_OK and camera.initialize() == FMI_OK
