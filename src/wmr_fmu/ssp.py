@@ -142,7 +142,11 @@ def resolve_fmus(
     result: dict[str, ResolvedFmu] = {}
     for name, spec in scenario.instances.items():
         where = scenario.where(f"instances.{name}.fmu")
-        if spec.fmu_is_path:
+        if spec.fmu.endswith(".py"):  # a scenario-local pythonfmu script, built like the master
+            from .master.scripts import build_script_fmu
+
+            path = build_script_fmu(scenario.resolve_fmu_path(spec), where)
+        elif spec.fmu_is_path:
             path = scenario.resolve_fmu_path(spec)
         else:
             try:

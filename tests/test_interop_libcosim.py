@@ -1,0 +1,148 @@
+"""libcosim (Open Simulation Platform's C++ engine, ``pip install libcosimpy``) runs the exported
+paper scenarios from the ``.ssp`` archive and from ``OspSystemStructure.xml``, and its image-point
+trajectory matches our master's when our master uses the same coupling scheme.
+
+libcosim's fixed-step algorithm transfers an output to an input only at the communication points
+the source and the target share, i.e. sample-and-hold Jacobi: every instance stepping at t sees the
+outputs its sources had at their last communication point <= t. Our master's ``coupling = "jacobi"``
+is the same scheme as long as no instance reads a source that is in the middle of a longer step:
+our master then already hands out that source's end-of-step outputs (a look-ahead), libcosim the
+held ones. So the systems are compared at one common step for all instances (plant sub-steps keep
+the RK4 step; AVSDC ``frame_period`` follows the camera):
+
+- pcc, upcc at 10 ms for 1 s; tlc, tcc at 0.1 ms for 0.05 s (the AVSDC loop diverges under
+  sample-and-hold coupling with a 0.2 ms controller, in libcosim and in our master alike).
+- Tolerance on the image point (camera u, v): 1e-9 px; every other output: 1e-9 relative + 1e-9
+  absolute. Measured: ≤ 1.2e-13 px (the FMUs receive communication points and step sizes a few
+  ulp apart: libcosim counts integer nanoseconds).
+- Gauss–Seidel (the scenarios' own coupling) against libcosim differs by far more (asserted
+  > 1e-3 px, so the comparison tells the schemes apart). Measured max |Δu|, |Δv|: pcc 2.27,
+  2.25 px; upcc 4.37, 4.66 px; tlc 0.017, 0.025 px; tcc 0.022, 0.032 px.
+
+At the scenarios' own multi-rate steps the comparison is an expected failure until the master's
+Jacobi hands out held values (see ``test_libcosim_at_the_scenario_rates``): measured Jacobi vs
+libcosim over 1 s, pcc 0.26, 0.44 px and upcc 1.40, 0.37 px (Gauss–Seidel: 1.81, 1.69 px and
+4.01, 3.52 px); tlc and tcc diverge in libcosim within 5 ms.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from interop_support import (
+    PAPER_SCENARIOS,
+    equal_rates,
+    load,
+    max_difference,
+    read_csv,
+    resolver,
+    run_libcosim,
+    run_master,
+    with_coupling,
+)
+
+from wmr_fmu import ssp
+from wmr_fmu.scenario import Scenario
+
+IMAGE_POINT = ("camera.u", "camera.v")
+IMAGE_TOLERANCE_PX = 1e-9
+#: Gauss–Seidel must differ from libcosim by more than this (px) on the image point.
+SCHEME_DIFFERENCE_PX = 1e-3
+
+#: scenario -> (common step, stop time, output interval)
+EQUAL_RATES = {
+    "pcc": ("0.01", "1", "0.01"),
+    "upcc": ("0.01", "1", "0.01"),
+    "tlc": ("0.0001", "0.05", "0.001"),
+    "tcc": ("0.0001", "0.05", "0.001"),
+}
+
+
+def _system(name: str) -> Scenario:
+    step, stop, interval = EQUAL_RATES[name]
+    return equal_rates(load(name, stop), step, output_interval=interval)
+
+
+@pytest.fixture(scope="module")
+def exported(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """scenario -> (system, .ssp path, OspSystemStructure.xml path, our Jacobi and GS results)."""
+    out = {}
+    for name in PAPER_SCENARIOS:
+        system = _system(name)
+        folder = tmp_path_factory.mktemp(name)
+        archive = ssp.export_ssp(system, folder / f"{name}.ssp", resolve_fmu=resolver(built_fmus))
+        osp_xml = ssp.export_osp(system, folder / "osp", resolve_fmu=resolver(built_fmus))
+        jacobi = run_master(with_coupling(system, "jacobi"), folder / "jacobi", built_fmus)
+        gauss_seidel = run_master(with_coupling(system, "gauss-seidel"), folder / "gs",
+                                  built_fmus)
+        out[name] = (system, archive, osp_xml, jacobi, gauss_seidel)
+    return out
+
+
+@pytest.mark.parametrize("config", ["ssp", "osp"])
+@pytest.mark.parametrize("name", PAPER_SCENARIOS)
+def test_libcosim_matches_our_jacobi_master(name: str, config: str, exported: dict,
+                                            tmp_path: Path) -> None:
+    system, archive, osp_xml, jacobi, gauss_seidel = exported[name]
+    completed = run_libcosim(archive if config == "ssp" else osp_xml, tmp_path, system)
+    assert completed.returncode == 0, completed.stderr[-2000:]
+    theirs = read_csv(tmp_path / "result.csv")
+    rows = int((system.stop_time - system.start_time) / system.output_interval)
+    assert len(theirs["time"]) == rows  # every output point after the start
+    assert set(theirs) == set(jacobi), "libcosim observed the same outputs"
+
+    image = max_difference(jacobi, theirs, IMAGE_POINT)
+    assert max(image.values()) <= IMAGE_TOLERANCE_PX, image
+    for column in theirs:
+        if column != "time":
+            ours = jacobi[column][1:]
+            np.testing.assert_allclose(theirs[column], ours, rtol=1e-9, atol=1e-9,
+                                       err_msg=column)
+    moved = np.ptp(theirs["camera.u"]) + np.ptp(theirs["camera.v"])
+    assert moved > 1.0, "the image point moves during the run"
+
+    scheme = max_difference(gauss_seidel, theirs, IMAGE_POINT)
+    assert max(scheme.values()) > SCHEME_DIFFERENCE_PX, scheme
+
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert meta["tool"] == "libcosim" and meta["status"] == "ok"
+    versions = meta["tool_versions"]
+    for key in ("libcosim", "libcosimc", "libcosimpy", "wmr_fmu", "fmpy", "pythonfmu"):
+        assert versions.get(key), key
+    assert meta["config_kind"] == config
+
+
+def test_libcosim_reports_a_failing_fmu(built_fmus: dict[str, Path], tmp_path: Path) -> None:
+    """An FMU error (a bad parameter) ends the libcosim run with the FMU's message. libcosim
+    lets an error during initialisation escape as an uncaught C++ exception (the process aborts):
+    one more reason to run it in a subprocess."""
+    from wmr_fmu.scenario import with_overrides
+
+    system = with_overrides(_system("pcc"), ["plant.substeps=0"])
+    archive = ssp.export_ssp(system, tmp_path / "bad.ssp", resolve_fmu=resolver(built_fmus))
+    completed = run_libcosim(archive, tmp_path / "out", system)
+    assert completed.returncode != 0, completed.stderr[-2000:]
+    assert "substeps must be >= 1, got 0" in completed.stderr
+    assert not (tmp_path / "out" / "result.csv").exists()
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "pcc/upcc: the master's Jacobi feeds a fast instance the end-of-step outputs of a slower "
+    "source still inside its step (look-ahead), libcosim the held ones (~1-2 px apart); "
+    "tlc/tcc: with a 0.2 ms AVSDC and sample-and-hold coupling the loop diverges within 5 ms "
+    "(libcosim reports the plant's math domain error). Needs the master fix described in the "
+    "interop report; then this passes and the marker must go."))
+@pytest.mark.parametrize("name", PAPER_SCENARIOS)
+def test_libcosim_at_the_scenario_rates(name: str, built_fmus: dict[str, Path],
+                                        tmp_path: Path) -> None:
+    system = load(name, "1")
+    archive = ssp.export_ssp(system, tmp_path / f"{name}.ssp", resolve_fmu=resolver(built_fmus))
+    completed = run_libcosim(archive, tmp_path / "libcosim", system)
+    assert completed.returncode == 0, completed.stderr[-2000:]
+    theirs = read_csv(tmp_path / "libcosim" / "result.csv")
+    ours = run_master(with_coupling(system, "jacobi"), tmp_path / "ours", built_fmus)
+    image = max_difference(ours, theirs, IMAGE_POINT)
+    assert max(image.values()) <= IMAGE_TOLERANCE_PX, image
