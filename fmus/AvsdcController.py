@@ -112,17 +112,13 @@ class AvsdcController(WmrSlave):
 
     def update_outputs(self) -> None:
         if self.values["visible"]:
-            # The command of this sample; only fmi2DoStep advances the law, so the law's state
-            # is saved, stepped by 0 (which updates the velocity estimator and the command)
-            # and restored.
+            # The command of this sample, from the inputs at this communication point; only
+            # fmi2DoStep advances the law (and reuses this evaluation, which the law caches).
             law = self.law
-            saved = law.get_state()
-            try:
-                law.step(0.0, *self._measurement())
-                command, error, velocity = law.command, law.image_error, law.image_velocity
-                depth, active = law.depth_estimate, law.projection_active
-            finally:
-                law.set_state(saved)
+            sample = law.evaluate(*self._measurement())
+            command = (sample.terms.force, sample.terms.torque)
+            error, velocity = sample.image_error, sample.y_dot
+            depth, active = sample.terms.depth_estimate, sample.terms.projection_active
         else:
             law = self.law
             command, error, velocity = self.held_command, self.held_error, self.held_velocity

@@ -232,3 +232,26 @@ def test_velocity_estimator_finite_difference_holds_between_frames() -> None:
 
 def test_feature_point_geometry() -> None:
     assert feature_point(1.0, 2.0, math.pi / 2, 0.3) == pytest.approx((1.0, 2.3))
+
+
+@pytest.mark.parametrize("method,frame_period", [("model", 0.01), ("finite_difference", 0.002)])
+def test_avsdc_evaluate_is_side_effect_free_and_step_reuses_it(method: str, frame_period: float) -> None:
+    cam = camera_from_preset("upcc")
+    robot = RobotParameters()
+    est = estimates_with_factors(cam, 0.3, robot=robot)
+
+    def make() -> AvsdcController:
+        return AvsdcController(AvsdcGains(adaptation_gain_b=1e8), est.box_a, est.box_b,
+                               est.phi_a_initial, est.phi_b_initial, est.phi_d_initial,
+                               velocity_estimator=method, frame_period=frame_period)
+
+    a, b = make(), make()
+    for k in range(30):
+        meas = ((284.0 + 0.3 * k, 298.0 + 0.1 * k), (310.0, 350.0), (10.0, 0.0), (0.0, -10.0),
+                0.01 * k, 0.1, 0.1, 0.2, 0.05 * k)
+        before = a.get_state()
+        sample = a.evaluate(*meas)
+        assert a.get_state() == before
+        assert a.evaluate(*meas) is sample  # cached
+        assert a.step(1e-3, *meas) == b.step(1e-3, *meas) == (sample.terms.force, sample.terms.torque)
+        assert a.get_state() == b.get_state()

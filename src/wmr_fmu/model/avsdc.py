@@ -145,6 +145,16 @@ def avsdc_terms(
     )
 
 
+class AvsdcSample(NamedTuple):
+    """One evaluation of the discrete AVSDC: the law's terms and the image data it used."""
+
+    terms: AvsdcTerms
+    y_used: tuple[float, float]
+    y_dot: tuple[float, float]
+    frame: bool
+    image_error: tuple[float, float]
+
+
 class ImageVelocityEstimator:
     """Image velocity ẏ (and image point between frames) from what a real controller sees.
 
@@ -184,27 +194,43 @@ class ImageVelocityEstimator:
             return True
         return self.time >= self.next_frame_time - 1e-9 * self.frame_period
 
+    def peek(
+        self, y_measured: Vec, theta: float, v: float, omega: float, phi_a: Vec, phi_b: Vec,
+        xb: float, yb: float,
+    ) -> tuple[tuple[float, float], tuple[float, float], bool]:
+        """(ŷ, ẏ̂, is_frame) at the present time, without changing the estimator."""
+        frame = self.is_frame_time()
+        y_dot = self.y_dot
+        if frame:
+            y = (float(y_measured[0]), float(y_measured[1]))
+            if self.method == "finite_difference" and self.has_frame and self.frame_period > 0.0:
+                period = self.frame_period
+                y_dot = ((y[0] - self.last_frame[0]) / period, (y[1] - self.last_frame[1]) / period)
+        else:
+            y = self.y_est
+        if self.method == "model":
+            y_dot = model_image_velocity(y, theta, v, omega, phi_a, phi_b, xb, yb)
+        return y, y_dot, frame
+
+    def commit(self, y: tuple[float, float], y_dot: tuple[float, float], frame: bool) -> None:
+        """Accept what :meth:`peek` returned as the estimator's present value."""
+        if frame:
+            self.last_frame = y
+            self.has_frame = True
+            if self.frame_period > 0.0:
+                while self.next_frame_time <= self.time + 1e-9 * self.frame_period:
+                    self.next_frame_time += self.frame_period
+        self.y_est = y
+        self.y_dot = y_dot
+
     def update(
         self, y_measured: Vec, theta: float, v: float, omega: float, phi_a: Vec, phi_b: Vec,
         xb: float, yb: float,
     ) -> tuple[tuple[float, float], tuple[float, float]]:
         """Current (ŷ, ẏ̂) at the controller's present time (call :meth:`advance` after)."""
-        if self.is_frame_time():
-            y = (float(y_measured[0]), float(y_measured[1]))
-            if self.method == "finite_difference":
-                period = self.frame_period
-                if self.has_frame and period > 0.0:
-                    self.y_dot = ((y[0] - self.last_frame[0]) / period,
-                                  (y[1] - self.last_frame[1]) / period)
-            self.last_frame = y
-            self.y_est = y
-            self.has_frame = True
-            if self.frame_period > 0.0:
-                while self.next_frame_time <= self.time + 1e-9 * self.frame_period:
-                    self.next_frame_time += self.frame_period
-        if self.method == "model":
-            self.y_dot = model_image_velocity(self.y_est, theta, v, omega, phi_a, phi_b, xb, yb)
-        return self.y_est, self.y_dot
+        y, y_dot, frame = self.peek(y_measured, theta, v, omega, phi_a, phi_b, xb, yb)
+        self.commit(y, y_dot, frame)
+        return y, y_dot
 
     def advance(self, dt: float) -> None:
         """Move time forward by dt, propagating ŷ with ẏ̂ (``model``) between frames."""
@@ -291,27 +317,51 @@ class AvsdcController:
         self.image_velocity = (0.0, 0.0)
         self.projection_active = False
         self.estimator.reset()
+        self._cache: tuple[tuple[float, ...], AvsdcSample] | None = None
+
+    def evaluate(
+        self, y: Vec, y_d: Vec, yd_dot: Vec, yd_ddot: Vec,
+        theta: float, xb: float, yb: float, v: float, omega: float,
+    ) -> AvsdcSample:
+        """The command of this sample from the current estimates, without changing anything.
+
+        The result is cached: a following :meth:`step` with the same measurement reuses it.
+        """
+        key = (y[0], y[1], y_d[0], y_d[1], yd_dot[0], yd_dot[1], yd_ddot[0], yd_ddot[1],
+               theta, xb, yb, v, omega)
+        cached = self._cache
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        y_used, y_dot, frame = self.estimator.peek(y, theta, v, omega, self.phi_a, self.phi_b,
+                                                   xb, yb)
+        terms = avsdc_terms(
+            self.phi_a, self.phi_b, self.phi_d, y_used, y_dot, y_d, yd_dot, yd_ddot,
+            theta, xb, yb, v, omega, self.gains, self.box_a, self.box_b,
+        )
+        sample = AvsdcSample(terms, y_used, y_dot, frame,
+                             (y_used[0] - y_d[0], y_used[1] - y_d[1]))
+        self._cache = (key, sample)
+        return sample
 
     def step(
         self, dt: float, y: Vec, y_d: Vec, yd_dot: Vec, yd_ddot: Vec,
         theta: float, xb: float, yb: float, v: float, omega: float,
     ) -> tuple[float, float]:
         """Command (force, torque) for this sample, then advance estimates and estimator by dt."""
-        y_used, y_dot = self.estimator.update(y, theta, v, omega, self.phi_a, self.phi_b, xb, yb)
-        t = avsdc_terms(
-            self.phi_a, self.phi_b, self.phi_d, y_used, y_dot, y_d, yd_dot, yd_ddot,
-            theta, xb, yb, v, omega, self.gains, self.box_a, self.box_b,
-        )
+        sample = self.evaluate(y, y_d, yd_dot, yd_ddot, theta, xb, yb, v, omega)
+        t = sample.terms
+        self.estimator.commit(sample.y_used, sample.y_dot, sample.frame)
         self.command = (t.force, t.torque)
         self.depth_estimate = t.depth_estimate
-        self.image_error = (y_used[0] - y_d[0], y_used[1] - y_d[1])
-        self.image_velocity = y_dot
+        self.image_error = sample.image_error
+        self.image_velocity = sample.y_dot
         act_a = integrate_projected(self.phi_a, t.rates_a, self.box_a, dt)
         act_b = integrate_projected(self.phi_b, t.rates_b, self.box_b, dt)
         self.projection_active = t.projection_active or act_a or act_b
         for i in range(5):
             self.phi_d[i] += dt * t.rates_d[i]
         self.estimator.advance(dt)
+        self._cache = None
         return t.force, t.torque
 
     def get_state(self) -> list[float]:
@@ -334,3 +384,4 @@ class AvsdcController:
         self.image_velocity = (float(state[23]), float(state[24]))
         self.projection_active = bool(state[25])
         self.estimator.set_state(state[26:35])
+        self._cache = None
