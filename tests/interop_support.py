@@ -90,14 +90,17 @@ def max_difference(ours: dict[str, np.ndarray], theirs: dict[str, np.ndarray],
             for c in columns}
 
 
-def run_libcosim(config: Path, out: Path, scenario: Scenario, timeout: float = 300) -> \
+def run_libcosim(config: Path, out: Path, scenario: Scenario | None, timeout: float = 300) -> \
         subprocess.CompletedProcess:
-    """``python -m wmr_fmu.libcosim_run`` on an .ssp or OspSystemStructure.xml (subprocess)."""
-    command = [
-        sys.executable, "-m", "wmr_fmu.libcosim_run", str(config), "--out", str(out),
-        "--stop-time", str(scenario.stop_time), "--output-interval", str(scenario.output_interval),
-        "--start-time", str(scenario.start_time),
-    ]
+    """``python -m wmr_fmu.libcosim_run`` on an .ssp or OspSystemStructure.xml (subprocess).
+
+    With ``scenario`` the start/stop time and output interval are passed explicitly; without,
+    the runner takes them from the file."""
+    command = [sys.executable, "-m", "wmr_fmu.libcosim_run", str(config), "--out", str(out)]
+    if scenario is not None:
+        command += ["--stop-time", str(scenario.stop_time),
+                    "--output-interval", str(scenario.output_interval),
+                    "--start-time", str(scenario.start_time)]
     return subprocess.run(command, capture_output=True, text=True, timeout=timeout, check=False)
 
 

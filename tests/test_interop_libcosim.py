@@ -87,7 +87,11 @@ def exported(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFacto
 def test_libcosim_matches_our_jacobi_master(name: str, config: str, exported: dict,
                                             tmp_path: Path) -> None:
     system, archive, osp_xml, jacobi, gauss_seidel = exported[name]
-    completed = run_libcosim(archive if config == "ssp" else osp_xml, tmp_path, system)
+    # the .ssp says stop time and output interval itself; OspSystemStructure.xml has no interval
+    if config == "ssp":
+        completed = run_libcosim(archive, tmp_path, None)
+    else:
+        completed = run_libcosim(osp_xml, tmp_path, system)
     assert completed.returncode == 0, completed.stderr[-2000:]
     theirs = read_csv(tmp_path / "result.csv")
     rows = int((system.stop_time - system.start_time) / system.output_interval)

@@ -230,15 +230,25 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("config", type=Path, help=".ssp, SSP folder or OspSystemStructure.xml")
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--stop-time", required=True, help="stop time [s] (decimal or n/d)")
-    parser.add_argument("--output-interval", required=True, help="recording interval [s]")
-    parser.add_argument("--start-time", default="0")
+    parser.add_argument("--stop-time", default=None,
+                        help="stop time [s] (decimal or n/d; default: the file's stop time)")
+    parser.add_argument("--output-interval", default=None,
+                        help="recording interval [s] (default: the file's, for an .ssp)")
+    parser.add_argument("--start-time", default=None, help="default: the file's start time")
     parser.add_argument("--record", action="append", default=None, metavar="INSTANCE.OUTPUT")
     args = parser.parse_args(argv)
     try:
-        meta = run_libcosim(args.config, args.out, stop_time=args.stop_time,
-                            output_interval=args.output_interval, record=args.record,
-                            start_time=args.start_time)
+        from .ssp import read_experiment
+
+        start, stop, interval = read_experiment(args.config)
+        stop = args.stop_time if args.stop_time is not None else stop
+        interval = args.output_interval if args.output_interval is not None else interval
+        if stop is None or interval is None:
+            raise WmrFmuError(f"{args.config}: give --stop-time and --output-interval (the file "
+                              "does not say)")
+        meta = run_libcosim(args.config, args.out, stop_time=stop, output_interval=interval,
+                            record=args.record,
+                            start_time=args.start_time if args.start_time is not None else start)
     except (WmrFmuError, ValueError) as exc:
         print(f"libcosim_run: error: {exc}", file=sys.stderr)
         return 2

@@ -1035,6 +1035,48 @@ def _session_extract_dir() -> Path:
     return d
 
 
+def read_experiment(path: Path | str) -> tuple[Fraction, Fraction | None, Fraction | None]:
+    """(start, stop, output interval) an ``.ssp`` or ``OspSystemStructure.xml`` asks for.
+
+    SSP: ``ssd:DefaultExperiment`` start/stop and the output interval of our annotation (or
+    OMSimulator's ``loggingInterval``); OSP: ``StartTime``/``EndTime``, no output interval.
+    Nothing is extracted.
+    """
+    p = Path(path)
+    if p.is_dir():
+        p = p / OSP_FILE
+    if p.suffix.lower() == ".xml":
+        try:
+            root = etree.parse(str(p)).getroot()
+        except (OSError, etree.XMLSyntaxError) as exc:
+            raise WmrFmuError(f"{p}: cannot read it: {exc}") from None
+
+        def time_of(tag: str) -> Fraction | None:
+            text = root.findtext(_q(OSP_SYSTEM_NS, tag))
+            return Fraction(text.strip()) if text else None
+
+        return time_of("StartTime") or Fraction(0), time_of("EndTime"), None
+    with _open_archive(p) as zf:
+        try:
+            root = _parse_xml(zf.read(SSD_FILE), f"{p}: {SSD_FILE}")
+        except KeyError:
+            raise WmrFmuError(f"{p}: no {SSD_FILE} at the root of the archive") from None
+    where = f"{p}: {SSD_FILE}"
+    experiment = root.find(_q(SSD_NS, "DefaultExperiment"))
+    if experiment is None:
+        return Fraction(0), None, None
+    start = _seconds_attr(experiment, "startTime", where) or Fraction(0)
+    stop = _seconds_attr(experiment, "stopTime", where)
+    wmr = _annotation_child(experiment, WMR_ANNOTATION_TYPE, _q(WMR_NS, "Experiment"))
+    output = _seconds_attr(wmr, "outputInterval", where)
+    if output is None:
+        oms = _annotation_child(experiment, OMS_ANNOTATION_TYPE,
+                                _q(OMS_NS, "SimulationInformation"))
+        output = _seconds_attr(oms, "loggingInterval", where)
+        output = output if output else None
+    return start, stop, output
+
+
 def is_ssp_path(text: str | Path) -> bool:
     """Whether a ``wmr-fmu run`` argument names an SSP archive."""
     return str(text).lower().endswith(".ssp")
