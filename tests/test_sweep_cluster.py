@@ -19,7 +19,7 @@ from wmr_fmu.sweep import load_sweep, read_runs, run_sweep
 
 VENV_BIN = Path(sys.executable).parent
 #: Columns that legitimately differ between two executions of the same run.
-RUN_DEPENDENT = {"wall_time_s", "worker", "attempts"}
+RUN_DEPENDENT = {"wall_time_s", "stepping_wall_time_s", "worker", "attempts"}
 
 SWEEP_BODY = '''
 name = "cluster-test"

@@ -190,6 +190,7 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
                 "index": run.index, "grid_point": run.grid_point, "sample": run.sample,
                 "status": outcome.status, "message": outcome.message, "attempts": attempts,
                 "worker": outcome.worker, "wall_time_s": outcome.wall_time_s,
+                "stepping_wall_time_s": outcome.stepping_wall_time_s,
             }
             rec.update(run.values)
             rec.update(outcome.metrics)

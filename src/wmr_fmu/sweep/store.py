@@ -27,7 +27,7 @@ META_FILE = "sweep.json"
 SERIES_DIR = "series"
 #: Columns every runs.csv starts with; the sweep's parameters and the metrics follow.
 LEADING_COLUMNS = ("index", "grid_point", "sample", "status", "message", "attempts", "worker",
-                   "wall_time_s")
+                   "wall_time_s", "stepping_wall_time_s")
 
 
 def format_value(value: Any) -> str:

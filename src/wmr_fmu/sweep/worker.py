@@ -187,6 +187,7 @@ class RunOutcome:
     wall_time_s: float
     worker: str
     series_csv: bytes | None = None  # zlib-compressed result.csv, when asked for
+    stepping_wall_time_s: float = math.nan  # the master's stepping loop only (no load, no I/O)
 
 
 def _read_series(csv_path: Path) -> dict[str, np.ndarray]:
@@ -248,9 +249,11 @@ def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, scratch: Pat
         guard.master = master
         result = master.run()
         csv_path = result.csv_path
+        stepping = result.meta.get("stepping_wall_time_s")
     except SimulationFailedError as exc:
         csv_path = out_dir / "result.csv"
         simulated_until = float(exc.meta.get("simulated_until", math.nan))
+        stepping = exc.meta.get("stepping_wall_time_s")
         if guard.timed_out:
             status = "timeout"
             message = (f"wall-clock timeout: stopped after {limits.timeout:g} s at t = "
@@ -287,11 +290,14 @@ def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, scratch: Pat
     if status == "ok" and not math.isfinite(metrics.get("final_error_px", math.nan)):
         status, message = "diverged", "the image error is not finite at the end of the run"
     return RunOutcome(run.index, status, message, metrics, time.perf_counter() - wall0, worker,
-                      series_bytes)
+                      series_bytes, float(stepping) if stepping is not None else math.nan)
 
 
 def run_one(run: RunSpec, limits: RunLimits, key: str, keep_series: bool) -> RunOutcome:
     """Dask task: announce the start, run, and return the outcome (plain data)."""
+    # FMU warnings (e.g. the feature point leaving the image) would flood the worker's stderr
+    # over hundreds of runs; errors still show, and the last error message is kept regardless
+    logging.getLogger("wmr_fmu.fmu").setLevel(logging.ERROR)
     announce_start(key, run.index)
     bundle = _bundle()
     return execute_run(run, limits, bundle, bundle.scratch, keep_series)
