@@ -12,6 +12,7 @@ from sweep_support import upcc_scenario_text
 from wmr_fmu.errors import WmrFmuError
 from wmr_fmu.model.camera import camera_from_preset
 from wmr_fmu.model.settings import nominal_phi
+from wmr_fmu.scenario import with_overrides
 from wmr_fmu.sweep import load_sweep
 from wmr_fmu.sweep.metrics import run_metrics
 from wmr_fmu.sweep.store import RunStore, read_runs
@@ -216,10 +217,15 @@ def test_execute_run_ok_diverged_and_timeout_in_process(tmp_path: Path, base: Pa
         assert bad.status == "diverged", bad.message
         assert "exceeds the divergence bound 40 px at t = 0 s" in bad.message
         assert bad.metrics["simulated_until_s"] == 0.0
-        slow = execute_run(named(sweep.run(0)), replace(sweep.limits, timeout=0.05), bundle,
-                           bundle.scratch, False)
+        # a 60 s run (~15 s of wall clock) stopped by a 1 s timeout, well after initialisation
+        long_run = named(sweep.run(0))
+        long_run = replace(long_run, scenario=with_overrides(long_run.scenario, stop_time=60.0))
+        slow = execute_run(long_run, replace(sweep.limits, timeout=1.0), bundle, bundle.scratch,
+                           False)
         assert slow.status == "timeout", slow.message
-        assert 0.0 < slow.metrics["simulated_until_s"] < 1.0
+        assert "wall-clock timeout: stopped after 1 s" in slow.message
+        assert 0.0 < slow.metrics["simulated_until_s"] < 60.0
+        assert 0.9 < slow.wall_time_s < 10.0
         assert len(bundle.loaded) == len({keys[s.fmu] for s in sweep.base.instances.values()})
     finally:
         bundle.teardown()
