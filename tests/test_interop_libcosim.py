@@ -4,25 +4,21 @@ trajectory matches our master's when our master uses the same coupling scheme.
 
 libcosim's fixed-step algorithm transfers an output to an input only at the communication points
 the source and the target share, i.e. sample-and-hold Jacobi: every instance stepping at t sees the
-outputs its sources had at their last communication point <= t. Our master's ``coupling = "jacobi"``
-is the same scheme as long as no instance reads a source that is in the middle of a longer step:
-our master then already hands out that source's end-of-step outputs (a look-ahead), libcosim the
-held ones. So the systems are compared at one common step for all instances (plant sub-steps keep
-the RK4 step; AVSDC ``frame_period`` follows the camera):
+outputs its sources had at their last communication point <= t. That is our master's
+``coupling = "jacobi"``.
 
-- pcc, upcc at 10 ms for 1 s; tlc, tcc at 0.1 ms for 0.05 s (the AVSDC loop diverges under
-  sample-and-hold coupling with a 0.2 ms controller, in libcosim and in our master alike).
+- pcc, upcc at their own multi-rate steps (plant 5 ms, camera/trajectory/controller 10 ms), 1 s.
+- tlc, tcc at their own steps (plant 0.1 ms, AVSDC 0.2 ms, camera 10 ms): the AVSDC loop at the
+  paper's gains diverges under sample-and-hold Jacobi — in libcosim and in our Jacobi master at
+  the same communication point (t = 4.1 ms for tlc, 3.8 ms for tcc) with the same plant error;
+  only Gauss–Seidel (their default) is stable at these rates. Their trajectories are compared
+  with every instance at 0.1 ms for 0.05 s (AVSDC ``frame_period`` = the camera step).
 - Tolerance on the image point (camera u, v): 1e-9 px; every other output: 1e-9 relative + 1e-9
-  absolute. Measured: ≤ 1.2e-13 px (the FMUs receive communication points and step sizes a few
-  ulp apart: libcosim counts integer nanoseconds).
-- Gauss–Seidel (the scenarios' own coupling) against libcosim differs by far more (asserted
-  > 1e-3 px, so the comparison tells the schemes apart). Measured max |Δu|, |Δv|: pcc 2.27,
-  2.25 px; upcc 4.37, 4.66 px; tlc 0.017, 0.025 px; tcc 0.022, 0.032 px.
-
-At the scenarios' own multi-rate steps the comparison is an expected failure until the master's
-Jacobi hands out held values (see ``test_libcosim_at_the_scenario_rates``): measured Jacobi vs
-libcosim over 1 s, pcc 0.26, 0.44 px and upcc 1.40, 0.37 px (Gauss–Seidel: 1.81, 1.69 px and
-4.01, 3.52 px); tlc and tcc diverge in libcosim within 5 ms.
+  absolute. Measured: ≤ 1.2e-13 px (libcosim hands the FMUs communication points and step sizes
+  a few ulp away from ours: it counts integer nanoseconds).
+- Gauss–Seidel against libcosim differs by far more (asserted > 1e-3 px, so the comparison tells
+  the schemes apart). Measured max |Δu|, |Δv|: pcc 1.30, 1.16 px; upcc 3.46, 2.41 px; tlc
+  (0.1 ms) 5.9e-3, 5.4e-3 px; tcc (0.1 ms) 0.010, 0.0099 px.
 """
 
 from __future__ import annotations
@@ -52,17 +48,20 @@ IMAGE_TOLERANCE_PX = 1e-9
 #: Gauss–Seidel must differ from libcosim by more than this (px) on the image point.
 SCHEME_DIFFERENCE_PX = 1e-3
 
-#: scenario -> (common step, stop time, output interval)
-EQUAL_RATES = {
-    "pcc": ("0.01", "1", "0.01"),
-    "upcc": ("0.01", "1", "0.01"),
+#: scenario -> None (its own steps, 1 s) or (common step, stop time, output interval)
+SYSTEMS: dict[str, tuple[str, str, str] | None] = {
+    "pcc": None,
+    "upcc": None,
     "tlc": ("0.0001", "0.05", "0.001"),
     "tcc": ("0.0001", "0.05", "0.001"),
 }
 
 
 def _system(name: str) -> Scenario:
-    step, stop, interval = EQUAL_RATES[name]
+    rates = SYSTEMS[name]
+    if rates is None:
+        return load(name, "1")
+    step, stop, interval = rates
     return equal_rates(load(name, stop), step, output_interval=interval)
 
 
@@ -133,20 +132,27 @@ def test_libcosim_reports_a_failing_fmu(built_fmus: dict[str, Path], tmp_path: P
     assert not (tmp_path / "out" / "result.csv").exists()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "pcc/upcc: the master's Jacobi feeds a fast instance the end-of-step outputs of a slower "
-    "source still inside its step (look-ahead), libcosim the held ones (~1-2 px apart); "
-    "tlc/tcc: with a 0.2 ms AVSDC and sample-and-hold coupling the loop diverges within 5 ms "
-    "(libcosim reports the plant's math domain error). Needs the master fix described in the "
-    "interop report; then this passes and the marker must go."))
-@pytest.mark.parametrize("name", PAPER_SCENARIOS)
-def test_libcosim_at_the_scenario_rates(name: str, built_fmus: dict[str, Path],
-                                        tmp_path: Path) -> None:
-    system = load(name, "1")
+@pytest.mark.parametrize("name", ["tlc", "tcc"])
+def test_at_their_own_rates_libcosim_and_our_jacobi_agree_on_tlc_tcc(
+    name: str, built_fmus: dict[str, Path], tmp_path: Path
+) -> None:
+    """Same outcome at the scenario's own steps: either both run and match, or both stop at the
+    same communication point with the same FMU error (the AVSDC loop diverging)."""
+    from wmr_fmu.master import SimulationFailedError
+
+    system = load(name, "0.1")
     archive = ssp.export_ssp(system, tmp_path / f"{name}.ssp", resolve_fmu=resolver(built_fmus))
     completed = run_libcosim(archive, tmp_path / "libcosim", system)
+    try:
+        ours = run_master(with_coupling(system, "jacobi"), tmp_path / "ours", built_fmus)
+    except SimulationFailedError as failure:
+        where = failure.meta["failure"]
+        assert completed.returncode != 0, "libcosim ran what our Jacobi master could not"
+        assert where["instance"] in completed.stderr
+        assert f"doStep at t={where['time']:g}:" in completed.stderr, (where, completed.stderr)
+        assert where["message"].splitlines()[-1].split(": ", 1)[-1] in completed.stderr
+        return
     assert completed.returncode == 0, completed.stderr[-2000:]
     theirs = read_csv(tmp_path / "libcosim" / "result.csv")
-    ours = run_master(with_coupling(system, "jacobi"), tmp_path / "ours", built_fmus)
     image = max_difference(ours, theirs, IMAGE_POINT)
     assert max(image.values()) <= IMAGE_TOLERANCE_PX, image
