@@ -138,9 +138,13 @@ def test_at_their_own_rates_libcosim_and_our_jacobi_agree_on_tlc_tcc(
 ) -> None:
     """Same outcome at the scenario's own steps: either both run and match, or both stop at the
     same communication point with the same FMU error (the AVSDC loop diverging)."""
-    from wmr_fmu.master import SimulationFailedError
+    from dataclasses import replace
+    from fractions import Fraction
 
-    system = load(name, "0.1")
+    from wmr_fmu.master import SimulationFailedError
+    from wmr_fmu.scenario import with_overrides
+
+    system = with_overrides(replace(load(name, "0.1"), output_interval=Fraction(1, 1000)))
     archive = ssp.export_ssp(system, tmp_path / f"{name}.ssp", resolve_fmu=resolver(built_fmus))
     completed = run_libcosim(archive, tmp_path / "libcosim", system)
     try:
@@ -151,6 +155,10 @@ def test_at_their_own_rates_libcosim_and_our_jacobi_agree_on_tlc_tcc(
         assert where["instance"] in completed.stderr
         assert f"doStep at t={where['time']:g}:" in completed.stderr, (where, completed.stderr)
         assert where["message"].splitlines()[-1].split(": ", 1)[-1] in completed.stderr
+        meta = json.loads((tmp_path / "libcosim" / "meta.json").read_text())
+        assert meta["status"] == "failed" and where["instance"] in meta["failure"]
+        rows = read_csv(tmp_path / "libcosim" / "result.csv")["time"]
+        assert len(rows) > 0 and rows[-1] <= where["time"]  # the rows before the failure
         return
     assert completed.returncode == 0, completed.stderr[-2000:]
     theirs = read_csv(tmp_path / "libcosim" / "result.csv")

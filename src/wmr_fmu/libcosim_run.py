@@ -103,7 +103,8 @@ def run_libcosim(
     """Simulate ``config`` in libcosim until ``stop_time``; write ``result.csv`` and ``meta.json``.
 
     ``record`` lists ``instance.variable`` outputs (default: every Real/Integer/Boolean output).
-    Returns the meta data. Raises :class:`WmrFmuError` when libcosim rejects the file or fails.
+    Returns the meta data. Raises :class:`WmrFmuError` when libcosim rejects the file, or when
+    it fails during the run (after writing the rows up to the last good point and meta.json).
     """
     from libcosimpy._internal import get_last_error_message
     from libcosimpy.CosimEnums import CosimVariableCausality, CosimVariableType
@@ -121,6 +122,8 @@ def run_libcosim(
     wall0 = time.perf_counter()
     execution, kind = _open_execution(config)
     status = "error"
+    failure: str | None = None
+    step_wall: float | None = None
     rows: list[list[float]] = []
     columns: list[str] = []
     integer_columns: list[int] = []
@@ -173,16 +176,15 @@ def run_libcosim(
         for k in range(1, n_rows + 1):
             t = start + k * interval
             if not execution.simulate_until(_to_ns(t, "output time")):
-                raise WmrFmuError(
-                    f"{config}: libcosim failed before t = {format_seconds(t)} s: "
-                    f"{get_last_error_message()}"
-                )
+                failure = (f"{config}: libcosim failed before t = {format_seconds(t)} s: "
+                           f"{get_last_error_message().strip()}")
+                break
             row = [float(t)]
             for index, kind_name, vrs, _ in order:
                 row += [float(v) for v in readers[kind_name](index, vrs)]
             rows.append(row)
         step_wall = time.perf_counter() - step_wall0
-        status = "ok"
+        status = "ok" if failure is None else "failed"
     finally:
         # destroy the execution now: every FMU instance is freed before the process exits
         execution = None
@@ -207,6 +209,7 @@ def run_libcosim(
         "algorithm": "libcosim fixed_step_algorithm (outputs transferred at the communication "
                      "points source and target share: Jacobi)",
         "status": status,
+        "failure": failure,
         "start_time": float(start),
         "stop_time": float(stop),
         "output_interval": float(interval),
@@ -219,6 +222,8 @@ def run_libcosim(
         "host": {"platform": platform.platform(), "machine": platform.machine()},
     }
     write_json_atomic(out / "meta.json", meta)
+    if failure is not None:
+        raise WmrFmuError(f"{failure} (rows up to the last good point in {csv_path})")
     return meta
 
 
