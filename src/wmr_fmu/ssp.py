@@ -28,7 +28,12 @@ output → input connections without transformations, parameter values inline or
 dictionaries, parameter mappings, connection transformations, unit conversions, Enumeration or
 Binary parameters) is a :class:`~wmr_fmu.errors.WmrFmuError` naming the element. Every member
 name of the archive is checked before anything is extracted (absolute paths, ``..`` components
-and drive letters are rejected).
+and drive letters are rejected). A component's step is, in this order, our ``wmr:Step``, its
+``osp:StepSizeHint``, the ``osp:FixedStepAlgorithm`` base step or OMSimulator's
+``FixedStepMaster`` step; without our ``wmr:Experiment`` the system runs with Jacobi coupling (the
+scheme of libcosim and OMSimulator's fixed-step master) and records at OMSimulator's
+``loggingInterval`` or else at the smallest step. Connections written input → output are turned
+around; connectors must match the FMU variables' causalities.
 """
 
 from __future__ import annotations
