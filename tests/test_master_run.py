@@ -34,12 +34,12 @@ def test_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 def scenario_file(tmp_path: Path, fmus: dict[str, Path], body: str, *,
                   stop: float = 1.0, output: float = 0.1, coupling: str = "gauss-seidel",
-                  extra: str = "") -> Path:
+                  extra: str = "", name: str = "case") -> Path:
     """A scenario; ``{ramp}`` etc. in ``body`` expand to the test FMU paths."""
     paths = {k.removeprefix("wmrtest_"): str(v) for k, v in fmus.items()}
     text = (f'stop_time = {stop}\noutput_interval = {output}\ncoupling = "{coupling}"\n'
             f"{extra}\n" + body.format(**paths))
-    p = tmp_path / "case.toml"
+    p = tmp_path / f"{name}.toml"
     p.write_text(text, encoding="utf-8")
     return p
 
@@ -81,21 +81,27 @@ def test_communication_points_are_exact_multiples(tmp_path: Path, test_fmus: dic
 
 
 def test_sample_and_hold_from_a_slow_source(tmp_path: Path, test_fmus: dict) -> None:
-    # ramp every 0.1 s, counter every 0.01 s: the counter sees the ramp's value held between
-    # the ramp's communication points (Gauss–Seidel: ramp first, its end-of-step value)
+    # ramp every 0.1 s, counter every 0.01 s: over each of its steps the counter sees the ramp's
+    # value at the ramp's last communication point (derived Gauss–Seidel: no look-ahead)
     p = scenario_file(tmp_path, test_fmus, ramp_counter(0.1, 0.01), stop=1.0, output=0.01)
     cols, meta = run(p, tmp_path / "out")
     t = cols["time"]
     seen = cols["counter.seen"]
-    expected = np.floor(np.round((t[1:] - 0.01) * 100) / 10 + 1) / 10  # ramp at next 0.1 point
+    step_start = np.round((t[1:] - 0.01) * 100)  # in units of 0.01 s
+    expected = np.floor(step_start / 10) / 10  # ramp(t) = t, sampled every 0.1 s
     assert np.allclose(seen[1:], expected, atol=1e-12)
-    assert meta["order"] == ["ramp", "counter"]
     assert len(np.unique(np.round(seen[1:], 9))) == 10
+    assert meta["order"] == ["ramp", "counter"]
 
 
 @pytest.mark.parametrize(
     ("coupling", "order", "delay_steps"),
-    [("gauss-seidel", None, 0), ("gauss-seidel", '["counter", "ramp"]', 1), ("jacobi", None, 1)],
+    [
+        ("gauss-seidel", None, 1),  # derived: input over (t - h, t] is the sample at t - h
+        ("gauss-seidel", '["ramp", "counter"]', 0),  # explicit order: look-ahead
+        ("gauss-seidel", '["counter", "ramp"]', 1),
+        ("jacobi", None, 1),
+    ],
 )
 def test_coupling_delays(tmp_path: Path, test_fmus: dict, coupling: str, order: str | None,
                          delay_steps: int) -> None:
@@ -105,9 +111,36 @@ def test_coupling_delays(tmp_path: Path, test_fmus: dict, coupling: str, order: 
                       coupling=coupling, extra=extra)
     cols, _ = run(p, tmp_path / "out")
     t = cols["time"][1:]
-    # counter.seen at t is the input it had over (t - h, t]: ramp(t) for Gauss–Seidel with the
-    # source first, ramp(t - h) when the source comes later or with Jacobi
+    # counter.seen at t is the input it had over (t - h, t]
     assert np.allclose(cols["counter.seen"][1:], t - delay_steps * h, atol=1e-12)
+
+
+@pytest.mark.parametrize(("coupling", "delay_steps"), [("gauss-seidel", 1), ("jacobi", 2)])
+def test_feedthrough_delay_gauss_seidel_vs_jacobi(tmp_path: Path, test_fmus: dict,
+                                                  coupling: str, delay_steps: int) -> None:
+    # ramp -> gain (direct feed-through) -> counter: Gauss–Seidel resolves the gain at each
+    # point (no extra delay); Jacobi reads the gain after its step: one more step of delay
+    body = """
+connections = ["ramp.y -> gain.u", "gain.y -> counter.u"]
+[instances.counter]
+fmu = "{counter}"
+step = 0.05
+[instances.gain]
+fmu = "{gain}"
+step = 0.05
+parameters = {{ k = 2.0 }}
+[instances.ramp]
+fmu = "{ramp}"
+step = 0.05
+parameters = {{ slope = 1.0, offset = 0.0 }}
+"""
+    p = scenario_file(tmp_path, test_fmus, body, stop=1.0, output=0.05, coupling=coupling)
+    cols, meta = run(p, tmp_path / "out")
+    t = cols["time"]
+    if coupling == "gauss-seidel":
+        assert meta["order"] == ["gain", "counter", "ramp"]
+    seen = cols["counter.seen"][delay_steps:]
+    assert np.allclose(seen, 2 * (t[delay_steps:] - delay_steps * 0.05), atol=1e-12)
 
 
 CHAIN = """
@@ -136,18 +169,28 @@ def test_initial_values_propagate_in_dependency_order(tmp_path: Path, test_fmus:
     p = scenario_file(tmp_path, test_fmus, CHAIN, stop=0.2, output=0.01)
     system = load_system(load_scenario(p))
     try:
-        assert system.order == ["ramp", "g1", "g2", "integ"]
+        assert system.order == ["g1", "g2", "integ", "ramp"]  # feed-through first, by deps
         assert [g for grp in system.init_groups for g in grp].index("g1") < [
             g for grp in system.init_groups for g in grp].index("g2")
     finally:
         system.cleanup()
-    cols, _ = run(p, tmp_path / "out")
+    # Jacobi: the row at t = 0 shows the outputs as initialisation left them
+    pj = scenario_file(tmp_path, test_fmus, CHAIN, stop=0.2, output=0.01, coupling="jacobi",
+                       name="jacobi")
+    cols, _ = run(pj, tmp_path / "jacobi")
     assert cols["ramp.y"][0] == 5.0
     assert cols["g1.y"][0] == 15.0  # not a made-up 0
     assert cols["g2.y"][0] == 30.0
     assert cols["integ.x"][0] == 1.0
-    # the integrator integrates the held g2 output exactly
-    assert cols["integ.x"][10] == pytest.approx(1.0 + 0.1 * 6 * 5.1, abs=1e-12)
+    # ... and the integrator's first step used g2's initial output (30), not 0
+    assert cols["integ.x"][1] == pytest.approx(1.0 + 0.01 * 30.0, abs=1e-12)
+    # Gauss–Seidel: the gains (direct feed-through) report at t the outputs for the inputs at t
+    cols, _ = run(p, tmp_path / "out")
+    assert cols["ramp.y"][0] == 5.0
+    assert cols["g1.y"][0] == 15.0 and cols["g2.y"][0] == 30.0
+    assert cols["g1.y"][10] == pytest.approx(3 * 5.1)
+    # the integrator integrates the held g2 output exactly: 30 over [0, 0.1]
+    assert cols["integ.x"][10] == pytest.approx(1.0 + 0.1 * 30.0, abs=1e-12)
 
 
 def test_algebraic_loop_is_reported_by_name(tmp_path: Path, test_fmus: dict) -> None:
@@ -183,7 +226,7 @@ parameters = {{ x0 = 1.0 }}
 """
     p = scenario_file(tmp_path, test_fmus, body, stop=1.0, output=0.5)
     cols, meta = run(p, tmp_path / "out")
-    assert meta["order"] == ["integ", "g"]
+    assert meta["order"] == ["g", "integ"]
     assert cols["integ.x"][-1] == pytest.approx((1 - 0.001) ** 1000, rel=1e-12)
     assert cols["integ.x"][-1] == pytest.approx(np.exp(-1.0), rel=1e-3)
 
@@ -200,8 +243,9 @@ step = 0.1
 """
     p = scenario_file(tmp_path, test_fmus, body, stop=1.0, output=0.1)
     cols, _ = run(p, tmp_path / "out")
-    assert np.array_equal(cols["c2.seen_count"], cols["c1.steps"])
-    assert np.array_equal(cols["c2.seen_flag"], cols["c1.odd"])
+    # both state-only: c2 steps with c1's outputs of the point where its step starts
+    assert np.array_equal(cols["c2.seen_count"][1:], cols["c1.steps"][:-1])
+    assert np.array_equal(cols["c2.seen_flag"][1:], cols["c1.odd"][:-1])
     assert set(np.unique(cols["c2.seen_flag"])) == {0.0, 1.0}
 
 
@@ -245,14 +289,17 @@ step = 0.1
 [instances.bad]
 fmu = "{failing}"
 step = 0.1
-parameters = {{ fail_at = 0.3 }}
+parameters = {{ fail_at = 0.3, raise_exception = RAISE }}
 """
 
 
 def test_fmu_failure_stops_writes_partial_results_and_meta(
     tmp_path: Path, test_fmus: dict, caplog: pytest.LogCaptureFixture
 ) -> None:
-    p = scenario_file(tmp_path, test_fmus, FAILING, stop=1.0, output=0.1)
+    # the FMU logs an error and its step fails (Discard from stock pythonfmu); the Fatal path
+    # (a Python exception inside pythonfmu) runs in a subprocess below
+    p = scenario_file(tmp_path, test_fmus, FAILING.replace("RAISE", "false"), stop=1.0,
+                      output=0.1)
     out = tmp_path / "out"
     with caplog.at_level(logging.DEBUG, logger="wmr_fmu.fmu"), pytest.raises(
         SimulationFailedError
@@ -265,7 +312,7 @@ def test_fmu_failure_stops_writes_partial_results_and_meta(
     assert meta["status"] == "failed"
     assert meta["failure"]["instance"] == "bad"
     assert meta["failure"]["time"] == pytest.approx(0.3)
-    assert meta["failure"]["status"] in ("Error", "Fatal")
+    assert meta["failure"]["status"] in ("Discard", "Error")
     assert "deliberate failure" in meta["failure"]["message"]
     assert meta["simulated_until"] == pytest.approx(0.3)
     _, data = read_result_csv(out / "result.csv")
@@ -280,8 +327,10 @@ def test_fmu_failure_stops_writes_partial_results_and_meta(
     assert meta2["status"] == "ok"
 
 
-def test_cli_run_failure_exits_nonzero_with_one_line(tmp_path: Path, test_fmus: dict) -> None:
-    p = scenario_file(tmp_path, test_fmus, FAILING, stop=1.0, output=0.1)
+def test_cli_run_fatal_failure_exits_nonzero_with_one_line(tmp_path: Path,
+                                                           test_fmus: dict) -> None:
+    p = scenario_file(tmp_path, test_fmus, FAILING.replace("RAISE", "true"), stop=1.0,
+                      output=0.1)
     proc = subprocess.run(
         [sys.executable, "-m", "wmr_fmu.cli", "run", str(p), "--out", str(tmp_path / "o"),
          "--no-progress"],
@@ -290,7 +339,13 @@ def test_cli_run_failure_exits_nonzero_with_one_line(tmp_path: Path, test_fmus: 
     assert proc.returncode == 2
     err_lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("wmr-fmu run: error:")]
     assert len(err_lines) == 1 and "deliberate failure" in err_lines[0]
-    assert (tmp_path / "o/result.csv").is_file()
+    assert "returned Fatal from fmi2DoStep at t = 0.3 s" in err_lines[0]
+    meta = json.loads((tmp_path / "o/meta.json").read_text())
+    assert meta["status"] == "failed" and meta["failure"]["status"] == "Fatal"
+    _, data = read_result_csv(tmp_path / "o/result.csv")
+    assert data[-1, 0] == pytest.approx(0.3)
+    # the FMU's messages reach Python logging under the instance's name
+    assert "wmr_fmu.fmu.bad" in proc.stderr and "RuntimeError" in proc.stderr
 
 
 def test_cli_run_with_overrides(tmp_path: Path, test_fmus: dict) -> None:

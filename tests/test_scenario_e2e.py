@@ -40,7 +40,8 @@ def test_pcc_converges_like_the_paper(built_fmus: dict[str, Path], tmp_path: Pat
     settle = settling_time(cols)
     assert settle is not None and settle <= 2.5  # paper: about 2.5 s
     assert e[-1] < 0.1
-    assert meta["order"] == ["trajectory", "plant", "camera", "controller"]
+    # feed-through instances in dependency order, then the state-only ones
+    assert meta["order"] == ["camera", "controller", "plant", "trajectory"]
     steps = {n: i["steps_done"] for n, i in meta["instances"].items()}
     assert steps == {"plant": 600, "camera": 300, "trajectory": 300, "controller": 300}
 

@@ -403,6 +403,27 @@ def with_overrides(
     return replace(scenario, instances=instances, stop_time=stop, time_base=time_base)
 
 
+def with_steps(scenario: Scenario, steps: dict[str, Fraction | float | str]) -> Scenario:
+    """The scenario with some instances' communication steps replaced."""
+    instances = dict(scenario.instances)
+    for name, step in steps.items():
+        if name not in instances:
+            raise WmrFmuError(f"{scenario.path}: unknown instance '{name}'")
+        try:
+            value = exact_seconds(step)
+        except (TypeError, ValueError) as exc:
+            raise WmrFmuError(f"{scenario.path}: step of '{name}': {exc}") from None
+        instances[name] = replace(instances[name], step=value)
+    try:
+        time_base = build_time_base(
+            scenario.start_time, scenario.stop_time, {n: s.step for n, s in instances.items()},
+            scenario.output_interval,
+        )
+    except TimeBaseError as exc:
+        raise WmrFmuError(f"{scenario.path}: steps: {exc}") from None
+    return replace(scenario, instances=instances, time_base=time_base)
+
+
 def with_steps_divided(scenario: Scenario, divisor: int) -> Scenario:
     """Every instance's communication step divided by ``divisor`` (output interval unchanged).
 

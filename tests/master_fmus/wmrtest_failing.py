@@ -1,9 +1,12 @@
-"""Test FMU for the master: y = t, raises a Python exception in the step starting at ``fail_at``.
+"""Test FMU for the master: y = t; fails in the step starting at ``fail_at``.
 
+``raise_exception`` true: a Python exception (pythonfmu turns it into fmi2Fatal; pythonfmu's
+exception path is not clean enough to keep a test process healthy, so it is only used in a
+subprocess). False: it logs an error and returns False from ``do_step`` (fmi2Error).
 It logs one message per step, so the logger route can be checked too.
 """
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
 
@@ -12,13 +15,19 @@ class WmrTestFailing(Fmi2Slave):
         super().__init__(**kwargs)
         self.fail_at = 1.0
         self.y = 0.0
+        self.raise_exception = True
+        self.register_variable(Boolean("raise_exception", causality=Fmi2Causality.parameter,
+                                       variability=Fmi2Variability.fixed))
         self.register_variable(Real("fail_at", causality=Fmi2Causality.parameter,
                                     variability=Fmi2Variability.fixed))
         self.register_variable(Real("y", causality=Fmi2Causality.output))
 
     def do_step(self, current_time, step_size):
         if current_time >= self.fail_at - 1e-12:
-            raise RuntimeError(f"deliberate failure at t={current_time:g}")
+            if self.raise_exception:
+                raise RuntimeError(f"deliberate failure at t={current_time:g}")
+            self.log(f"deliberate failure at t={current_time:g}", Fmi2Status.error)
+            return False
         self.y = current_time + step_size
         self.log(f"stepped to {self.y:g}", Fmi2Status.warning if self.y > 0.5 else Fmi2Status.ok)
         return True

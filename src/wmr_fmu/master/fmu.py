@@ -45,6 +45,10 @@ OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 #: ctypes thunk would then crash the interpreter.
 _CALLBACKS_KEEPALIVE: list[Any] = []
 
+#: Unload each FMU's shared library when its instance is freed (dlopen reference-counts, so a
+#: library shared by several instances stays loaded until the last one is freed).
+UNLOAD_LIBRARIES = True
+
 #: Instances by name while they exist (for routing log messages).
 _LIVE_INSTANCES: dict[str, FmuInstance] = {}
 
@@ -275,10 +279,11 @@ class FmuInstance:
                     self.logger.warning("fmi2Terminate returned %s", status_name(status))
         finally:
             self.instantiated = False
-            # The shared library is deliberately not unloaded (dlclose): Python objects created
-            # by a pythonfmu FMU can outlive the instance, and unloading the code they point
-            # into makes the garbage collector crash later in the process.
             self.slave.fmi2FreeInstance(self.component)
+            if UNLOAD_LIBRARIES:
+                # unload while the interpreter is alive: a pythonfmu library left loaded runs
+                # its static clean-up at process exit, after Python is gone
+                self.slave.freeLibrary()
             if _LIVE_INSTANCES.get(self.name) is self:
                 del _LIVE_INSTANCES[self.name]
 

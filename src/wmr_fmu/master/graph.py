@@ -139,34 +139,24 @@ def initialization_groups(
     return strongly_connected(list(instances), succ)
 
 
+def has_feedthrough(feedthrough: Mapping[str, Sequence[str]]) -> bool:
+    """Whether any output of an instance depends directly on one of its inputs."""
+    return any(bool(ins) for ins in feedthrough.values())
+
+
 def gauss_seidel_order(
     instances: Sequence[str], edges: Sequence[Edge],
     feedthrough: Mapping[str, Mapping[str, Sequence[str]]],
 ) -> list[str]:
-    """The stepping order: sources before the instances they feed.
+    """The derived Gauss–Seidel order: direct-feed-through instances in dependency order, then
+    the instances whose outputs depend on their state only (file order).
 
-    Within a feedback loop the cut is placed in front of the first (in file order) instance
-    whose outputs do not depend on its inputs (e.g. the plant), else in front of the first
-    instance of the loop; from there the order follows the connections.
+    A state-only instance already knows its outputs at a communication point before it steps,
+    so nothing has to wait for it; a feed-through instance's outputs at the point need the
+    current outputs of its sources, so it comes after the feed-through instances it reads.
     """
-    succ: dict[str, list[str]] = {n: [] for n in instances}
-    pred: dict[str, set[str]] = {n: set() for n in instances}
-    for e in edges:
-        if e.source_instance != e.target_instance:
-            if e.target_instance not in succ[e.source_instance]:
-                succ[e.source_instance].append(e.target_instance)
-            pred[e.target_instance].add(e.source_instance)
-    order: list[str] = []
-    for comp in strongly_connected(list(instances), succ):
-        remaining = list(comp)
-        members = set(comp)
-        while remaining:
-            placed = set(order)
-            ready = [n for n in remaining if not ((pred[n] & members) - placed)]
-            if not ready:
-                stateful = [n for n in remaining if not any(feedthrough.get(n, {}).values())]
-                ready = [stateful[0] if stateful else remaining[0]]
-            nxt = ready[0]
-            order.append(nxt)
-            remaining.remove(nxt)
-    return order
+    ft = [n for n in instances if has_feedthrough(feedthrough.get(n, {}))]
+    groups = initialization_groups(ft, [e for e in edges if e.source_instance in ft
+                                        and e.target_instance in ft], feedthrough)
+    ordered = [n for g in groups for n in g]
+    return ordered + [n for n in instances if n not in set(ft)]

@@ -109,6 +109,9 @@ class LoadedSystem:
     recorded: list[_Port]
     order: list[str]
     init_groups: list[list[str]]
+    #: derived Gauss–Seidel: state-only instances publish their new outputs only after every
+    #: instance due at the point has taken its inputs (no look-ahead)
+    defer_state_outputs: bool = False
 
     def cleanup(self) -> None:
         for f in self.fmus.values():
@@ -253,14 +256,17 @@ def load_system(scenario: Scenario, resolve_fmu: FmuResolver | None = None) -> L
             + " -> ".join(loop)
         )
     names = list(scenario.instances)
+    defer = False
     if scenario.coupling == "jacobi":
         order = names
     elif scenario.order is not None:
         order = list(scenario.order)
     else:
         order = gauss_seidel_order(names, edges, feedthrough)
+        defer = True
     groups = initialization_groups(names, edges, feedthrough)
-    return LoadedSystem(scenario, fmus, instance_fmu, edges, parameters, recorded, order, groups)
+    return LoadedSystem(scenario, fmus, instance_fmu, edges, parameters, recorded, order, groups,
+                        defer)
 
 
 # ------------------------------------------------------------------------------------------
@@ -575,13 +581,14 @@ class Master:
             self._hold(s)
         return True
 
-    def _make_stepper(self, s: _Slot) -> tuple[Callable[[], tuple[int, str | None]],
-                                               Callable[[float], tuple[int, str | None]],
-                                               Callable[[], tuple[int, str | None]]]:
+    def _make_stepper(self, s: _Slot, failed: list[str]) -> tuple[
+        Callable[[], int], Callable[[float], int], Callable[[], int]
+    ]:
         """Closures for one instance: set inputs, do one step, read outputs.
 
         Built once per run with every lookup bound, so the hot loop makes no attribute lookups
-        and allocates nothing but the status tuple of a failure.
+        and allocates nothing. Each returns the FMI status; on a status above Warning the name
+        of the failing function is left in ``failed[0]``.
         """
         comp = s.inst.component
         inst = s.inst
@@ -604,126 +611,185 @@ class Master:
         getters_t = tuple(getters)
         do_step = inst.raw_do_step
         h = s.step_seconds
-        ok: tuple[int, str | None] = (0, None)
 
-        def write_inputs() -> tuple[int, str | None]:
+        def write_inputs() -> int:
             for src, idx, out, fn, vrs, n, vals, name in setters_t:
                 take(src, idx, out=out)
                 st = fn(comp, vrs, n, vals)
                 if st > 1:
-                    return st, name
-            return ok
+                    failed[0] = name
+                    return st
+            return 0
 
-        def step(t: float) -> tuple[int, str | None]:
+        def step(t: float) -> int:
             st = do_step(comp, t, h, 1)
             if st > 1:
-                return st, "fmi2DoStep"
-            return ok
+                failed[0] = "fmi2DoStep"
+            return st
 
-        def read_outputs() -> tuple[int, str | None]:
+        def read_outputs() -> int:
             for fn, vrs, n, vals, name in getters_t:
                 st = fn(comp, vrs, n, vals)
                 if st > 1:
-                    return st, name
-            return ok
+                    failed[0] = name
+                    return st
+            return 0
 
         return write_inputs, step, read_outputs
 
-    def _plan(self) -> tuple[int, list[tuple[int, tuple[int, ...], tuple[int, ...], bool]]]:
-        """The repeating pattern with, per point, the due instances in coupling order and the
-        instances whose outputs must be kept for recording (a record point at this point or
-        before their next communication point)."""
+    def _feeds_through(self, s: _Slot) -> bool:
+        return any(s.inst.fmu.feedthrough.get(v, ()) for v in s.inst.fmu.feedthrough)
+
+    def _plan(self) -> tuple[int, list[tuple[Any, ...]]]:
+        """The repeating pattern of communication points, each as
+        ``(offset, read_first, in_sequence, step_after, keep_first, record)``:
+
+        * ``read_first`` — instances whose outputs at t are read before anything else at t
+          (their state after the step that ended at t); ``keep_first`` the subset whose values
+          are kept for recording;
+        * ``in_sequence`` — ``(i, keep)`` handled one after the other: set inputs, read outputs,
+          keep them if ``keep``, step (derived Gauss–Seidel: the direct-feed-through instances
+          in dependency order; explicit order: every instance, classic Gauss–Seidel);
+        * ``step_after`` — instances that then take their inputs and step.
+
+        Values are kept when a record point falls at this point or before the instance's next
+        communication point.
+        """
         tb = self.tb
         rank = {name: k for k, name in enumerate(self.system.order)}
         step_ticks = [s.step_ticks for s in self.slots]
         length, pattern = build_pattern(step_ticks, tb.output_ticks)
         out = tb.output_ticks
+        mode = self.mode
+        feeds = [self._feeds_through(s) for s in self.slots]
         plan = []
         for p in pattern:
-            due = tuple(sorted(p.due, key=lambda i: rank[self.slots[i].name]))
-            keep = []
-            for i in due:
-                h = step_ticks[i]
-                first_record_after = (p.offset // out + 1) * out
-                if p.record or first_record_after < p.offset + h:
-                    keep.append(i)
-            plan.append((p.offset, due, tuple(keep), p.record))
+            due = sorted(p.due, key=lambda i: rank[self.slots[i].name])
+            first_record_after = (p.offset // out + 1) * out
+            keep = {i for i in due if p.record or first_record_after < p.offset + step_ticks[i]}
+            if mode == "jacobi":
+                first, seq, after = due, [], due
+            elif mode == "classic":
+                first, seq, after = [], due, []
+            else:
+                first = [i for i in due if not feeds[i]]
+                seq = [i for i in due if feeds[i]]
+                after = first
+            plan.append((p.offset, tuple(first), tuple((i, i in keep) for i in seq),
+                         tuple(after), tuple(i for i in first if i in keep), p.record))
         return length, plan
+
+    @property
+    def mode(self) -> str:
+        if self.scenario.coupling == "jacobi":
+            return "jacobi"
+        return "derived" if self.system.defer_state_outputs else "classic"
 
     def _step_loop(self, recorder: CsvRecorder, progress: Callable[[int], None]) -> bool:
         tb = self.tb
         length, plan = self._plan()
-        steppers = [self._make_stepper(s) for s in self.slots]
+        failed = [""]
+        steppers = [self._make_stepper(s, failed) for s in self.slots]
+        write_inputs = [st[0] for st in steppers]
+        do_step = [st[1] for st in steppers]
+        read_outputs = [st[2] for st in steppers]
+        feeds = [self._feeds_through(s) for s in self.slots]
+        classic = self.mode == "classic"
         holds = []
         for s in self.slots:
             rs, ints, held_ints = s.real_slice, s.int_slice, s.held_int_slice
             holds.append((rs, ints if ints.stop > ints.start else None, held_ints))
-        jacobi = self.scenario.coupling == "jacobi"
         start, stop = tb.start_ticks, tb.stop_ticks
         num, den = tb.tick_num, tb.tick_den
         held, rec_index = self.held, self.rec_index
         real_np, int_np = self.real_np, self.int_np
-        rec_out = None
         slots = self.slots
         counts = [0] * len(slots)
         progress_every = max(1, (stop - start) // 200)
         next_progress = start + progress_every
         self.phase = "step"
         base = start
+
+        def keep(i: int) -> None:
+            rs, ints, held_ints = holds[i]
+            held[rs] = real_np[rs]
+            if ints is not None:
+                held[held_ints] = int_np[ints]
+
+        def emit(t: float) -> None:
+            row = recorder.row()
+            row[0] = t
+            np.take(held, rec_index, out=row[1:])
+            recorder.commit()
+
+        def fail(i: int, status: int, ticks: int, t: float, record: bool) -> bool:
+            """Stop: remember the failure; keep the row of this point (values known here)."""
+            self._fail(slots[i], failed[0], status, ticks)
+            if record:
+                emit(t)
+            return False
+
         try:
             while True:
-                for offset, due, keep, record in plan:
+                for offset, first, in_sequence, after, keep_first, record in plan:
                     ticks = base + offset
                     if ticks > stop:
                         return True
                     t = (ticks * num) / den
-                    for i in keep:
-                        rs, ints, held_ints = holds[i]
-                        held[rs] = real_np[rs]
-                        if ints is not None:
-                            held[held_ints] = int_np[ints]
-                    if record:
-                        row = recorder.row()
-                        row[0] = t
-                        rec_out = row[1:]
-                        np.take(held, rec_index, out=rec_out)
-                        recorder.commit()
-                    if ticks == stop:
+                    final = ticks == stop
+                    if ticks != start:
+                        for i in first:
+                            st = read_outputs[i]()
+                            if st > 1:
+                                return fail(i, st, ticks, t, record)
+                    for i in keep_first:
+                        keep(i)
+                    if not final:
+                        self.last_good_ticks = ticks
+                    for i, keep_it in in_sequence:
+                        st = write_inputs[i]()
+                        if st > 1:
+                            return fail(i, st, ticks, t, record)
+                        if classic and not feeds[i]:
+                            # classic Gauss–Seidel, state-only outputs: step, then publish
+                            if keep_it:
+                                keep(i)
+                            if final:
+                                continue
+                            st = do_step[i](t)
+                            if st > 1:
+                                return fail(i, st, ticks, t, record)
+                            counts[i] += 1
+                            st = read_outputs[i]()
+                            if st > 1:
+                                return fail(i, st, ticks, t, record)
+                            continue
+                        st = read_outputs[i]()
+                        if st > 1:
+                            return fail(i, st, ticks, t, record)
+                        if keep_it:
+                            keep(i)
+                        if final:
+                            continue
+                        st = do_step[i](t)
+                        if st > 1:
+                            return fail(i, st, ticks, t, record)
+                        counts[i] += 1
+                    if final:
+                        if record:
+                            emit(t)
                         return True
-                    self.last_good_ticks = ticks
-                    if jacobi:
-                        for i in due:
-                            st, fn = steppers[i][0]()
-                            if st > WARNING:
-                                self._fail(slots[i], fn or "", st, ticks)
-                                return False
-                        for i in due:
-                            st, fn = steppers[i][1](t)
-                            if st > WARNING:
-                                self._fail(slots[i], fn or "", st, ticks)
-                                return False
-                            counts[i] += 1
-                        for i in due:
-                            st, fn = steppers[i][2]()
-                            if st > WARNING:
-                                self._fail(slots[i], fn or "", st, ticks)
-                                return False
-                    else:
-                        for i in due:
-                            write_inputs, step, read_outputs = steppers[i]
-                            st, fn = write_inputs()
-                            if st > WARNING:
-                                self._fail(slots[i], fn or "", st, ticks)
-                                return False
-                            st, fn = step(t)
-                            if st > WARNING:
-                                self._fail(slots[i], fn or "", st, ticks)
-                                return False
-                            counts[i] += 1
-                            st, fn = read_outputs()
-                            if st > WARNING:
-                                self._fail(slots[i], fn or "", st, ticks)
-                                return False
+                    for i in after:
+                        st = write_inputs[i]()
+                        if st > 1:
+                            return fail(i, st, ticks, t, record)
+                    for i in after:
+                        st = do_step[i](t)
+                        if st > 1:
+                            return fail(i, st, ticks, t, record)
+                        counts[i] += 1
+                    if record:
+                        emit(t)
                     if ticks >= next_progress:
                         progress(ticks - start)
                         next_progress = ticks + progress_every
