@@ -238,8 +238,10 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
                 bar.update(1)
                 bar.set_postfix_str(f"done {summary.ran}, failed {summary.failed}")
 
+            threads, threads_checked = _threads(client), time.monotonic()
             while queue or inflight:
-                threads = _threads(client)
+                if time.monotonic() - threads_checked > 2.0:  # workers may join or leave
+                    threads, threads_checked = _threads(client), time.monotonic()
                 summary.workers = max(summary.workers, threads)
                 while queue and len(inflight) < max(2 * threads, 1):
                     run, attempt = queue.popleft()

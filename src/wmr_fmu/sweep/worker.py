@@ -27,7 +27,7 @@ import shutil
 import time
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +37,7 @@ from distributed import WorkerPlugin
 from ..errors import WmrFmuError
 from ..master import Master, SimulationFailedError, load_system
 from ..master.fmu import ERROR, LoadedFmu, safe_temp_dir
+from ..scenario import PortRef, Scenario
 from .metrics import METRIC_COLUMNS, bounds_hit, run_metrics
 from .spec import RunLimits, RunSpec
 
@@ -65,6 +66,7 @@ class FmuBundle(WorkerPlugin):
         self.directory: Path | None = None
         self.paths: dict[str, Path] = {}
         self.loaded: dict[Path, LoadedFmu] = {}
+        self._outputs: dict[str, frozenset[str]] = {}
 
     def __getstate__(self) -> dict[str, Any]:
         return {"fmus": self.fmus}
@@ -105,6 +107,17 @@ class FmuBundle(WorkerPlugin):
         except KeyError:
             raise WmrFmuError(f"FMU '{name}' is not in the sweep's bundle") from None
 
+    def outputs(self, name: str) -> frozenset[str]:
+        """Output names of a bundled FMU (model description read once per worker)."""
+        cached = self._outputs.get(name)
+        if cached is None:
+            from fmpy import read_model_description
+
+            md = read_model_description(str(self.resolve(name)), validate=False)
+            cached = frozenset(v.name for v in md.modelVariables if v.causality == "output")
+            self._outputs[name] = cached
+        return cached
+
     def share_extractions(self, system: Any) -> None:
         """Make a freshly loaded system use this worker's extracted FMUs (extracted once)."""
         for name, fmu in list(system.instance_fmu.items()):
@@ -123,7 +136,8 @@ class RunGuard:
         self.master: Master | None = None
         self.timed_out = False
         self.diverged: tuple[float, float] | None = None  # (|Δy|, time of the step)
-        self._error_vr: int | None = None
+        self._error_vr: int = -1
+        self._component: Any = None
         self._positions: dict[int, int] = {}
         self._sim_time = 0.0
 
@@ -136,8 +150,10 @@ class RunGuard:
         return fn
 
     def _do_step(self, fn: Callable[..., int]) -> Callable[..., int]:
+        clock, deadline = time.perf_counter, self.deadline
+
         def do_step(component: Any, t: float, h: float, flag: int) -> int:
-            if time.perf_counter() > self.deadline:
+            if clock() > deadline:
                 self.timed_out = True
                 return ERROR
             self._sim_time = t
@@ -145,30 +161,34 @@ class RunGuard:
 
         return do_step
 
-    def _controller_component(self) -> Any:
+    def _find_controller(self) -> None:
+        """Once the controller is instantiated: its component and the error's value reference."""
         if self.master is None:
-            return None
+            return
         inst = self.master.instances.get(self.controller)
         if inst is None or not inst.instantiated:
-            return None
-        if self._error_vr is None:
-            var = inst.fmu.variables.get("image_error_norm")
-            self._error_vr = -1 if var is None else var.value_reference
-        return inst.component
+            return
+        var = inst.fmu.variables.get("image_error_norm")
+        self._error_vr = -1 if var is None else var.value_reference
+        self._component = inst.component
 
     def _get_real(self, fn: Callable[..., int]) -> Callable[..., int]:
+        positions = self._positions
+
         def get_real(component: Any, vrs: Any, n: int, values: Any) -> int:
             status = fn(component, vrs, n, values)
-            if status >= ERROR or component != self._controller_component() or self._error_vr < 0:
+            if self._component is None:
+                self._find_controller()
+            if component != self._component or status >= ERROR:
                 return status
-            pos = self._positions.get(id(vrs))
+            pos = positions.get(id(vrs))
             if pos is None:
                 refs = list(vrs)
                 pos = refs.index(self._error_vr) if self._error_vr in refs else -1
-                self._positions[id(vrs)] = pos
+                positions[id(vrs)] = pos
             if pos >= 0:
                 err = values[pos]
-                if not math.isfinite(err) or err > self.bound:
+                if not err <= self.bound:  # also catches NaN
                     self.diverged = (float(err), self._sim_time)
                     return ERROR
             return status
@@ -188,6 +208,24 @@ class RunOutcome:
     worker: str
     series_csv: bytes | None = None  # zlib-compressed result.csv, when asked for
     stepping_wall_time_s: float = math.nan  # the master's stepping loop only (no load, no I/O)
+
+
+#: Controller outputs the metrics read (those the controller has); plus the camera's ``visible``.
+METRIC_OUTPUTS = ("image_error_norm", "projection_active", "v_cmd", "omega_cmd", "force_cmd",
+                  "torque_cmd", *(f"phi_a_{i}" for i in range(1, 9)),
+                  *(f"phi_b_{i}" for i in range(1, 6)))
+
+
+def _metrics_only(scenario: Scenario, limits: RunLimits, bundle: FmuBundle) -> Scenario:
+    """The scenario recording only the signals the metrics need (smaller, faster result file)."""
+    refs = []
+    for inst, names in ((limits.controller, METRIC_OUTPUTS), (limits.camera, ("visible",))):
+        spec = scenario.instances.get(inst)
+        if spec is None:
+            continue
+        outputs = bundle.outputs(spec.fmu)
+        refs += [PortRef(inst, n) for n in names if n in outputs]
+    return replace(scenario, record=tuple(refs))
 
 
 def _read_series(csv_path: Path) -> dict[str, np.ndarray]:
@@ -243,7 +281,8 @@ def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, scratch: Pat
     status, message = "ok", ""
     simulated_until = math.nan
     try:
-        system = load_system(run.scenario, bundle.resolve)
+        scenario = run.scenario if keep_series else _metrics_only(run.scenario, limits, bundle)
+        system = load_system(scenario, bundle.resolve)
         bundle.share_extractions(system)
         master = Master(system, out_dir, progress=False, timer=guard)
         guard.master = master
