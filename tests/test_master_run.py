@@ -293,13 +293,16 @@ parameters = {{ fail_at = 0.3, raise_exception = RAISE }}
 """
 
 
+@pytest.mark.parametrize(("raise_exception", "status"), [("true", "Fatal"),
+                                                         ("false", "Discard")])
 def test_fmu_failure_stops_writes_partial_results_and_meta(
-    tmp_path: Path, test_fmus: dict, caplog: pytest.LogCaptureFixture
+    tmp_path: Path, test_fmus: dict, caplog: pytest.LogCaptureFixture, raise_exception: str,
+    status: str,
 ) -> None:
-    # the FMU logs an error and its step fails (Discard from stock pythonfmu); the Fatal path
-    # (a Python exception inside pythonfmu) runs in a subprocess below
-    p = scenario_file(tmp_path, test_fmus, FAILING.replace("RAISE", "false"), stop=1.0,
-                      output=0.1)
+    # a Python exception in the slave (pythonfmu: Fatal, the instance is gone and must not be
+    # called or freed again) or a logged error with a failed step (stock pythonfmu: Discard)
+    p = scenario_file(tmp_path, test_fmus, FAILING.replace("RAISE", raise_exception),
+                      stop=1.0, output=0.1)
     out = tmp_path / "out"
     with caplog.at_level(logging.DEBUG, logger="wmr_fmu.fmu"), pytest.raises(
         SimulationFailedError
@@ -312,7 +315,7 @@ def test_fmu_failure_stops_writes_partial_results_and_meta(
     assert meta["status"] == "failed"
     assert meta["failure"]["instance"] == "bad"
     assert meta["failure"]["time"] == pytest.approx(0.3)
-    assert meta["failure"]["status"] in ("Discard", "Error")
+    assert meta["failure"]["status"] == status
     assert "deliberate failure" in meta["failure"]["message"]
     assert meta["simulated_until"] == pytest.approx(0.3)
     _, data = read_result_csv(out / "result.csv")
@@ -321,6 +324,8 @@ def test_fmu_failure_stops_writes_partial_results_and_meta(
     mine = [r for r in caplog.records if r.name == "wmr_fmu.fmu.bad"]
     assert any("stepped to 0.1" in r.getMessage() for r in mine)
     assert any(r.levelno == logging.ERROR and "deliberate" in r.getMessage() for r in mine)
+    if status == "Fatal":
+        assert any("not freed" in r.getMessage() for r in mine)
     # the process is still healthy: another run works
     _, meta2 = run(scenario_file(tmp_path, test_fmus, CHAIN, stop=0.1, output=0.1),
                       tmp_path / "again")

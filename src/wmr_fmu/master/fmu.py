@@ -6,7 +6,8 @@
 * :class:`FmuInstance` — one instance with logging on; FMU messages go to the Python logger
   ``wmr_fmu.fmu.<instance>``. The instance remembers the last message with status Error/Fatal
   (reported in ``meta.json``) and once a call returned Error or Fatal it is never called again,
-  except ``fmi2FreeInstance`` (checked safe for pythonfmu FMUs).
+  except ``fmi2FreeInstance`` after Error (after Fatal not even that: pythonfmu has already
+  destroyed the instance, and freeing it again corrupts the heap).
 
 The raw C functions of the FMU are used on the hot path (``fmi2DoStep``, ``fmi2GetReal``, …) with
 value-reference and value arrays allocated once; fmpy's convenience wrappers, which allocate on
@@ -279,19 +280,20 @@ class FmuInstance:
                     self.logger.warning("fmi2Terminate returned %s", status_name(status))
         finally:
             self.instantiated = False
-            self.slave.fmi2FreeInstance(self.component)
-            if UNLOAD_LIBRARIES:
-                # unload while the interpreter is alive: a pythonfmu library left loaded runs
-                # its static clean-up at process exit, after Python is gone
-                self.slave.freeLibrary()
             if _LIVE_INSTANCES.get(self.name) is self:
                 del _LIVE_INSTANCES[self.name]
+            if self.failed_status is not None and self.failed_status >= FATAL:
+                # after fmi2Fatal the instance is gone (pythonfmu destroys it itself): freeing
+                # it again corrupts the heap and crashes the process later
+                self.logger.debug("not freed: the instance reported Fatal")
+            else:
+                self.slave.fmi2FreeInstance(self.component)
+                if UNLOAD_LIBRARIES:
+                    # unload while the interpreter is alive: a pythonfmu library left loaded
+                    # runs its static clean-up at process exit, after Python is gone
+                    self.slave.freeLibrary()
 
     # -- set-up helpers (not on the hot path) ------------------------------------------------
-
-    def call(self, what: str, fn: Callable[..., int], *args: Any) -> int:
-        status = int(fn(self.component, *args))
-        return status
 
     def set_values(self, variables: Sequence[tuple[Variable, Any]]) -> tuple[int, str]:
         """Set parameter values by type; returns (worst status, name of the failing one)."""
