@@ -98,6 +98,8 @@ def test_missing_and_unreadable_fmus(tmp_path: Path, fmus: dict[str, Path]) -> N
     assert ": instances.gain.fmu: unreadable FMU" in msg
     msg = rejected(make(tmp_path, fmus, gain="NoSuchFmu"), tmp_path / "out")
     assert ": instances.gain.fmu:" in msg and "NoSuchFmu" in msg
+    msg = rejected(make(tmp_path, fmus, gain="missing_slave.py"), tmp_path / "out")
+    assert ": instances.gain.fmu: slave script not found" in msg
 
 
 def test_fmu_path_relative_to_the_scenario_file(tmp_path: Path, fmus: dict[str, Path]) -> None:

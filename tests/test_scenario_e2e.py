@@ -110,6 +110,10 @@ def test_avsdc_at_a_realistic_rate(built_fmus: dict[str, Path], tmp_path: Path) 
     settle = settling_time(cols)
     assert settle is not None and settle < 1.5
     assert "controller.image_velocity_u" in cols
+    from wmr_fmu.plots import make_plots
+
+    written = {p.name for p in make_plots(tmp_path / "ok")}
+    assert {"image_velocity_error.png", "commands.png", "estimates.png"} <= written
     # the paper's beta_y = 10 at 100 Hz blows up; the plant FMU reports it and the run stops
     with pytest.raises(SimulationFailedError) as info:
         run("avsdc-100hz", 2.0, tmp_path / "bad", built_fmus, ("controller.beta_y=10",))

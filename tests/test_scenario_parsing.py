@@ -159,3 +159,27 @@ def test_shipped_scenarios_parse() -> None:
         assert sc.description, p
         names = set(sc.instances)
         assert {"plant", "camera", "controller"} <= names, p
+
+
+def test_shipped_estimates_match_the_model_settings() -> None:
+    """The φ̂ settings written into the scenario files are the model's Section 5 settings."""
+    from wmr_fmu.model.camera import camera_from_preset
+    from wmr_fmu.model.robot import RobotParameters
+    from wmr_fmu.model.settings import estimates_with_factors
+
+    robot = RobotParameters()
+    for p in sorted((Path(__file__).parents[1] / "scenarios").glob("*.toml")):
+        sc = load_scenario(p)
+        preset = sc.instances["camera"].parameters["preset"]
+        est = estimates_with_factors(camera_from_preset(str(preset)), robot.feature_offset,
+                                     robot=robot)
+        params = sc.instances["controller"].parameters
+        for g, init, box in (("a", est.phi_a_initial, est.box_a),
+                             ("b", est.phi_b_initial, est.box_b)):
+            for i, (x0, lo, hi) in enumerate(zip(init, box.lower, box.upper, strict=True), 1):
+                assert params[f"phi_{g}_initial_{i}"] == pytest.approx(x0, abs=1e-12), p
+                assert params[f"phi_{g}_lower_{i}"] == pytest.approx(lo, abs=1e-12), p
+                assert params[f"phi_{g}_upper_{i}"] == pytest.approx(hi, abs=1e-12), p
+        if "phi_d_initial_1" in params:
+            for i, x0 in enumerate(est.phi_d_initial, 1):
+                assert params[f"phi_d_initial_{i}"] == pytest.approx(x0, abs=1e-12), p
