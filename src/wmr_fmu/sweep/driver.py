@@ -222,8 +222,10 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
             stack.callback(bar.close)
             inflight: dict[Any, tuple[RunSpec, int, str]] = {}
             victims: set[str] = set()  # keys killed by a restart we asked for: not their fault
+            restarted: set[str] = set()  # worker addresses we restarted (new processes get new ones)
 
             def restart(addr: str, but: str) -> None:
+                restarted.add(addr)
                 for _, _, other in inflight.values():
                     start = starts.get(other)
                     if other != but and start is not None and start[1] == addr:
@@ -267,6 +269,10 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
                     exc = fut.exception() if fut.status == "error" else None
                     fut.release()
                     died = fut.status == "cancelled" or isinstance(exc, KilledWorker)
+                    if isinstance(exc, KilledWorker):
+                        last = getattr(exc.last_worker, "address", exc.last_worker)
+                        if last in restarted:  # assigned to it before its start was announced
+                            victims.add(key)
                     if died and key in victims:
                         victims.discard(key)
                         queue.appendleft((run, attempt))

@@ -23,7 +23,9 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import os
 import shutil
+import tempfile
 import time
 import zlib
 from collections.abc import Callable
@@ -52,6 +54,39 @@ def fmu_key(name: str, data: bytes) -> str:
     return f"{name}-{hashlib.sha256(data).hexdigest()[:16]}"
 
 
+_BUNDLE_PREFIX = "wmr_fmu_sweep_"
+_EXTRACTIONS = "extractions.txt"
+
+
+def _remove_bundle(directory: Path) -> None:
+    """Delete a bundle directory and the FMU extractions it lists."""
+    try:
+        listed = (directory / _EXTRACTIONS).read_text(encoding="utf-8").split()
+    except OSError:
+        listed = []
+    for line in listed:
+        extracted = Path(line)
+        if extracted.name.startswith("wmr_fmu_") and extracted.parent == directory.parent:
+            shutil.rmtree(extracted, ignore_errors=True)
+    shutil.rmtree(directory, ignore_errors=True)
+
+
+def remove_stale_bundles() -> None:
+    """Delete the bundles of worker processes that no longer exist (killed, crashed)."""
+    base = Path(tempfile.gettempdir())
+    for d in base.glob(f"{_BUNDLE_PREFIX}*_*"):
+        try:
+            pid = int(d.name[len(_BUNDLE_PREFIX):].split("_", 1)[0])
+        except ValueError:
+            continue
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            _remove_bundle(d)
+        except PermissionError:
+            continue
+
+
 class FmuBundle(WorkerPlugin):
     """Worker plugin holding the FMUs of a sweep; writes them once per worker process.
 
@@ -75,7 +110,8 @@ class FmuBundle(WorkerPlugin):
         self.__init__(state["fmus"])  # type: ignore[misc]
 
     def setup(self, worker: Any = None) -> None:
-        self.directory = safe_temp_dir("wmr_fmu_sweep_")
+        remove_stale_bundles()
+        self.directory = safe_temp_dir(f"{_BUNDLE_PREFIX}{os.getpid()}_")
         for key, data in self.fmus.items():
             path = self.directory / f"{key}.fmu"
             path.write_bytes(data)
@@ -86,7 +122,7 @@ class FmuBundle(WorkerPlugin):
             fmu.cleanup()
         self.loaded.clear()
         if self.directory is not None:
-            shutil.rmtree(self.directory, ignore_errors=True)
+            _remove_bundle(self.directory)
             self.directory = None
 
     @property
@@ -121,7 +157,13 @@ class FmuBundle(WorkerPlugin):
     def share_extractions(self, system: Any) -> None:
         """Make a freshly loaded system use this worker's extracted FMUs (extracted once)."""
         for name, fmu in list(system.instance_fmu.items()):
-            cached = self.loaded.setdefault(fmu.path, fmu)
+            cached = self.loaded.get(fmu.path)
+            if cached is None:
+                cached = self.loaded[fmu.path] = fmu
+                extracted = fmu.unzip_dir  # extract now, and note where (for stale clean-up)
+                assert self.directory is not None
+                with open(self.directory / _EXTRACTIONS, "a", encoding="utf-8") as f:
+                    f.write(f"{extracted}\n")
             system.instance_fmu[name] = cached
         system.fmus = {}  # the master's cleanup must not delete the shared extractions
 
