@@ -9,7 +9,8 @@ A scenario is a TOML file read with :mod:`tomllib` (no code execution). Layout::
     stop_time = 20.0                   # s
     output_interval = 0.01             # s, recording interval
     coupling = "gauss-seidel"          # or "jacobi"
-    order = ["plant", "camera"]        # optional Gauss–Seidel order (default: from the graph)
+    order = ["plant", "camera"]        # optional: classic Gauss–Seidel in this order (default:
+                                       # derived from the graph, see docs/master.md)
     connections = ["plant.x_p -> camera.x_p", ...]
     record = ["camera.u", ...]         # optional, default: every output of every instance
 

@@ -10,19 +10,23 @@ Life of a run (:func:`run_scenario`):
    initialisation mode, then propagate initial outputs through the connection graph in
    dependency order (only direct feed-through matters; an algebraic loop is an error naming
    the ports), exit initialisation mode in the same order and read the outputs again.
-3. **step** — on the integer time base of :mod:`.timebase`. At each communication point the
-   instances due there are stepped, Gauss–Seidel (in the order derived from the graph: each
-   instance sees the outputs its sources reported *after* their step at this point) or Jacobi
-   (every instance sees the outputs as they were *before* the point). Inputs are
-   sample-and-hold: between its communication points an instance keeps its last inputs, and a
-   source's outputs keep the value of its last step. See ``docs/master.md`` for the delays.
+3. **step** — on the integer time base of :mod:`.timebase`. At each communication point t the
+   instances due there are handled. Gauss–Seidel derived from the graph (default): the
+   state-only instances' outputs at t are read, the direct-feed-through instances are handled in
+   dependency order (inputs, outputs at t, step), then the state-only instances take their
+   inputs and step: every input over [t, t + h) is its source's value at t, no look-ahead.
+   With an explicit ``order``: classic Gauss–Seidel (each instance publishes right after its
+   step). Jacobi: all outputs read, all inputs set, all step (one step of delay per
+   feed-through edge). Inputs are sample-and-hold between an instance's points. See
+   ``docs/master.md`` for the delays.
 4. **record** — at every output interval the outputs each instance reported at its last
    communication point ≤ t are written to ``result.csv`` (chunked, atomic) and at the end
    ``meta.json`` gives status, timings and step counts.
 
 On any status other than OK/Warning the run stops at once: the instance is never called again
-(if Error/Fatal), the rows recorded up to the last good communication point are written, every
-instance is terminated (healthy ones) and freed, ``meta.json`` says what happened, and
+(if Error/Fatal; after Error it is freed, after Fatal not even that), the rows recorded up to
+the last good communication point are written, every healthy instance is terminated and freed,
+``meta.json`` says what happened, and
 :class:`SimulationFailedError` (a :class:`~wmr_fmu.errors.WmrFmuError`) is raised.
 """
 
@@ -874,6 +878,7 @@ class Master:
             "output_interval": float(sc.output_interval),
             "time_base_tick": format_seconds(tb.tick),
             "coupling": sc.coupling,
+            "coupling_mode": self.mode,  # derived | classic (explicit order) | jacobi
             "order": self.system.order,
             "instances": {
                 name: {
