@@ -52,7 +52,7 @@ def local_result(tmp_path_factory: pytest.TempPathFactory, built_fmus: dict[str,
         avskc=built_fmus["AvskcController"], baseline=built_fmus["BaselineController"]),
         encoding="utf-8")
     sweep = load_sweep(d / "sweep.toml")
-    summary = run_sweep(sweep, d / "out", workers=2, progress=False)
+    summary = run_sweep(sweep, d / "out", workers=2, progress=False, series=True)
     assert summary.ran == 6 and summary.statuses["ok"] == 6, summary
     assert summary.workers == 2
     _, rows = read_runs(d / "out")
@@ -74,6 +74,11 @@ def test_local_cluster_of_two_processes_runs_every_run_once(local_result) -> Non
         assert a["estimates.factors_a_4"] == b["estimates.factors_a_4"]
         assert a["controller.fmu"] != b["controller.fmu"]
         assert a["projection_active"] and not b["projection_active"]
+    # per-run time series on request: every output of every instance, up to the stop time
+    series = sorted((d / "out" / "series").glob("run-*.csv"))
+    assert [p.name for p in series] == [f"run-{i:06d}.csv" for i in range(6)]
+    lines = series[0].read_text().splitlines()
+    assert len(lines) == 102 and '"plant.x_b"' in lines[0] and '"controller.phi_b_5"' in lines[0]
     meta = json.loads((d / "out" / "sweep.json").read_text())
     assert meta["size"] == 6 and meta["seed"] == 424242
 
