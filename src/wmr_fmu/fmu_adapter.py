@@ -35,6 +35,8 @@ import math
 import pickle
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from functools import lru_cache
+from operator import itemgetter
 from typing import Any, ClassVar
 
 from pythonfmu import Fmi2Slave
@@ -78,6 +80,16 @@ class StepError(Exception):
     """A failure inside a slave hook that must be reported as fmi2Error (message is logged)."""
 
 
+def _reraise(exc: BaseException) -> Callable[[], Any]:
+    """An action for :meth:`WmrSlave._guarded` that raises ``exc`` again (so an exception
+    caught on an inlined hot path is reported exactly as ``_guarded`` reports it)."""
+
+    def action() -> Any:
+        raise exc
+
+    return action
+
+
 def _coerce(kind: str, value: Any) -> Any:
     if kind == "Real":
         return float(value)
@@ -119,6 +131,24 @@ class WmrSlave(Fmi2Slave):
         self._names_cache: dict[tuple, tuple[str, ...]] = {}
         self._ports_by_vr: dict[str, dict[int, Port]] = {kind: {} for kind in _VARIABLE_CLASSES}
         self.declare()
+        self._build_tables()
+
+    def _build_tables(self) -> None:
+        """Lookup tables of the hot path, built once after :meth:`declare` (the ports are fixed
+        from then on): names by value reference, the value references an input setter may write
+        without further checks, and C-level getters of the Real inputs and of all outputs."""
+        self._name_by_vr = {kind: {vr: p.name for vr, p in ports.items()}
+                            for kind, ports in self._ports_by_vr.items()}
+        self._input_vrs = {kind: frozenset(vr for vr, p in ports.items()
+                                           if p.causality == "input")
+                           for kind, ports in self._ports_by_vr.items()}
+        self._feedthrough_inputs = self.direct_feedthrough
+        self._real_inputs = self.names("input", "Real")
+        self._real_outputs = self.names("output", "Real")
+        self._outputs = self.names("output")
+        self._real_input_values = _getter(self._real_inputs)
+        self._real_output_values = _getter(self._real_outputs)
+        self._output_values = _getter(self._outputs)
 
     # ----------------------------------------------------------------- declaration helpers
     def declare(self) -> None:  # pragma: no cover - every slave overrides it
@@ -230,17 +260,25 @@ class WmrSlave(Fmi2Slave):
             self._names_cache[key] = cached
         return cached
 
-    def _output_snapshot(self) -> dict[str, Any]:
+    def _output_snapshot(self) -> tuple[Any, ...]:
+        """The output values, in :attr:`_outputs` order (one tuple, built at C level)."""
+        return self._output_values(self.values)
+
+    def _restore_outputs(self, previous: tuple[Any, ...]) -> None:
         values = self.values
-        return {n: values[n] for n in self.names("output")}
+        for name, value in zip(self._outputs, previous, strict=True):
+            values[name] = value
 
     def vector(self, prefix: str, count: int) -> list[float]:
         """Values of the ports ``prefix1`` … ``prefix<count>`` (e.g. ``phi_a_initial_``)."""
         return [float(self.values[f"{prefix}{i}"]) for i in range(1, count + 1)]
 
     def set_vector(self, prefix: str, values: Iterable[float]) -> None:
-        for i, value in enumerate(values, start=1):
-            self.values[f"{prefix}{i}"] = float(value)
+        """Set the ports ``prefix1`` … ``prefix<n>`` to ``values`` (names built once)."""
+        values = tuple(values)
+        own = self.values
+        for name, value in zip(_vector_names(prefix, len(values)), values, strict=True):
+            own[name] = float(value)
 
     def _guarded(self, what: str, action: Callable[[], Any], default: Any = None) -> Any:
         try:
@@ -288,15 +326,24 @@ class WmrSlave(Fmi2Slave):
 
         self._guarded("initialization failed", initialize)
 
-    def _check_outputs(self, previous: dict[str, Any]) -> None:
+    def _inputs_finite(self) -> bool:
+        """True when every Real input is finite. The sum of finite values is finite unless it
+        overflows, and NaN/inf propagate through it, so one C-level sum decides the common case;
+        an overflowing sum falls back to the element-wise check."""
+        if math.isfinite(sum(self._real_input_values(self.values))):
+            return True
+        return all(math.isfinite(self.values[n]) for n in self._real_inputs)
+
+    def _check_outputs(self, previous: tuple[Any, ...]) -> None:
         values = self.values
-        for name in self.names("output", "Real"):
+        if math.isfinite(sum(self._real_output_values(values))):
+            return
+        for name in self._real_outputs:
             value = values[name]
             if not math.isfinite(value):
-                bad = {n: self.values[n] for n in self.names("output", "Real")
+                bad = {n: self.values[n] for n in self._real_outputs
                        if not math.isfinite(self.values[n])}
-                for n in self.names("output"):
-                    self.values[n] = previous[n]
+                self._restore_outputs(previous)
                 raise StepError(
                     f"the model produced a non-finite output {name!r} = {value!r} "
                     f"(all non-finite: {bad}); outputs keep their previous values"
@@ -313,22 +360,28 @@ class WmrSlave(Fmi2Slave):
             self.log_error("doStep called before initialization completed")
             return False
 
-        def step() -> bool:
-            if not (math.isfinite(step_size) and step_size > 0.0):
+        # The hot path: no closure, no per-step dicts; checks by C-level sums (see
+        # _inputs_finite); the error handling is that of _guarded, inlined.
+        try:
+            if not (step_size > 0.0 and math.isfinite(step_size)):
                 raise StepError(f"communication step size must be > 0, got {step_size!r}")
-            self._check_finite("input", "input")
-            previous = self._output_snapshot()
-            self.advance(current_time, step_size)
-            self.time = current_time + step_size
+            if not self._inputs_finite():
+                self._check_finite("input", "input")  # raises, naming the port
             if self.direct_feedthrough and self.lazy_outputs_after_step:
+                self.advance(current_time, step_size)
+                self.time = current_time + step_size
                 self.outputs_stale = True
                 return True
+            previous = self._output_values(self.values)
+            self.advance(current_time, step_size)
+            self.time = current_time + step_size
             self.outputs_stale = False
             self.update_outputs()
             self._check_outputs(previous)
             return True
-
-        return bool(self._guarded(f"doStep at t={current_time!r}", step, default=False))
+        except Exception as exc:
+            return bool(self._guarded(f"doStep at t={current_time!r}", _reraise(exc),
+                                      default=False))
 
     def terminate(self) -> None:
         pass
@@ -340,15 +393,14 @@ class WmrSlave(Fmi2Slave):
         self.outputs_stale = False
         if self.failed or not self.initialized:
             return
-        if any(not math.isfinite(self.values[n]) for n in self.names("input", "Real")):
+        if not self._inputs_finite():
             return
-
-        def refresh() -> None:
-            previous = self._output_snapshot()
+        try:
+            previous = self._output_values(self.values)
             self.update_outputs()
             self._check_outputs(previous)
-
-        self._guarded("computing outputs", refresh)
+        except Exception as exc:
+            self._guarded("computing outputs", _reraise(exc))
 
     def _initial_outputs(self) -> None:
         """Outputs in Initialization Mode, from the parameters and inputs set so far.
@@ -367,7 +419,7 @@ class WmrSlave(Fmi2Slave):
             self._check_finite("input", "input")
             self.setup()
             self.update_outputs()
-            self._check_outputs(values)
+            self._check_outputs(self._output_values(values))
         except Exception:  # reported by fmi2ExitInitializationMode
             self.values.update(values)
 
@@ -376,12 +428,13 @@ class WmrSlave(Fmi2Slave):
             self._initial_outputs()
         if self.outputs_stale:
             self._refresh_outputs()
-        by_vr = self._ports_by_vr[kind]
+        name_of = self._name_by_vr[kind]
         values = self.values
         try:  # the hot path: every reference valid
-            return [values[by_vr[vr].name] for vr in vrs]
+            return [values[name_of[vr]] for vr in vrs]
         except KeyError:
             pass
+        by_vr = self._ports_by_vr[kind]
         out = []
         for vr in vrs:
             port = by_vr.get(vr)
@@ -394,6 +447,19 @@ class WmrSlave(Fmi2Slave):
         return out
 
     def _set(self, kind: str, vrs: list[int], values: list[Any]) -> None:
+        if not self.in_initialization and self._input_vrs[kind].issuperset(vrs):
+            # the hot path: inputs only, outside Initialization Mode
+            name_of = self._name_by_vr[kind]
+            own = self.values
+            if kind == "Real":
+                for vr, value in zip(vrs, values, strict=False):
+                    own[name_of[vr]] = float(value)
+            else:
+                for vr, value in zip(vrs, values, strict=False):
+                    own[name_of[vr]] = _coerce(kind, value)
+            if vrs and self._feedthrough_inputs:
+                self.outputs_stale = True
+            return
         by_vr = self._ports_by_vr[kind]
         for vr, value in zip(vrs, values, strict=False):
             port = by_vr.get(vr)
@@ -488,6 +554,22 @@ class WmrSlave(Fmi2Slave):
             return pickle.loads(state[len(STATE_MAGIC):])
         except Exception as exc:  # a corrupt state is reported by _set_fmu_state
             return {"class": f"<corrupt wmr-fmu FMU state: {type(exc).__name__}>"}
+
+
+@lru_cache(maxsize=64)
+def _vector_names(prefix: str, count: int) -> tuple[str, ...]:
+    return tuple(f"{prefix}{i}" for i in range(1, count + 1))
+
+
+def _getter(names: tuple[str, ...]) -> Callable[[dict[str, Any]], tuple[Any, ...]]:
+    """A function returning the values of ``names`` from a dict as one tuple (C-level
+    :func:`operator.itemgetter`, which returns a bare value for one name and needs one)."""
+    if not names:
+        return lambda values: ()
+    if len(names) == 1:
+        name = names[0]
+        return lambda values: (values[name],)
+    return itemgetter(*names)
 
 
 def _kind_of(start: Any) -> str:
