@@ -66,6 +66,12 @@ def test_upcc_via_cli_writes_csv_meta_and_plots(built_fmus: dict[str, Path], tmp
     for png in ("image_error", "image_trajectory", "commands", "estimates", "floor_path"):
         assert (out / f"{png}.png").stat().st_size > 10_000, png
     assert not (out / "image_velocity_error.png").exists()  # AVSKC has no ẏ estimate
+    from wmr_fmu.plots import RunData
+
+    # the plotted image point is the camera's, not the plant's linear velocity "v"
+    data_for_plots = RunData(out)
+    assert (data_for_plots.get("v") == cols["camera.v"]).all()
+    assert data_for_plots.label("v") == "camera.v"
 
 
 def test_baseline_differs_only_in_the_controller_line(built_fmus: dict[str, Path],

@@ -7,7 +7,8 @@ Signals are found by variable name whatever the instance is called (``camera.u``
 * ``image_trajectory.png`` — real and desired image trajectories (Figs. 2b/2e, 3b/3e);
 * ``commands.png`` — v, ω (AVSKC) or force, torque (AVSDC) (Figs. 2c/2f);
 * ``image_velocity_error.png`` — estimated ẏ − ẏ_d (AVSDC, Figs. 3c/3f);
-* ``estimates.png`` — the parameter estimates φ̂_a, φ̂_b (and φ̂_d);
+* ``estimates.png`` — how the parameter estimates φ̂_a, φ̂_b (and φ̂_d) move from their
+  initial values;
 * ``floor_path.png`` — the robot's path on the floor (axle midpoint and feature point).
 """
 
@@ -48,10 +49,23 @@ class RunData:
         for i, n in enumerate(self.names[1:], start=1):
             var = n.split(".", 1)[-1]
             self._by_var.setdefault(var, i)
+        self.prefer_image_point()
 
     def get(self, var: str) -> np.ndarray | None:
         i = self._by_var.get(var)
         return None if i is None else self.data[:, i]
+
+    def prefer_image_point(self) -> None:
+        """Make ``u``, ``v`` the image point: the instance that also reports ``visible`` or
+        ``depth`` (the camera), not e.g. the plant's linear velocity ``v``."""
+        prefixes = {n.rsplit(".", 1)[0] for n in self.names[1:] if "." in n}
+        for marker in ("visible", "depth"):
+            for pre in sorted(prefixes):
+                cols = [f"{pre}.{x}" for x in ("u", "v", marker)]
+                if all(c in self.names for c in cols):
+                    self._by_var["u"] = self.names.index(f"{pre}.u")
+                    self._by_var["v"] = self.names.index(f"{pre}.v")
+                    return
 
     def has(self, *names: str) -> bool:
         return all(n in self._by_var for n in names)
@@ -177,12 +191,13 @@ def make_plots(run_dir: str | Path, out_dir: str | Path | None = None) -> list[P
                                  squeeze=False)
         for ax, (g, names) in zip(axes[:, 0], groups, strict=True):
             for n in names:
-                ax.plot(t, d.get(n), label=f"φ̂_{g},{n.rsplit('_', 1)[1]}")
-            ax.set_ylabel(f"φ̂_{g}")
+                x = d.get(n)
+                ax.plot(t, x - x[0], label=f"φ̂_{g},{n.rsplit('_', 1)[1]}")  # type: ignore[index,operator]
+            ax.set_ylabel(f"φ̂_{g} − φ̂_{g}(0)")
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize=7, ncol=4, loc="best")
         axes[-1, 0].set_xlabel("time [s]")
-        axes[0, 0].set_title(f"{title}: parameter estimates")
+        axes[0, 0].set_title(f"{title}: parameter estimates (change from the initial value)")
         fig.tight_layout()
         written.append(_save(fig, dest / "estimates.png"))
 
