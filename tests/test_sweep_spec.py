@@ -108,6 +108,21 @@ low_factor = 0.5
     assert c30["phi_b_initial_2"] != pytest.approx(ctrl["phi_b_initial_2"])
 
 
+def test_frame_rate_latency_and_noise_axes(tmp_path: Path, base: Path) -> None:
+    from fractions import Fraction
+
+    body = ('seed = 2\nsamples = 1\n[grid]\n"camera.step" = ["1/30", 0.01]\n'
+            '"camera.latency_frames" = [0, 2]\n[random]\n'
+            '"camera.noise_std" = { distribution = "uniform", low = 0.1, high = 0.5 }\n')
+    sweep = load_sweep(write_sweep(tmp_path, body))
+    assert sweep.size == 4
+    r = sweep.run(1)
+    cam = r.scenario.instances["camera"]
+    assert cam.step == Fraction(1, 30) and cam.parameters["latency_frames"] == 2
+    assert 0.1 <= cam.parameters["noise_std"] <= 0.5
+    assert sweep.run(2).scenario.instances["camera"].step == Fraction(1, 100)
+
+
 @pytest.mark.parametrize(("body", "message"), [
     ('samples = 2\n', "seed: missing"),
     ('seed = 1\nsamples = 0\n', "samples: must be > 0"),

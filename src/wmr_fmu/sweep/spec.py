@@ -37,6 +37,8 @@ A sweep file is TOML (read with :mod:`tomllib`, strict keys)::
 Variables (grid axes and random entries) are named ``instance.parameter``:
 
 * ``INSTANCE.fmu`` (grid only) replaces the instance's FMU (one of ours by name);
+* ``INSTANCE.step`` sets the instance's communication step in seconds (a number or ``"1/30"``):
+  for a camera that is its frame period;
 * ``CAMERA.tilt_deg`` sets the camera roll to π − tilt (tilt 0 = image plane parallel to the floor,
   the PCC; 18° is the UPCC); ``CAMERA.roll/pitch/yaw/position_x/y/z`` and the intrinsics set the
   camera directly. Any pose or intrinsic variable turns the camera into ``preset = "custom"``
@@ -75,6 +77,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import WmrFmuError
+from ..master.timebase import exact_seconds
 from ..model.camera import CAMERA_PRESETS, Camera, CameraPose, Intrinsics
 from ..model.settings import estimates_with_factors
 from ..scenario import Scenario, load_scenario, parse_port, with_overrides
@@ -247,6 +250,15 @@ class Sweep:
             assert ref is not None  # checked at parse time
             if ref.variable == "fmu":
                 instances[ref.instance] = replace(instances[ref.instance], fmu=str(value))
+                continue
+            if ref.variable == "step" and not is_perturbation:
+                try:
+                    step = exact_seconds(value)
+                except (TypeError, ValueError) as exc:
+                    raise WmrFmuError(f"{self.path}: {name} = {value!r}: {exc}") from None
+                if step <= 0:
+                    raise WmrFmuError(f"{self.path}: {name} = {value!r}: must be > 0")
+                instances[ref.instance] = replace(instances[ref.instance], step=step)
                 continue
             key = (ref.instance, ref.variable)
             if is_perturbation:
