@@ -45,6 +45,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    metavar="INSTANCE.PARAM=VALUE", help="override a parameter (repeatable)")
     p.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--step-timeout", type=float, default=None, metavar="S",
+                   help="end the run (exit code 3, results and meta.json written) when one FMU "
+                   "call does not return within S seconds of wall clock (default: no timeout)")
     p.set_defaults(func=run)
 
 
@@ -60,7 +63,14 @@ def run(args: argparse.Namespace) -> int:
     if args.sets or args.stop_time is not None:
         scenario = with_overrides(scenario, args.sets, args.stop_time)
     out = args.out if args.out is not None else Path("results") / scenario.name
-    result = run_scenario(scenario, out, progress=not args.no_progress)
+    if args.step_timeout is not None:
+        from ..watchdog import run_with_watchdog  # per-call timeout (wmr_fmu.watchdog, issue 8)
+
+        if not args.step_timeout > 0:
+            raise WmrFmuError(f"--step-timeout must be > 0 s, got {args.step_timeout!r}")
+        result = run_with_watchdog(scenario, out, args.step_timeout, progress=not args.no_progress)
+    else:
+        result = run_scenario(scenario, out, progress=not args.no_progress)
     meta = result.meta
     plots = []
     if not args.no_plots:

@@ -209,7 +209,7 @@ class FmuInstance:
         text = message.decode("utf-8", "replace") if message else ""
         cat = category.decode("utf-8", "replace") if category else ""
         level = _LOG_LEVELS[status] if 0 <= status < len(_LOG_LEVELS) else logging.ERROR
-        if status >= ERROR:
+        if status >= DISCARD:  # Discard too: meta.json reports why an FMU discarded a step
             target.last_error_message = text
         target.logger.log(level, "[%s%s] %s", status_name(status), f" {cat}" if cat else "", text)
 

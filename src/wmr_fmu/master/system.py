@@ -47,7 +47,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import WmrFmuError
-from .fmu import WARNING, FmuInstance, LoadedFmu, Variable, status_name
+from .fmu import FATAL, WARNING, FmuInstance, LoadedFmu, Variable, status_name
 from .graph import Edge, find_algebraic_loop, gauss_seidel_order, initialization_groups
 from .recorder import CsvRecorder, write_json_atomic
 from .scripts import build_script_fmu
@@ -377,6 +377,8 @@ class Master:
         self.failure: dict[str, Any] | None = None
         self.last_good_ticks = tb.start_ticks
         self.phase = "load"
+        #: the run's recorder while it runs (a watchdog thread writes it out on a hang)
+        self.recorder: CsvRecorder | None = None
 
     # -- building the run-time tables --------------------------------------------------------
 
@@ -818,6 +820,7 @@ class Master:
             ok = self._instantiate_and_initialize()
             recorder = CsvRecorder(csv_path, self.columns, integer_columns=self.integer_columns,
                                    **({"chunk_rows": self.chunk_rows} if self.chunk_rows else {}))
+            self.recorder = recorder
             if ok:
                 step_wall0 = time.perf_counter()
                 with _progress(tb.stop_ticks - tb.start_ticks,
@@ -889,6 +892,10 @@ class Master:
                     "steps_done": next((s.steps_done for s in self.slots if s.name == name), 0),
                     "steps_planned": tb.steps_of(name),
                     "parameters": {k: v for k, v in spec.parameters.items()},
+                    # False while the run is still going (or the instance reported Fatal:
+                    # pythonfmu destroyed it and it must not be freed again)
+                    "freed": name in self.instances and not self.instances[name].instantiated
+                    and self.instances[name].failed_status != FATAL,
                 }
                 for name, spec in sc.instances.items()
             },

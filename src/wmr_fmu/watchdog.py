@@ -1,0 +1,206 @@
+"""Per-call timeout for a co-simulation run: a watchdog thread that reports a hung FMU and ends the
+process (``wmr-fmu run --step-timeout SECONDS``).
+
+A call into an FMU that never returns cannot be interrupted from the thread that made it: the
+FMUs run in the master's thread (pythonfmu FMUs share one interpreter, calls are never made in
+parallel), and an FMU may be stuck in C or in a Python loop. So a watchdog *thread* watches the
+calls the master makes on the hot path (``fmi2DoStep``, ``fmi2Get/SetReal``, ``…Integer``,
+``…Boolean``, through the master's ``timer`` hook). When one of them has not returned after
+``timeout`` seconds of wall clock the watchdog:
+
+1. writes ``result.csv`` with every row recorded so far (every output point before the point at
+   which the FMU hung; atomically, as usual);
+2. writes ``meta.json`` with status ``timeout`` and ``failure`` naming the instance, the FMI
+   function, the communication time, status ``Timeout`` and a message;
+3. prints one line to stderr and ends the process with :data:`EXIT_TIMEOUT` through
+   ``os._exit`` — a normal exit, no signal, no core. The instance that hangs is executing and
+   cannot be freed; the others are not freed either (freeing FMUs from a second thread while
+   one of them runs is not safe). ``os._exit`` skips the libraries' exit-time destructors, which
+   is what makes a process that still holds pythonfmu instances abort at a normal exit; the
+   operating system reclaims the memory.
+
+How it is race-free: the master's thread holds :attr:`StepWatchdog.lock` whenever it is *not*
+inside a watched call and releases it for the duration of each call. The watchdog can take the
+lock only while a call is in progress; while it holds it, a call that returns blocks before the
+master touches anything, so the watchdog writes the results while nothing else does. The cost
+is one Python wrapper and a lock release/acquire per watched call (about 0.3 µs), which is why
+it is off unless asked for.
+
+Limits: calls outside the hot path (instantiate, initialisation, terminate, free) are not timed;
+an FMU that hangs while holding the interpreter lock inside C code (not a Python loop, not a
+sleep, not a blocking system call) stops the watchdog too.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .master.system import Master, RunResult
+    from .scenario import Scenario
+
+#: Exit status of a process ended by the watchdog (``wmr-fmu`` uses 2 for errors).
+EXIT_TIMEOUT = 3
+
+_WATCHED = ("fmi2DoStep", "fmi2GetReal", "fmi2SetReal", "fmi2GetInteger", "fmi2SetInteger",
+            "fmi2GetBoolean", "fmi2SetBoolean")
+
+
+class StepWatchdog:
+    """The master's ``timer`` hook plus a thread that ends a run stuck in one FMU call."""
+
+    def __init__(self, timeout: float, poll: float | None = None,
+                 exit: Callable[[int], Any] = os._exit) -> None:
+        if not timeout > 0:
+            raise ValueError(f"the step timeout must be > 0 s, got {timeout!r}")
+        self.timeout = float(timeout)
+        self.poll = poll if poll is not None else min(0.25, self.timeout / 4)
+        self.lock = threading.Lock()
+        self.master: Master | None = None
+        self._exit = exit
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        # the call in progress: function name, component, time argument, entry time
+        self._function = ""
+        self._component: Any = None
+        self._time: float | None = None
+        self._entered = 0.0
+        self._wall0 = 0.0
+        self.fired = False
+
+    # -- the timer hook (main thread) ----------------------------------------------------------
+
+    def __call__(self, fn: Callable[..., int]) -> Callable[..., int]:
+        name = getattr(fn, "__name__", "")
+        if name not in _WATCHED:
+            return fn
+        lock = self.lock
+        clock = time.monotonic
+        is_step = name == "fmi2DoStep"
+
+        def watched(component: Any, *args: Any) -> int:
+            self._function = name
+            self._component = component
+            self._time = args[0] if is_step else None
+            self._entered = clock()
+            lock.release()
+            try:
+                return fn(component, *args)
+            finally:
+                lock.acquire()
+
+        watched.__name__ = name
+        return watched
+
+    # -- life cycle ----------------------------------------------------------------------------
+
+    def start(self, master: Master) -> None:
+        self.master = master
+        self._wall0 = time.perf_counter()
+        self.lock.acquire()
+        self._thread = threading.Thread(target=self._watch, name="wmr-fmu-step-watchdog",
+                                        daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self.lock.locked():
+            self.lock.release()
+        if self._thread is not None:
+            self._thread.join()
+
+    # -- the watchdog thread -------------------------------------------------------------------
+
+    def _watch(self) -> None:
+        while not self._stop.wait(self.poll):
+            if not self.lock.acquire(timeout=self.poll):
+                continue  # the master is between calls
+            try:
+                if self._stop.is_set():
+                    return
+                stuck = time.monotonic() - self._entered
+                if stuck > self.timeout:
+                    self._fire(stuck)
+            finally:
+                if self.lock.locked():
+                    self.lock.release()
+
+    def _instance_name(self) -> str:
+        master = self.master
+        if master is None:
+            return "?"
+        target = getattr(self._component, "value", self._component)
+        for name, inst in master.instances.items():
+            comp = inst.component
+            if comp is self._component or getattr(comp, "value", comp) == target:
+                return name
+        return "?"
+
+    def describe(self, stuck: float) -> dict[str, Any]:
+        """The ``failure`` entry of ``meta.json`` for the call in progress."""
+        master = self.master
+        t = self._time
+        if t is None and master is not None:
+            t = master.tb.seconds(master.last_good_ticks)
+        return {
+            "instance": self._instance_name(),
+            "function": self._function,
+            "status": "Timeout",
+            "time": t,
+            "message": (f"{self._function} did not return within the step timeout of "
+                        f"{self.timeout:g} s (stuck for {stuck:.1f} s); the process was ended "
+                        "without freeing the FMU instances"),
+            "phase": master.phase if master is not None else "?",
+        }
+
+    def _fire(self, stuck: float) -> None:
+        from .master.recorder import write_json_atomic
+
+        self.fired = True
+        master = self.master
+        failure = self.describe(stuck)
+        out = "?"
+        if master is not None:
+            master.failure = failure
+            recorder = master.recorder
+            if recorder is not None:
+                recorder.finish()
+            meta = master._meta(False, time.perf_counter() - self._wall0, recorder, None)
+            meta["status"] = "timeout"
+            meta["failure"] = failure
+            write_json_atomic(master.out_dir / "meta.json", meta)
+            out = str(master.out_dir)
+        t = failure["time"]
+        print(
+            f"wmr-fmu run: error: instance '{failure['instance']}' did not return from "
+            f"{failure['function']} at t = {t:g} s within the step timeout of {self.timeout:g} s "
+            f"(results up to the last recorded row in {out}); process ended",
+            file=sys.stderr, flush=True,
+        )
+        sys.stdout.flush()
+        self._exit(EXIT_TIMEOUT)
+
+
+def run_with_watchdog(scenario: Scenario, out_dir: Path | str, timeout: float, *,
+                      progress: bool = True, resolve_fmu: Any = None) -> RunResult:
+    """:func:`wmr_fmu.master.run_scenario` with a per-call timeout (see the module)."""
+    from .master import Master, load_system
+
+    system = load_system(scenario, resolve_fmu)
+    watchdog = StepWatchdog(timeout)
+    try:
+        master = Master(system, Path(out_dir), progress=progress, timer=watchdog)
+    except BaseException:
+        system.cleanup()
+        raise
+    watchdog.start(master)
+    try:
+        return master.run()
+    finally:
+        watchdog.stop()
