@@ -1,0 +1,217 @@
+"""The price of FMI: the same closed loop monolithic (``wmr_fmu.model`` called directly) and
+through the FMUs and our master.
+
+(i) **monolithic** — one Python loop over the model objects the FMUs wrap (``PlantModel``,
+    ``Camera``, the trajectory, ``AvskcController`` / ``AvsdcController``, the disturbance (58)),
+    with the scenario's own step sizes and exactly the master's derived Gauss–Seidel schedule:
+    at a communication point the camera samples the robot, the controller computes its command
+    from that frame, the desired point and the odometry at that point and advances its
+    estimates, then the plant integrates over its step with the command held. A row of the
+    same recorded signals is written at every output interval with the master's chunked CSV
+    recorder.
+(ii) **FMI** — the scenario through the FMUs and our master (``Master.run``), recording the same
+    signals.
+
+Both compute the same numbers (the final image point is printed for both; it agrees to the last
+digit or nearly so). Printed: median stepping time of each over ``--repeat`` interleaved runs
+and the ratio (ii)/(i), the price of FMI; per communication step of the loop.
+
+Run: ``.venv/bin/python benchmarks/fmi_cost.py [--repeat 5] [--upcc-stop 20] [--tcc-stop 2]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import tempfile
+import time
+from dataclasses import replace
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+from _systems import fmu_steps, load
+
+from wmr_fmu import fmubuild
+from wmr_fmu.master import Master, load_system
+from wmr_fmu.master.recorder import CsvRecorder
+from wmr_fmu.model import (
+    ActuatorLimits,
+    AvsdcController,
+    AvsdcGains,
+    AvskcController,
+    AvskcGains,
+    ParameterBox,
+    PlantModel,
+    RobotParameters,
+    camera_from_preset,
+    trajectory_from_shape,
+)
+from wmr_fmu.scenario import PortRef, Scenario
+
+RECORD = ("camera.u", "camera.v", "plant.x_b", "plant.y_b", "plant.theta")
+
+
+def _vector(p: dict[str, Any], prefix: str, n: int) -> list[float]:
+    return [float(p[f"{prefix}{i}"]) for i in range(1, n + 1)]
+
+
+def _boxes(p: dict[str, Any]) -> tuple[ParameterBox, ParameterBox]:
+    return (ParameterBox(tuple(_vector(p, "phi_a_lower_", 8)), tuple(_vector(p, "phi_a_upper_", 8)),
+                         name="phi_a"),
+            ParameterBox(tuple(_vector(p, "phi_b_lower_", 5)), tuple(_vector(p, "phi_b_upper_", 5)),
+                         name="phi_b"))
+
+
+def _plant(p: dict[str, Any]) -> PlantModel:
+    robot = RobotParameters(feature_offset=float(p.get("feature_offset", 0.3)))
+    return PlantModel(robot, str(p.get("mode", "kinematic")), x0=float(p["x0"]),
+                      y0=float(p["y0"]), theta0=float(p["theta0"]), v0=0.0, omega0=0.0,
+                      actuator_time_constant=0.0, limits=ActuatorLimits())
+
+
+def _ticks(sc: Scenario) -> tuple[dict[str, int], int, int, Fraction]:
+    tick = min(spec.step for spec in sc.instances.values())
+    steps = {name: int(spec.step / tick) for name, spec in sc.instances.items()}
+    for name, spec in sc.instances.items():
+        if spec.step / tick != steps[name]:
+            raise ValueError(f"{name}: step is not a multiple of the smallest step")
+    return steps, int((sc.stop_time - sc.start_time) / tick), int(sc.output_interval / tick), tick
+
+
+def monolithic(sc: Scenario, out: Path) -> tuple[float, float]:
+    """The closed loop of ``sc`` (upcc- or tcc-like) without FMI. (stepping s, final u)."""
+    inst = {name: dict(spec.parameters) for name, spec in sc.instances.items()}
+    steps, n, out_every, tick = _ticks(sc)
+    cam = camera_from_preset(str(inst["camera"].get("preset", "pcc")))
+    plant = _plant(inst["plant"])
+    tp = inst["trajectory"]
+    traj = trajectory_from_shape(str(tp.get("shape", "circle")), **{
+        k: float(v) for k, v in tp.items() if k != "shape"})
+    c = inst["controller"]
+    box_a, box_b = _boxes(c)
+    dynamic = sc.instances["controller"].fmu == "AvsdcController"
+    if dynamic:
+        law: Any = AvsdcController(
+            AvsdcGains(c["gamma"], c["beta_tau"], c["beta_y"], c["adaptation_gain_a"],
+                       c["adaptation_gain_b"], c["adaptation_gain_d"]),
+            box_a, box_b, _vector(c, "phi_a_initial_", 8), _vector(c, "phi_b_initial_", 5),
+            _vector(c, "phi_d_initial_", 5), velocity_estimator=str(c["velocity_estimator"]),
+            frame_period=float(c["frame_period"]))
+    else:
+        law = AvskcController(AvskcGains(c["alpha"], c["adaptation_gain_a"],
+                                         c["adaptation_gain_b"]),
+                              box_a, box_b, _vector(c, "phi_a_initial_", 8),
+                              _vector(c, "phi_b_initial_", 5))
+    d = inst.get("disturbance", {})
+    amp, rate, phase = (float(d.get("amplitude", 0.0)), float(d.get("rate", 1.0)),
+                        float(d.get("phase", 0.0)))
+    has_disturbance = "disturbance" in inst
+    h = {name: float(spec.step) for name, spec in sc.instances.items()}
+    n_cam, n_ctl, n_plant, n_traj = (steps["camera"], steps["controller"], steps["plant"],
+                                     steps["trajectory"])
+    substeps = int(inst["plant"].get("substeps", 1))
+    num, den = tick.numerator, tick.denominator
+    h_ctl, h_plant, h_dist = h["controller"], h["plant"], h.get("disturbance", 0.0)
+    sin, cos = math.sin, math.cos
+
+    recorder = CsvRecorder(out / "result.csv", list(RECORD))
+    u = v = 0.0
+    visible = True
+    yd = yd_dot = yd_ddot = (0.0, 0.0)
+    cmd = (0.0, 0.0)
+    f1 = f2 = 0.0
+    xb, yb, theta, vel, omega = plant.state
+    t0 = time.perf_counter()
+    for k in range(n + 1):
+        t = (k * num) / den
+        if k % n_plant == 0:
+            xb, yb, theta, vel, omega = plant.state
+        if k % n_traj == 0:
+            yd, yd_dot, yd_ddot = traj.evaluate(t)
+        if has_disturbance and k % steps["disturbance"] == 0:
+            # the disturbance FMU's clock is its running sum current_time + step_size
+            td = ((k - steps["disturbance"]) * num) / den + h_dist if k else 0.0
+            f1, f2 = amp * sin(rate * td + phase), amp * cos(rate * td + phase)
+        if k % n_cam == 0:
+            xp, yp = plant.feature_point()
+            depth = cam.depth(xp, yp)
+            if depth > 0.0:
+                uu, vv, _ = cam.project(xp, yp)
+                uu += 0.0
+                vv += 0.0
+                if cam.in_image(uu, vv):
+                    u, v, visible = uu, vv, True
+                else:
+                    visible = False
+            else:
+                visible = False
+        if k % out_every == 0:
+            row = recorder.row()
+            row[0] = t
+            row[1], row[2], row[3], row[4], row[5] = u, v, xb, yb, theta
+            recorder.commit()
+        if k == n:
+            break
+        if k % n_ctl == 0 and visible:
+            if dynamic:
+                cmd = law.step(h_ctl, (u, v), yd, yd_dot, yd_ddot, theta, xb, yb, vel, omega)
+            else:
+                cmd = law.step(h_ctl, (u, v), yd, yd_dot, theta, xb, yb)
+        if k % n_plant == 0:
+            if dynamic:
+                plant.step(h_plant, cmd[0], cmd[1], f1, f2, substeps=substeps)
+            else:
+                plant.step(h_plant, cmd[0], cmd[1], 0.0, 0.0, substeps=substeps)
+    wall = time.perf_counter() - t0
+    recorder.finish()
+    return wall, u
+
+
+def through_fmi(sc: Scenario, out: Path) -> tuple[float, float]:
+    sc = replace(sc, record=tuple(PortRef(*r.split(".")) for r in RECORD))
+    result = Master(load_system(sc), out, progress=False).run()
+    with open(result.csv_path, encoding="utf-8") as f:
+        header = [x.strip('"') for x in f.readline().strip().split(",")]
+        last = ""
+        for line in f:
+            last = line
+    return result.meta["stepping_wall_time_s"], float(last.split(",")[header.index("camera.u")])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--upcc-stop", default="20")
+    ap.add_argument("--tcc-stop", default="2")
+    args = ap.parse_args()
+    fmubuild.build_all()
+    for name, stop in (("upcc", args.upcc_stop), ("tcc", args.tcc_stop)):
+        sc = load(name, stop)
+        with tempfile.TemporaryDirectory(prefix="wmr_bench_") as tmp:
+            through_fmi(load(name, "0.1"), Path(tmp) / "warm")
+            mono: list[float] = []
+            fmi: list[float] = []
+            finals: dict[str, float] = {}
+            for r in range(args.repeat):
+                for kind in (("mono", "fmi") if r % 2 == 0 else ("fmi", "mono")):
+                    fn = monolithic if kind == "mono" else through_fmi
+                    wall, last = fn(sc, Path(tmp) / f"{kind}{r}")
+                    (mono if kind == "mono" else fmi).append(wall)
+                    finals[kind] = last
+        m, f = statistics.median(mono), statistics.median(fmi)
+        steps = fmu_steps(sc)
+        rates = ", ".join(f"{n} {float(s.step) * 1e3:g} ms" for n, s in sc.instances.items())
+        print(f"\n{name} ({stop} s; {rates}; {steps} FMU steps), median of {args.repeat}")
+        print(f"  (i)  monolithic loop over wmr_fmu.model: {m:8.3f} s   final camera.u "
+              f"{finals['mono']:.12g}")
+        print(f"  (ii) FMUs + our master:                  {f:8.3f} s   final camera.u "
+              f"{finals['fmi']:.12g}")
+        print(f"  price of FMI (ii)/(i): {f / m:.2f}x   target <= 1.5x;  FMI adds "
+              f"{(f - m) / steps * 1e6:.1f} µs per FMU step ({f / steps * 1e6:.1f} µs through "
+              f"FMI vs {m / steps * 1e6:.1f} µs monolithic)")
+
+
+if __name__ == "__main__":
+    main()
