@@ -192,9 +192,15 @@ def make_report(directory: Path | str) -> list[Path]:
         nrow = math.ceil(len(cols) / ncol)
         fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol + 1, 2.6 * nrow + 0.6),
                                  squeeze=False)
+        # colour by the other grid axes (e.g. the controller when plotting against the tilt)
+        other_keys = [g for g in grid_keys if g not in cols]
+        by_other: dict[str, list[dict[str, Any]]] = defaultdict(list)
+        for r in records:
+            by_other[_variant_label(r, other_keys)].append(r)
+        series_groups = list(by_other.items()) if len(by_other) <= 6 else [("all", records)]
         for k, c in enumerate(cols):
             ax = axes[k // ncol][k % ncol]
-            for label, rs in (groups.items() if not many_variants else [("all", records)]):
+            for label, rs in series_groups:
                 x = _numeric([r[c] for r in rs])
                 y = _numeric([r["rms_error_window_px"] for r in rs])
                 bad = np.array([r["status"] != "ok" for r in rs])
