@@ -276,9 +276,7 @@ class WmrSlave(Fmi2Slave):
     def set_vector(self, prefix: str, values: Iterable[float]) -> None:
         """Set the ports ``prefix1`` … ``prefix<n>`` to ``values`` (names built once)."""
         values = tuple(values)
-        own = self.values
-        for name, value in zip(_vector_names(prefix, len(values)), values, strict=True):
-            own[name] = float(value)
+        self.values.update(zip(_vector_names(prefix, len(values)), map(float, values), strict=True))
 
     def _guarded(self, what: str, action: Callable[[], Any], default: Any = None) -> Any:
         try:
@@ -428,10 +426,9 @@ class WmrSlave(Fmi2Slave):
             self._initial_outputs()
         if self.outputs_stale:
             self._refresh_outputs()
-        name_of = self._name_by_vr[kind]
         values = self.values
-        try:  # the hot path: every reference valid
-            return [values[name_of[vr]] for vr in vrs]
+        try:  # the hot path: every reference valid (C-level maps, no Python loop)
+            return list(map(values.__getitem__, map(self._name_by_vr[kind].__getitem__, vrs)))
         except KeyError:
             pass
         by_vr = self._ports_by_vr[kind]
@@ -452,8 +449,8 @@ class WmrSlave(Fmi2Slave):
             name_of = self._name_by_vr[kind]
             own = self.values
             if kind == "Real":
-                for vr, value in zip(vrs, values, strict=False):
-                    own[name_of[vr]] = float(value)
+                # pythonfmu hands over Python floats (Py_BuildValue "d"): stored as they are
+                own.update(zip(map(name_of.__getitem__, vrs), values, strict=False))
             else:
                 for vr, value in zip(vrs, values, strict=False):
                     own[name_of[vr]] = _coerce(kind, value)

@@ -39,6 +39,9 @@ KINEMATIC_INPUTS: tuple[tuple[str, str, str], ...] = (
 #: φ_b = [D31, D32, dD31, dD32, D34] (D rows 1-2 in px, row 3 dimensionless per metre of floor).
 PHI_A_UNITS = ("px", "px", "px.m", "px.m", "px", "px", "px.m", "px.m")
 PHI_B_UNITS = ("1", "1", "m", "m", "m")
+#: Output names of the estimates (built once: written at every output update).
+_PHI_A_OUTPUTS = tuple(f"phi_a_{i}" for i in range(1, len(PHI_A_UNITS) + 1))
+_PHI_B_OUTPUTS = tuple(f"phi_b_{i}" for i in range(1, len(PHI_B_UNITS) + 1))
 #: φ_d = [m, m a, I_c + m a², f_v, f_ω].
 PHI_D_UNITS = ("kg", "kg.m", "kg.m2", "N.s/m", "N.m.s")
 
@@ -92,6 +95,6 @@ def write_logging_outputs(
     out["image_error_u"], out["image_error_v"] = error
     out["image_error_norm"] = math.hypot(error[0], error[1])
     out["depth_estimate"] = depth
-    slave.set_vector("phi_a_", phi_a)
-    slave.set_vector("phi_b_", phi_b)
+    out.update(zip(_PHI_A_OUTPUTS, map(float, phi_a), strict=True))
+    out.update(zip(_PHI_B_OUTPUTS, map(float, phi_b), strict=True))
     out["projection_active"] = bool(projection_active)
