@@ -318,7 +318,11 @@ class WmrSlave(Fmi2Slave):
             self.setup()
             self._check_finite("input", "input")
             previous = self._output_snapshot()
-            self.update_outputs()
+            try:
+                self.update_outputs()
+            except Exception:  # a model that fails half-way must not leave partial outputs
+                self._restore_outputs(previous)
+                raise
             self._check_outputs(previous)
             self.initialized = True
 
@@ -360,6 +364,7 @@ class WmrSlave(Fmi2Slave):
 
         # The hot path: no closure, no per-step dicts; checks by C-level sums (see
         # _inputs_finite); the error handling is that of _guarded, inlined.
+        previous = None
         try:
             if not (step_size > 0.0 and math.isfinite(step_size)):
                 raise StepError(f"communication step size must be > 0, got {step_size!r}")
@@ -378,6 +383,8 @@ class WmrSlave(Fmi2Slave):
             self._check_outputs(previous)
             return True
         except Exception as exc:
+            if previous is not None:  # update_outputs failed half-way: no partial outputs
+                self._restore_outputs(previous)
             return bool(self._guarded(f"doStep at t={current_time!r}", _reraise(exc),
                                       default=False))
 
@@ -393,11 +400,12 @@ class WmrSlave(Fmi2Slave):
             return
         if not self._inputs_finite():
             return
+        previous = self._output_values(self.values)
         try:
-            previous = self._output_values(self.values)
             self.update_outputs()
             self._check_outputs(previous)
         except Exception as exc:
+            self._restore_outputs(previous)  # no partial outputs from a failed computation
             self._guarded("computing outputs", _reraise(exc))
 
     def _initial_outputs(self) -> None:
