@@ -1,0 +1,114 @@
+"""How our master's cost grows with simulated time and with the number of robots in one system.
+
+* **Duration**: ``upcc`` at its own rates for 10, 100 and 1000 s (``--durations``), recording
+  every output (all 4 instances, 41 columns) every 10 ms. Printed: stepping wall time, µs per
+  FMU step (constant = linear in time), peak RSS of the process and the size of
+  ``result.csv``. Rows are collected in a fixed numpy chunk (8192 rows) and appended to the file
+  when full, so the peak RSS must not grow with the duration while the file does.
+* **System size**: N = 1, 4, 16 (``--robots``) independent copies of a scenario's groups
+  (plant, camera, controller, trajectory; tcc also its disturbance source) in one co-simulation
+  (``_systems.n_robot_scenario``), ``upcc`` for ``--upcc-stop`` s and ``tcc`` for
+  ``--tcc-stop`` s. Printed: stepping wall time, µs per FMU step (constant = linear in N).
+
+Every run is a fresh subprocess (so its peak RSS, ``ru_maxrss``, is its own); the runs of one
+table are interleaved over ``--repeat`` repetitions; medians.
+
+Run: ``.venv/bin/python benchmarks/scale.py [--repeat 3] [--durations 10,100,1000]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from _systems import fmu_steps, load, n_robot_scenario
+
+from wmr_fmu import fmubuild
+from wmr_fmu.master import Master, load_system
+
+
+def child(spec: dict) -> dict:
+    """One run in this process; returns its figures."""
+    with tempfile.TemporaryDirectory(prefix="wmr_bench_scale_") as tmp:
+        if spec["robots"]:
+            sc = n_robot_scenario(spec["scenario"], spec["robots"], Path(tmp), spec["stop"])
+        else:
+            sc = load(spec["scenario"], str(spec["stop"]))
+        rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        result = Master(load_system(sc), Path(tmp) / "out", progress=False).run()
+        size = result.csv_path.stat().st_size
+        meta = result.meta
+    return {
+        "stepping": meta["stepping_wall_time_s"], "wall": meta["wall_time_s"],
+        "fmu_steps": fmu_steps(sc), "rows": meta["rows"], "csv_bytes": size,
+        "instances": len(sc.instances), "status": meta["status"],
+        "maxrss_kb_before_run": rss_before,
+        "maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+    }
+
+
+def spawn(spec: dict) -> dict:
+    done = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)],
+                          capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"run {spec} failed: {done.stderr.strip()[-800:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def table(title: str, specs: list[dict], label: str, repeat: int) -> None:
+    results: list[list[dict]] = [[] for _ in specs]
+    for _ in range(repeat):
+        for k, spec in enumerate(specs):
+            results[k].append(spawn(spec))
+    print(f"\n{title} (median of {repeat}; every run a fresh process)")
+    print(f"  {label:>10s} {'FMU steps':>10s} {'stepping s':>11s} {'µs/FMU step':>12s} "
+          f"{'whole run s':>12s} {'peak RSS MB':>12s} {'RSS before MB':>14s} {'rows':>8s} "
+          f"{'result.csv MB':>14s}")
+    base = None
+    for spec, runs in zip(specs, results, strict=True):
+        s = statistics.median(r["stepping"] for r in runs)
+        w = statistics.median(r["wall"] for r in runs)
+        rss = statistics.median(r["maxrss_kb"] for r in runs) / 1024
+        before = statistics.median(r["maxrss_kb_before_run"] for r in runs) / 1024
+        r0 = runs[0]
+        per = s / r0["fmu_steps"] * 1e6
+        base = base or per
+        key = spec["robots"] or spec["stop"]
+        print(f"  {key!s:>10s} {r0['fmu_steps']:10d} {s:11.3f} {per:12.2f} {w:12.3f} "
+              f"{rss:12.1f} {before:14.1f} {r0['rows']:8d} {r0['csv_bytes'] / 2**20:14.2f}"
+              f"   ({per / base:.2f}x the first µs/FMU step)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--durations", default="10,100,1000")
+    ap.add_argument("--robots", default="1,4,16")
+    ap.add_argument("--upcc-stop", type=float, default=20.0)
+    ap.add_argument("--tcc-stop", type=float, default=1.0)
+    args = ap.parse_args()
+    if args.child is not None:
+        print(json.dumps(child(json.loads(args.child))))
+        return
+    fmubuild.build_all()
+    durations = [float(x) for x in args.durations.split(",")]
+    robots = [int(x) for x in args.robots.split(",")]
+    table("upcc at its own rates vs simulated duration [s]",
+          [{"scenario": "upcc", "stop": d, "robots": 0} for d in durations], "duration", args.repeat)
+    table(f"upcc ({args.upcc_stop:g} s) vs number of robots N in one system",
+          [{"scenario": "upcc", "stop": args.upcc_stop, "robots": n} for n in robots], "N",
+          args.repeat)
+    table(f"tcc ({args.tcc_stop:g} s) vs number of robots N in one system",
+          [{"scenario": "tcc", "stop": args.tcc_stop, "robots": n} for n in robots], "N",
+          args.repeat)
+
+
+if __name__ == "__main__":
+    main()
