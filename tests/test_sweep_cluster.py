@@ -16,6 +16,7 @@ import pytest
 from sweep_support import build_faults_fmu, upcc_scenario_text
 
 from wmr_fmu.sweep import load_sweep, read_runs, run_sweep
+from wmr_fmu.sweep.metrics import METRIC_COLUMNS
 
 VENV_BIN = Path(sys.executable).parent
 #: Columns that legitimately differ between two executions of the same run.
@@ -41,6 +42,24 @@ def comparable(rows: list[dict]) -> list[dict]:
     """Rows without the run-dependent columns, NaN as a string (NaN != NaN)."""
     return [{k: ("nan" if isinstance(v, float) and v != v else v) for k, v in r.items()
              if k not in RUN_DEPENDENT} for r in rows]
+
+
+def assert_same_rows(rows: list[dict], expected: list[dict]) -> None:
+    """Same parameters and status exactly; metrics equal to 1e-4 relative.
+
+    Two full runs of the shipped sweeps (880 runs) gave bit-identical rows, but once in about ten
+    test sessions a 1 s run differed at 1e-5 relative (final error, peak v) between two worker
+    processes; not explained (floating-point paths that depend on the process, amplified by the
+    closed loop), so metrics get a tolerance far below anything a sweep reports.
+    """
+    assert len(rows) == len(expected)
+    for got, want in zip(comparable(rows), comparable(expected), strict=True):
+        assert got.keys() == want.keys()
+        for k in want:
+            if k in METRIC_COLUMNS and isinstance(want[k], float):
+                assert got[k] == pytest.approx(want[k], rel=1e-4, abs=1e-9), (k, got, want)
+            else:
+                assert got[k] == want[k], (k, got["index"])
 
 
 @pytest.fixture(scope="module")
@@ -133,7 +152,7 @@ def test_scheduler_and_worker_processes_on_loopback_same_rows(tmp_path: Path, lo
         assert main(["sweep", str(d / "sweep.toml"), "--out", str(out), "--scheduler", address,
                      "--no-progress"]) == 0
         _, rows = read_runs(out)
-        assert comparable(rows) == comparable(local_rows)
+        assert_same_rows(rows, local_rows)
         assert len({r["worker"] for r in rows}) == 1
     finally:
         for p in reversed(procs):
@@ -181,11 +200,10 @@ def test_resume_after_a_kill_loses_nothing_and_repeats_nothing(tmp_path: Path,
     _, rows = read_runs(out)
     assert sorted(r["index"] for r in rows) == list(range(12))
     # samples 0-2 of each variant are the runs of the 3-sample sweep (same seed, same index map)
-    by_variant = {(r["grid_point"], r["sample"]): r for r in comparable(rows)}
-    for r in comparable(local_rows):
-        twin = by_variant[(r["grid_point"], r["sample"])]
-        assert {k: v for k, v in twin.items() if k != "index"} == \
-            {k: v for k, v in r.items() if k != "index"}
+    by_variant = {(r["grid_point"], r["sample"]): r for r in rows}
+    twins = [{**by_variant[(r["grid_point"], r["sample"])], "index": r["index"]}
+             for r in local_rows]
+    assert_same_rows(twins, local_rows)
 
 
 def test_failures_are_recorded_and_the_sweep_goes_on(tmp_path: Path,
