@@ -136,7 +136,7 @@ def _open_client(stack: ExitStack, workers: int | None, scheduler: str | None) -
         "distributed.worker.daemon": False,
     }))
     cluster = stack.enter_context(LocalCluster(
-        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
         host="127.0.0.1", silence_logs=logging.ERROR,
     ))
     return stack.enter_context(Client(cluster))
