@@ -620,7 +620,7 @@ class Master:
 
         def write_inputs() -> int:
             for src, idx, out, fn, vrs, n, vals, name in setters_t:
-                take(src, idx, out=out)
+                take(src, idx, out=out, mode="clip")  # indices valid; skips checks
                 st = fn(comp, vrs, n, vals)
                 if st > 1:
                     failed[0] = name
