@@ -39,7 +39,7 @@ from ..scenario import Scenario
 from .metrics import METRIC_COLUMNS
 from .spec import RunSpec, Sweep
 from .store import LEADING_COLUMNS, RunStore
-from .worker import START_TOPIC, FmuBundle, RunOutcome, fmu_key, run_one
+from .worker import PLUGIN_NAME, START_TOPIC, FmuBundle, RunOutcome, fmu_key, run_one
 
 log = logging.getLogger(__name__)
 
@@ -142,6 +142,15 @@ def _open_client(stack: ExitStack, workers: int | None, scheduler: str | None) -
     return stack.enter_context(Client(cluster))
 
 
+def _unregister_bundle(client: Any) -> None:
+    """Drop the FMU bundle from the workers (their teardown deletes the extractions); on a
+    long-lived cluster of your own nothing of the sweep stays behind."""
+    try:
+        client.unregister_worker_plugin(PLUGIN_NAME)
+    except Exception as exc:  # the cluster may be going down already
+        log.debug("unregistering the FMU bundle: %s", exc)
+
+
 def _threads(client: Any) -> int:
     info = client.scheduler_info()
     return sum(int(w.get("nthreads", 1)) for w in info.get("workers", {}).values())
@@ -213,6 +222,7 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
         with ExitStack() as stack:
             client = _open_client(stack, workers, scheduler)
             client.register_plugin(FmuBundle(bundle_bytes))
+            stack.callback(_unregister_bundle, client)
             starts = _StartLog()
             client.subscribe_topic(START_TOPIC, starts)
             token = uuid.uuid4().hex[:8]
