@@ -2,7 +2,8 @@
 through the FMUs and our master.
 
 (i) **monolithic** — one Python loop over the model objects the FMUs wrap (``PlantModel``,
-    ``Camera``, the trajectory, ``AvskcController`` / ``AvsdcController``, the disturbance (58)),
+    ``Camera``, the trajectory, ``AvskcController`` / ``AvsdcController``, the disturbance (58) —
+    a source instance, or built into the plant when the scenario says so),
     with the scenario's own step sizes and exactly the master's derived Gauss–Seidel schedule:
     at a communication point the camera samples the robot, the controller computes its command
     from that frame, the desired point and the odometry at that point and advances its
@@ -64,11 +65,21 @@ def _boxes(p: dict[str, Any]) -> tuple[ParameterBox, ParameterBox]:
                          name="phi_b"))
 
 
-def _plant(p: dict[str, Any]) -> PlantModel:
+def _plant(p: dict[str, Any]) -> tuple[PlantModel, bool]:
+    """The plant as the WmrPlant FMU builds it; True when it has a built-in disturbance (58)
+    (``disturbance_amplitude`` ≠ 0: evaluated at the RK4 stage times from the step's start)."""
     robot = RobotParameters(feature_offset=float(p.get("feature_offset", 0.3)))
-    return PlantModel(robot, str(p.get("mode", "kinematic")), x0=float(p["x0"]),
-                      y0=float(p["y0"]), theta0=float(p["theta0"]), v0=0.0, omega0=0.0,
-                      actuator_time_constant=0.0, limits=ActuatorLimits())
+    extra: dict[str, Any] = {}
+    amplitude = float(p.get("disturbance_amplitude", 0.0))
+    if amplitude:
+        from wmr_fmu.model import robot as robot_module
+
+        extra["disturbance"] = robot_module.SinusoidalDisturbance(
+            amplitude, float(p.get("disturbance_rate", 1.0)), float(p.get("disturbance_phase", 0.0)))
+    plant = PlantModel(robot, str(p.get("mode", "kinematic")), x0=float(p["x0"]),
+                       y0=float(p["y0"]), theta0=float(p["theta0"]), v0=0.0, omega0=0.0,
+                       actuator_time_constant=0.0, limits=ActuatorLimits(), **extra)
+    return plant, bool(amplitude)
 
 
 def _ticks(sc: Scenario) -> tuple[dict[str, int], int, int, Fraction]:
@@ -85,7 +96,7 @@ def monolithic(sc: Scenario, out: Path) -> tuple[float, float]:
     inst = {name: dict(spec.parameters) for name, spec in sc.instances.items()}
     steps, n, out_every, tick = _ticks(sc)
     cam = camera_from_preset(str(inst["camera"].get("preset", "pcc")))
-    plant = _plant(inst["plant"])
+    plant, timed_plant = _plant(inst["plant"])
     tp = inst["trajectory"]
     traj = trajectory_from_shape(str(tp.get("shape", "circle")), **{
         k: float(v) for k, v in tp.items() if k != "shape"})
@@ -160,7 +171,9 @@ def monolithic(sc: Scenario, out: Path) -> tuple[float, float]:
             else:
                 cmd = law.step(h_ctl, (u, v), yd, yd_dot, theta, xb, yb)
         if k % n_plant == 0:
-            if dynamic:
+            if timed_plant:
+                plant.step(h_plant, cmd[0], cmd[1], f1, f2, substeps=substeps, t=t)
+            elif dynamic:
                 plant.step(h_plant, cmd[0], cmd[1], f1, f2, substeps=substeps)
             else:
                 plant.step(h_plant, cmd[0], cmd[1], 0.0, 0.0, substeps=substeps)
@@ -169,15 +182,59 @@ def monolithic(sc: Scenario, out: Path) -> tuple[float, float]:
     return wall, u
 
 
-def through_fmi(sc: Scenario, out: Path) -> tuple[float, float]:
+def through_fmi(sc: Scenario, out: Path, timer: Any = None) -> tuple[float, float]:
     sc = replace(sc, record=tuple(PortRef(*r.split(".")) for r in RECORD))
-    result = Master(load_system(sc), out, progress=False).run()
+    result = Master(load_system(sc), out, progress=False, timer=timer).run()
     with open(result.csv_path, encoding="utf-8") as f:
         header = [x.strip('"') for x in f.readline().strip().split(",")]
         last = ""
         for line in f:
             last = line
     return result.meta["stepping_wall_time_s"], float(last.split(",")[header.index("camera.u")])
+
+
+class CallCounter:
+    """Counts the raw FMI calls of the master's hot loop (no timing)."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def __call__(self, fn: Any) -> Any:
+        def counted(*args: Any) -> int:
+            self.calls += 1
+            return fn(*args)
+
+        return counted
+
+
+def empty_call_us(number: int = 20000, repeat: int = 7) -> float:
+    """µs of the cheapest FMI call on one of our FMUs: ``fmi2GetReal`` of no variable, through
+    ctypes (FMPy), the status shim, pythonfmu's C++ layer and our ``get_real`` (min of
+    ``repeat``). The floor of every FMI call, whatever the FMU computes."""
+    import ctypes
+    import timeit
+
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    path = str(fmubuild.ensure_built("ImageTrajectory"))
+    md = read_model_description(path)
+    directory = extract(path)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=directory,
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="floor")
+    fmu.instantiate()
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        vr, value = (ctypes.c_uint * 1)(0), (ctypes.c_double * 1)()
+        get, comp = fmu.fmi2GetReal, fmu.component
+        best = min(timeit.repeat(lambda: get(comp, vr, 0, value), number=number, repeat=repeat))
+        fmu.terminate()
+    finally:
+        fmu.freeInstance()
+        fmu.freeLibrary()
+    return best / number * 1e6
 
 
 def main() -> None:
@@ -187,6 +244,9 @@ def main() -> None:
     ap.add_argument("--tcc-stop", default="2")
     args = ap.parse_args()
     fmubuild.build_all()
+    floor_us = empty_call_us()
+    print(f"cheapest FMI call (fmi2GetReal of no variable, ctypes + shim + pythonfmu): "
+          f"{floor_us:.2f} µs")
     for name, stop in (("upcc", args.upcc_stop), ("tcc", args.tcc_stop)):
         sc = load(name, stop)
         with tempfile.TemporaryDirectory(prefix="wmr_bench_") as tmp:
@@ -200,6 +260,8 @@ def main() -> None:
                     wall, last = fn(sc, Path(tmp) / f"{kind}{r}")
                     (mono if kind == "mono" else fmi).append(wall)
                     finals[kind] = last
+            counter = CallCounter()
+            through_fmi(sc, Path(tmp) / "count", timer=counter)
         m, f = statistics.median(mono), statistics.median(fmi)
         steps = fmu_steps(sc)
         rates = ", ".join(f"{n} {float(s.step) * 1e3:g} ms" for n, s in sc.instances.items())
@@ -211,6 +273,10 @@ def main() -> None:
         print(f"  price of FMI (ii)/(i): {f / m:.2f}x   target <= 1.5x;  FMI adds "
               f"{(f - m) / steps * 1e6:.1f} µs per FMU step ({f / steps * 1e6:.1f} µs through "
               f"FMI vs {m / steps * 1e6:.1f} µs monolithic)")
+        floor = counter.calls * floor_us * 1e-6
+        print(f"  FMI calls of the run: {counter.calls} ({counter.calls / steps:.1f} per FMU step) "
+              f"x {floor_us:.2f} µs per empty call = {floor:.3f} s: even FMUs whose Python cost "
+              f"nothing beyond the model could not beat (i + calls)/(i) = {(m + floor) / m:.2f}x")
 
 
 if __name__ == "__main__":

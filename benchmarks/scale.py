@@ -20,17 +20,40 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
 from _systems import fmu_steps, load, n_robot_scenario
 
 from wmr_fmu import fmubuild
 from wmr_fmu.master import Master, load_system
+
+
+def current_rss_mb() -> float:
+    """Resident set size of this process now (Linux ``/proc/self/statm``)."""
+    with open("/proc/self/statm", encoding="ascii") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+class RssSampler(threading.Thread):
+    """Samples the current RSS every ``interval`` s while a run goes on (the GIL is released
+    while it sleeps; one sample costs a few µs)."""
+
+    def __init__(self, interval: float = 0.25) -> None:
+        super().__init__(daemon=True)
+        self.interval = interval
+        self.samples: list[float] = []
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        while not self.stop.wait(self.interval):
+            self.samples.append(current_rss_mb())
 
 
 def child(spec: dict) -> dict:
@@ -41,7 +64,11 @@ def child(spec: dict) -> dict:
         else:
             sc = load(spec["scenario"], str(spec["stop"]))
         rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        sampler = RssSampler()
+        sampler.start()
         result = Master(load_system(sc), Path(tmp) / "out", progress=False).run()
+        sampler.stop.set()
+        sampler.join()
         size = result.csv_path.stat().st_size
         meta = result.meta
     return {
@@ -50,6 +77,10 @@ def child(spec: dict) -> dict:
         "instances": len(sc.instances), "status": meta["status"],
         "maxrss_kb_before_run": rss_before,
         "maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+        # current RSS at 1/4, 1/2, 3/4 and the end of the run (flat = no growth with time)
+        "rss_quarters_mb": [sampler.samples[min(len(sampler.samples) - 1,
+                                                 (len(sampler.samples) * q) // 4)]
+                            for q in (1, 2, 3, 4)] if sampler.samples else [],
     }
 
 
@@ -69,7 +100,7 @@ def table(title: str, specs: list[dict], label: str, repeat: int) -> None:
     print(f"\n{title} (median of {repeat}; every run a fresh process)")
     print(f"  {label:>10s} {'FMU steps':>10s} {'stepping s':>11s} {'µs/FMU step':>12s} "
           f"{'whole run s':>12s} {'peak RSS MB':>12s} {'RSS before MB':>14s} {'rows':>8s} "
-          f"{'result.csv MB':>14s}")
+          f"{'result.csv MB':>14s}   RSS at 1/4, 1/2, 3/4, end of run [MB]")
     base = None
     for spec, runs in zip(specs, results, strict=True):
         s = statistics.median(r["stepping"] for r in runs)
@@ -82,6 +113,7 @@ def table(title: str, specs: list[dict], label: str, repeat: int) -> None:
         key = spec["robots"] or spec["stop"]
         print(f"  {key!s:>10s} {r0['fmu_steps']:10d} {s:11.3f} {per:12.2f} {w:12.3f} "
               f"{rss:12.1f} {before:14.1f} {r0['rows']:8d} {r0['csv_bytes'] / 2**20:14.2f}"
+              f"   {' '.join(f'{x:.1f}' for x in runs[-1]['rss_quarters_mb']) or '-'}"
               f"   ({per / base:.2f}x the first µs/FMU step)")
 
 
