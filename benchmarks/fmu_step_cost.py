@@ -1,6 +1,6 @@
 """Cost of one FMU step through FMI, per instance, for one or more builds of our FMUs.
 
-For each scenario (default ``upcc`` 20 s and ``tcc`` 1 s at their own rates) and each FMU build
+For each scenario (default ``upcc`` 20 s and ``tlc`` 1 s at their own rates) and each FMU build
 (default: the current build in ``fmus/build``; ``--fmus DIR=LABEL`` adds others, e.g. FMUs built
 from an older commit), the master runs the scenario with every raw FMI call of the hot loop
 timed per instance. Printed per instance: µs of FMI calls (``fmi2DoStep`` + ``fmi2Get*`` +
@@ -33,7 +33,7 @@ from wmr_fmu.master import Master, load_system
 from wmr_fmu.scenario import load_scenario, with_overrides
 
 REPO = Path(__file__).resolve().parents[1]
-DEFAULT_CASES = ("upcc:20", "tcc:1")
+DEFAULT_CASES = ("upcc:20", "tlc:1")
 
 
 class PerComponentTimer:
@@ -96,7 +96,7 @@ def main() -> None:
     ap.add_argument("--fmus", action="append", default=[],
                     help="DIR=LABEL: another directory of built FMUs to compare (repeatable)")
     ap.add_argument("--case", action="append", default=None,
-                    help="SCENARIO:STOP_TIME (default: upcc:20 and tcc:1)")
+                    help="SCENARIO:STOP_TIME (default: upcc:20 and tlc:1)")
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
 
