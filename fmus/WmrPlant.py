@@ -3,7 +3,9 @@
 ``mode = kinematic``: inputs ``v_cmd``, ``omega_cmd`` (saturated by the velocity limits) reach
 v, ω through a first-order actuator lag of time constant ``actuator_time_constant`` (0 = ideal).
 ``mode = dynamic``: inputs ``force_cmd``, ``torque_cmd`` = τ_D (saturated by the force/torque
-limits) plus ``disturbance_force``, ``disturbance_torque`` = f of (58) drive (19).
+limits) plus the disturbance f of (58) drive (19): ``disturbance_force``, ``disturbance_torque``
+inputs (held over a step) plus the built-in f(t) = [A sin(r t + φ), A cos(r t + φ)] with
+A = ``disturbance_amplitude`` (0 = off; the paper's TCC uses 3), evaluated at every RK4 stage.
 Inputs are held over a communication step, integrated with ``substeps`` fixed RK4 steps
 (``wmr_fmu.model.robot.PlantModel``). The true mass, inertia, friction and feature offset are
 parameters of this FMU only: the controllers never see them.
@@ -12,7 +14,13 @@ parameters of this FMU only: the controllers never see them.
 from pythonfmu import DefaultExperiment
 
 from wmr_fmu.fmu_adapter import WmrSlave
-from wmr_fmu.model.robot import PLANT_MODES, ActuatorLimits, PlantModel, RobotParameters
+from wmr_fmu.model.robot import (
+    PLANT_MODES,
+    ActuatorLimits,
+    PlantModel,
+    RobotParameters,
+    SinusoidalDisturbance,
+)
 
 _TRUE = RobotParameters()
 
@@ -55,6 +63,11 @@ class WmrPlant(WmrSlave):
         self.parameter("max_angular_velocity", 0.0,
                        "limit on |omega_cmd| in kinematic mode (0 = unlimited)", "rad/s",
                        minimum=0.0)
+        self.parameter("disturbance_amplitude", 0.0,
+                       "built-in disturbance (58) amplitude A (dynamic mode; 0 = off)", "N")
+        self.parameter("disturbance_rate", 1.0, "built-in disturbance (58) angular rate r",
+                       "rad/s")
+        self.parameter("disturbance_phase", 0.0, "built-in disturbance (58) phase φ", "rad")
         self.parameter("substeps", 1, "RK4 steps per communication step", kind="Integer",
                        minimum=1)
         self.input("v_cmd", 0.0, "commanded linear velocity (kinematic mode)", "m/s")
@@ -89,6 +102,9 @@ class WmrPlant(WmrSlave):
         self.plant = PlantModel(
             robot, p["mode"], x0=p["x0"], y0=p["y0"], theta0=p["theta0"], v0=p["v0"],
             omega0=p["omega0"], actuator_time_constant=p["actuator_time_constant"], limits=limits,
+            disturbance=SinusoidalDisturbance(p["disturbance_amplitude"], p["disturbance_rate"],
+                                              p["disturbance_phase"])
+            if p["disturbance_amplitude"] else None,
         )
 
     def update_outputs(self) -> None:
@@ -103,4 +119,4 @@ class WmrPlant(WmrSlave):
         else:
             u1, u2 = p["force_cmd"], p["torque_cmd"]
             f1, f2 = p["disturbance_force"], p["disturbance_torque"]
-        self.plant.step(h, u1, u2, f1, f2, substeps=int(p["substeps"]))
+        self.plant.step(h, u1, u2, f1, f2, substeps=int(p["substeps"]), t=t)

@@ -11,7 +11,12 @@ from conftest import FMI_OK
 from wmr_fmu.model.avsdc import AvsdcController, AvsdcGains
 from wmr_fmu.model.avskc import AvskcController, AvskcGains, avskc_command
 from wmr_fmu.model.camera import camera_from_preset
-from wmr_fmu.model.robot import ActuatorLimits, PlantModel, RobotParameters
+from wmr_fmu.model.robot import (
+    ActuatorLimits,
+    PlantModel,
+    RobotParameters,
+    SinusoidalDisturbance,
+)
 from wmr_fmu.model.settings import estimates_with_factors
 from wmr_fmu.model.trajectory import trajectory_from_shape
 
@@ -92,6 +97,10 @@ def test_camera_custom_pose_noise_quantization_latency(built_fmus, fmu_instance)
         ("dynamic", {"substeps": 5, "max_force": 4.0},
          {"force_cmd": 6.0, "torque_cmd": 0.4, "disturbance_force": 1.5,
           "disturbance_torque": -0.2}),
+        ("dynamic", {"substeps": 3, "disturbance_amplitude": 3.0, "disturbance_rate": 1.5,
+                     "disturbance_phase": 0.2},
+         {"force_cmd": 2.0, "torque_cmd": -0.3, "disturbance_force": 0.5,
+          "disturbance_torque": 0.1}),
     ],
 )
 def test_plant_matches_rk4_model(built_fmus, fmu_instance, mode, parameters, inputs) -> None:
@@ -101,7 +110,11 @@ def test_plant_matches_rk4_model(built_fmus, fmu_instance, mode, parameters, inp
                             max_linear_velocity=parameters.get("max_linear_velocity", 0.0))
     model = PlantModel(robot, mode, x0=0.2, y0=-0.1, theta0=0.3, v0=0.05, omega0=0.1,
                        actuator_time_constant=parameters.get("actuator_time_constant", 0.0),
-                       limits=limits)
+                       limits=limits,
+                       disturbance=SinusoidalDisturbance(parameters["disturbance_amplitude"],
+                                                         parameters["disturbance_rate"],
+                                                         parameters["disturbance_phase"])
+                       if "disturbance_amplitude" in parameters else None)
     inst = fmu_instance(built_fmus["WmrPlant"])
     assert inst.initialize(mode=mode, x0=0.2, y0=-0.1, theta0=0.3, v0=0.05, omega0=0.1,
                            mass=12.0, inertia=0.6, com_offset=0.04, friction_linear=1.5,

@@ -255,3 +255,17 @@ def test_avsdc_evaluate_is_side_effect_free_and_step_reuses_it(method: str, fram
         assert a.evaluate(*meas) is sample  # cached
         assert a.step(1e-3, *meas) == b.step(1e-3, *meas) == (sample.terms.force, sample.terms.torque)
         assert a.get_state() == b.get_state()
+
+
+def test_built_in_disturbance_is_integrated_at_stage_times() -> None:
+    """A sinusoidal force on a frictionless mass: v(t) = (A/m)(1 − cos t) exactly; RK4 ≤ 1e-10."""
+    from wmr_fmu.model.robot import SinusoidalDisturbance
+
+    robot = RobotParameters(friction_linear=0.0, friction_angular=0.0, com_offset=0.0)
+    plant = PlantModel(robot, "dynamic", disturbance=SinusoidalDisturbance(3.0, 1.0, 0.0))
+    for _ in range(200):
+        plant.step(0.01, 0.0, 0.0, substeps=2)
+    assert plant.time == pytest.approx(2.0)
+    assert plant.state[3] == pytest.approx(3.0 / robot.mass * (1 - math.cos(2.0)), abs=1e-10)
+    # f_2 = 3 cos t on the rotation: ω(t) = (3 / I) sin t
+    assert plant.state[4] == pytest.approx(3.0 / robot.rotational_inertia * math.sin(2.0), abs=1e-10)

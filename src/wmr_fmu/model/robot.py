@@ -123,9 +123,29 @@ def dynamics_acceleration(
     return v_dot, omega_dot
 
 
-def sinusoidal_disturbance(t: float, amplitude: float = 3.0, rate: float = 1.0) -> tuple[float, float]:
-    """The disturbance of (58): f = [A sin(r t), A cos(r t)] (paper: A = 3, r = 1)."""
-    return amplitude * math.sin(rate * t), amplitude * math.cos(rate * t)
+def sinusoidal_disturbance(
+    t: float, amplitude: float = 3.0, rate: float = 1.0, phase: float = 0.0
+) -> tuple[float, float]:
+    """The disturbance of (58): f = [A sin(r t + φ), A cos(r t + φ)] (paper: A = 3, r = 1, φ = 0)."""
+    a = rate * t + phase
+    return amplitude * math.sin(a), amplitude * math.cos(a)
+
+
+@dataclass(frozen=True)
+class SinusoidalDisturbance:
+    """Built-in disturbance (58) f(t) = [A sin(r t + φ), A cos(r t + φ)] on the reduced dynamics."""
+
+    amplitude: float = 3.0
+    rate: float = 1.0
+    phase: float = 0.0
+
+    def __post_init__(self) -> None:
+        require_finite("disturbance_amplitude", self.amplitude)
+        require_finite("disturbance_rate", self.rate)
+        require_finite("disturbance_phase", self.phase)
+
+    def __call__(self, t: float) -> tuple[float, float]:
+        return sinusoidal_disturbance(t, self.amplitude, self.rate, self.phase)
 
 
 class PlantModel:
@@ -137,12 +157,14 @@ class PlantModel:
       first-order lag of time constant ``actuator_time_constant`` (0 = ideal: v, ω follow the
       command at once).
     - ``dynamic``: inputs (force, torque) = τ_D, saturated by the force/torque limits, plus the
-      disturbance f of (58), through the reduced dynamics (19).
+      disturbance f of (58) — an external input held over the step, plus the optional built-in
+      ``disturbance`` f(t), evaluated at every RK4 stage time — through the reduced dynamics (19).
 
     Inputs are held constant over a call to :meth:`step`, which integrates ``substeps`` RK4 steps.
     """
 
-    __slots__ = ("_lag", "limits", "mode", "robot", "state", "time", "time_constant")
+    __slots__ = ("_lag", "disturbance", "limits", "mode", "robot", "state", "time",
+                 "time_constant")
 
     def __init__(
         self,
@@ -156,6 +178,7 @@ class PlantModel:
         omega0: float = 0.0,
         actuator_time_constant: float = 0.0,
         limits: ActuatorLimits | None = None,
+        disturbance: SinusoidalDisturbance | None = None,
     ) -> None:
         if mode not in PLANT_MODES:
             raise ValueError(f"mode must be one of {list(PLANT_MODES)}, got {mode!r}")
@@ -165,6 +188,7 @@ class PlantModel:
         self.robot = robot
         self.mode = mode
         self.limits = limits or ActuatorLimits()
+        self.disturbance = disturbance if mode == "dynamic" else None
         self._lag = mode == "kinematic" and self.time_constant > 0.0
         self.state = [float(x0), float(y0), float(theta0), float(v0), float(omega0)]
         self.time = 0.0
@@ -194,27 +218,40 @@ class PlantModel:
         return v * c, v * s, omega, v_dot, w_dot
 
     def step(
-        self, h: float, u1: float, u2: float, f1: float = 0.0, f2: float = 0.0, substeps: int = 1
+        self, h: float, u1: float, u2: float, f1: float = 0.0, f2: float = 0.0, substeps: int = 1,
+        t: float | None = None,
     ) -> list[float]:
-        """Advance by h with inputs held: ``substeps`` classical RK4 steps. Returns the state."""
+        """Advance by h from time t (default: the plant's own clock) with inputs held:
+        ``substeps`` classical RK4 steps. Returns the state."""
         u1, u2 = self.saturated_inputs(u1, u2)
         x = self.state
         if self.mode == "kinematic" and not self._lag:
             x[3], x[4] = u1, u2
+        t0 = self.time if t is None else t
         dt = h / substeps
         half = 0.5 * dt
         deriv = self.derivative
-        for _ in range(substeps):
-            k1 = deriv(x, u1, u2, f1, f2)
+        dist = self.disturbance
+        for k in range(substeps):
+            if dist is None:
+                fa1 = fb1 = fc1 = f1
+                fa2 = fb2 = fc2 = f2
+            else:
+                ts = t0 + k * dt
+                da, db, dc = dist(ts), dist(ts + half), dist(ts + dt)
+                fa1, fa2 = f1 + da[0], f2 + da[1]
+                fb1, fb2 = f1 + db[0], f2 + db[1]
+                fc1, fc2 = f1 + dc[0], f2 + dc[1]
+            k1 = deriv(x, u1, u2, fa1, fa2)
             x2 = [x[i] + half * k1[i] for i in range(5)]
-            k2 = deriv(x2, u1, u2, f1, f2)
+            k2 = deriv(x2, u1, u2, fb1, fb2)
             x3 = [x[i] + half * k2[i] for i in range(5)]
-            k3 = deriv(x3, u1, u2, f1, f2)
+            k3 = deriv(x3, u1, u2, fb1, fb2)
             x4 = [x[i] + dt * k3[i] for i in range(5)]
-            k4 = deriv(x4, u1, u2, f1, f2)
+            k4 = deriv(x4, u1, u2, fc1, fc2)
             x = [x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(5)]
         self.state = x
-        self.time += h
+        self.time = t0 + h
         return x
 
     def feature_point(self) -> tuple[float, float]:
