@@ -120,8 +120,8 @@ class Scenario:
     time_base: TimeBase
 
     def where(self, item: str) -> str:
-        """``file: item`` prefix for messages."""
-        return f"{self.path}: {item}"
+        """``file: item`` prefix for messages (one line, see :func:`one_line`)."""
+        return one_line(f"{self.path}: {item}")
 
     def resolve_fmu_path(self, spec: InstanceSpec) -> Path:
         """Absolute path of an instance's FMU given as a path (relative to the scenario file)."""
@@ -134,8 +134,16 @@ def is_fmu_path(text: str) -> bool:
     return text.endswith((".fmu", ".py")) or "/" in text or "\\" in text
 
 
+def one_line(text: str) -> str:
+    """``text`` with control characters (newlines, ...) escaped: messages stay one line even when
+    a key or name in the file contains them."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def _fail(path: Path, item: str, what: str) -> WmrFmuError:
-    return WmrFmuError(f"{path}: {item}: {what}")
+    return WmrFmuError(one_line(f"{path}: {item}: {what}"))
 
 
 def _type_name(value: object) -> str:
