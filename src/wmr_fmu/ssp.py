@@ -55,6 +55,7 @@ from typing import Any
 
 from lxml import etree
 
+from .archive_safety import check_archive_members
 from .errors import WmrFmuError
 from .master.fmu import LoadedFmu, Variable, safe_temp_dir
 from .master.timebase import fraction_gcd
@@ -540,6 +541,7 @@ def _open_archive(path: Path) -> zipfile.ZipFile:
         raise WmrFmuError(f"{path}: not a readable SSP archive (zip): {exc}") from None
     try:
         check_member_names(zf.namelist(), path)
+        check_archive_members(zf.infolist(), path)  # also symlinks
     except WmrFmuError:
         zf.close()
         raise

@@ -36,6 +36,7 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
 )
 
+from ..archive_safety import check_archive_members
 from ..errors import WmrFmuError
 
 STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
@@ -103,6 +104,8 @@ class LoadedFmu:
                 bad = zf.testzip()
                 if bad is not None:
                     raise WmrFmuError(f"{where}: corrupt FMU {path} (member {bad})")
+                # absolute, '..', NUL or symlink members: refused before anything is extracted
+                check_archive_members(zf.infolist(), path, where)
         except (zipfile.BadZipFile, OSError) as exc:
             raise WmrFmuError(f"{where}: unreadable FMU {path} ({exc})") from None
         try:
