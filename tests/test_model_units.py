@@ -29,7 +29,7 @@ from wmr_fmu.model import (
     trajectory_from_shape,
 )
 from wmr_fmu.model.avskc import SingularInteractionError, avskc_command
-from wmr_fmu.model.projection import integrate_projected
+from wmr_fmu.model.projection import integrate_projected, project_rates
 from wmr_fmu.model.robot import feature_point
 from wmr_fmu.model.settings import estimates_with_factors
 
@@ -59,6 +59,12 @@ def test_integrate_projected_clips_and_reports() -> None:
     assert x == [1.0, 0.51] and active
     active = integrate_projected(x, [1.0, -1.0], box, 0.01)
     assert x == [1.0, 0.5] and active
+    frozen = ParameterBox((0.0, 0.0), (0.0, 1.0))
+    y = [0.0, 0.5]
+    assert not integrate_projected(y, [5.0, 1.0], frozen, 0.01)  # a {0} box is not a bound hit
+    assert y == [0.0, 0.51]
+    rates, hit = project_rates([0.0, 0.5], [5.0, 1.0], frozen)
+    assert rates == [0.0, 1.0] and not hit
 
 
 @pytest.mark.parametrize(

@@ -92,7 +92,10 @@ def test_local_cluster_of_two_processes_runs_every_run_once(local_result) -> Non
         a, b = rows[k], rows[k + 3]
         assert a["estimates.factors_a_4"] == b["estimates.factors_a_4"]
         assert a["controller.fmu"] != b["controller.fmu"]
-        assert a["projection_active"] and not b["projection_active"]
+        # the baseline never adapts; a frozen {0} box never counts as an active bound
+        assert not b["projection_active"]
+        if a["bounds_hit"] > 0:
+            assert a["projection_active"]
     # per-run time series on request: every output of every instance, up to the stop time
     series = sorted((d / "out" / "series").glob("run-*.csv"))
     assert [p.name for p in series] == [f"run-{i:06d}.csv" for i in range(6)]

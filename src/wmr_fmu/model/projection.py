@@ -74,12 +74,16 @@ def project_rate(estimate: float, rate: float, lower: float, upper: float) -> fl
 def project_rates(
     estimate: Sequence[float], rates: Sequence[float], box: ParameterBox
 ) -> tuple[list[float], bool]:
-    """Apply :func:`project_rate` element-wise; also return whether any bound was active."""
+    """Apply :func:`project_rate` element-wise; also return whether any bound was active.
+
+    A frozen element (lower = upper, a zero nominal value) is not counted as active: its box is
+    a modelling choice, not a bound the adaptation ran into.
+    """
     out = []
     active = False
     for x, u, lo, hi in zip(estimate, rates, box.lower, box.upper, strict=True):
         p = project_rate(x, u, lo, hi)
-        if p != u:
+        if p != u and lo != hi:
             active = True
         out.append(p)
     return out, active
@@ -90,7 +94,8 @@ def integrate_projected(
 ) -> bool:
     """Advance ``estimate`` in place by dt·proj{U} and clip to the box (discrete-time projection).
 
-    Returns True when a bound was active (the projection changed a rate or the clip bit).
+    Returns True when a bound was active (the projection changed a rate or the clip bit); a
+    frozen element (lower = upper) never counts.
     """
     active = False
     lower, upper = box.lower, box.upper
@@ -98,7 +103,8 @@ def integrate_projected(
         x = estimate[i]
         lo, hi = lower[i], upper[i]
         if (x >= hi and u > 0.0) or (x <= lo and u < 0.0):
-            active = True
+            if lo != hi:
+                active = True
             continue
         x += dt * u
         if x > hi:

@@ -85,9 +85,9 @@ def bounds_hit(series: Mapping[str, np.ndarray], controller: str,
                parameters: Mapping[str, object]) -> float:
     """How many estimates touched a bound of a non-degenerate box (lower < upper) during the run.
 
-    The controllers' ``projection_active`` is also true while a parameter with the box {0} (a zero
-    nominal value) is held, which with the PCC/UPCC cameras is always; this count is not.
-    NaN when the scenario does not set the bounds explicitly.
+    Counted from the recorded estimates (at the output interval), whereas the controllers'
+    ``projection_active`` is evaluated at every controller step (neither counts a frozen {0} box
+    of a zero nominal value). NaN when the scenario does not set the bounds explicitly.
     """
     hits = 0
     for vec, n in (("phi_a", 8), ("phi_b", 5)):
