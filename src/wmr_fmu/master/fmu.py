@@ -21,6 +21,7 @@ import logging
 import re
 import shutil
 import tempfile
+import weakref
 import zipfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -234,14 +235,33 @@ class FmuInstance:
                 f"{self.fmu.where}: cannot load the binary of {self.fmu.path}: {exc}"
             ) from None
         cb = fmi2CallbackFunctions()
-        self._logger_ref = fmi2CallbackLoggerTYPE(self._log)
+        # The callback kept alive for the process must not keep this instance (and its FMU's
+        # model description) alive: it holds only a weak reference (1,000 runs leaked 0.5 GB).
+        self_ref = weakref.ref(self)
+        own_name = self.name
+
+        def log(env: Any, instance: bytes | None, status: int, category: bytes | None,
+                message: bytes | None) -> None:
+            me = self_ref()
+            if me is None:  # called after this instance was released and collected
+                name = instance.decode("utf-8", "replace") if instance else own_name
+                me = _LIVE_INSTANCES.get(name)
+                if me is None:
+                    text = message.decode("utf-8", "replace") if message else ""
+                    level = _LOG_LEVELS[status] if 0 <= status < len(_LOG_LEVELS) else logging.ERROR
+                    logging.getLogger(f"wmr_fmu.fmu.{name}").log(level, "[%s] %s",
+                                                                 status_name(status), text)
+                    return
+            me._log(env, instance, status, category, message)
+
+        self._logger_ref = fmi2CallbackLoggerTYPE(log)
         cb.logger = self._logger_ref
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(ctypes.byref(cb))
         self._callbacks = cb
         _LIVE_INSTANCES[self.name] = self
-        _CALLBACKS_KEEPALIVE.append((cb, self._logger_ref, self._log))
+        _CALLBACKS_KEEPALIVE.append((cb, self._logger_ref, log))
         try:
             self.slave.instantiate(callbacks=cb, loggingOn=True)
         except Exception:
