@@ -10,7 +10,9 @@
   (``_systems.n_robot_scenario``), ``upcc`` for ``--upcc-stop`` s and ``tcc`` for
   ``--tcc-stop`` s. Printed: stepping wall time, µs per FMU step (constant = linear in N).
 
-Every run is a fresh subprocess (so its peak RSS, ``ru_maxrss``, is its own); the runs of one
+``2nd/1st half`` is the stepping time of the second half of a run's ``fmi2DoStep`` calls over
+that of the first half (1.0 = the cost per step does not change during a run). Every run is a
+fresh subprocess (so its peak RSS, ``ru_maxrss``, is its own); the runs of one
 table are interleaved over ``--repeat`` repetitions; medians.
 
 Run: ``.venv/bin/python benchmarks/scale.py [--repeat 3] [--durations 10,100,1000]``
@@ -27,7 +29,9 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
+from typing import Any
 
 from _systems import fmu_steps, load, n_robot_scenario
 
@@ -56,6 +60,38 @@ class RssSampler(threading.Thread):
             self.samples.append(current_rss_mb())
 
 
+class HalfTimer:
+    """Wraps ``fmi2DoStep`` only: the wall clock at the first call, at call ``half`` and at the
+    last call, so the second half of a run can be compared with the first (same cost = linear
+    in time). Costs one counter increment per doStep."""
+
+    def __init__(self, half: int) -> None:
+        self.half = half
+        self.count = 0
+        self.first = self.middle = self.last = 0.0
+
+    def __call__(self, fn: Any) -> Any:
+        if getattr(fn, "__name__", "") != "fmi2DoStep":
+            return fn
+        clock = time.perf_counter
+
+        def wrapped(*args: Any) -> int:
+            self.count += 1
+            if self.count == 1:
+                self.first = clock()
+            elif self.count == self.half:
+                self.middle = clock()
+            status = fn(*args)
+            self.last = clock()
+            return status
+
+        return wrapped
+
+    @property
+    def second_over_first(self) -> float:
+        return (self.last - self.middle) / max(self.middle - self.first, 1e-12)
+
+
 def child(spec: dict) -> dict:
     """One run in this process; returns its figures."""
     with tempfile.TemporaryDirectory(prefix="wmr_bench_scale_") as tmp:
@@ -66,7 +102,8 @@ def child(spec: dict) -> dict:
         rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         sampler = RssSampler()
         sampler.start()
-        result = Master(load_system(sc), Path(tmp) / "out", progress=False).run()
+        halves = HalfTimer(fmu_steps(sc) // 2)
+        result = Master(load_system(sc), Path(tmp) / "out", progress=False, timer=halves).run()
         sampler.stop.set()
         sampler.join()
         size = result.csv_path.stat().st_size
@@ -77,6 +114,7 @@ def child(spec: dict) -> dict:
         "instances": len(sc.instances), "status": meta["status"],
         "maxrss_kb_before_run": rss_before,
         "maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+        "second_over_first_half": halves.second_over_first,
         # current RSS at 1/4, 1/2, 3/4 and the end of the run (flat = no growth with time)
         "rss_quarters_mb": [sampler.samples[min(len(sampler.samples) - 1,
                                                  (len(sampler.samples) * q) // 4)]
@@ -100,7 +138,7 @@ def table(title: str, specs: list[dict], label: str, repeat: int) -> None:
     print(f"\n{title} (median of {repeat}; every run a fresh process)")
     print(f"  {label:>10s} {'FMU steps':>10s} {'stepping s':>11s} {'µs/FMU step':>12s} "
           f"{'whole run s':>12s} {'peak RSS MB':>12s} {'RSS before MB':>14s} {'rows':>8s} "
-          f"{'result.csv MB':>14s}   RSS at 1/4, 1/2, 3/4, end of run [MB]")
+          f"{'result.csv MB':>14s} {'2nd/1st half':>13s}   RSS at 1/4, 1/2, 3/4, end [MB]")
     base = None
     for spec, runs in zip(specs, results, strict=True):
         s = statistics.median(r["stepping"] for r in runs)
@@ -113,6 +151,7 @@ def table(title: str, specs: list[dict], label: str, repeat: int) -> None:
         key = spec["robots"] or spec["stop"]
         print(f"  {key!s:>10s} {r0['fmu_steps']:10d} {s:11.3f} {per:12.2f} {w:12.3f} "
               f"{rss:12.1f} {before:14.1f} {r0['rows']:8d} {r0['csv_bytes'] / 2**20:14.2f}"
+              f" {statistics.median(r['second_over_first_half'] for r in runs):13.2f}"
               f"   {' '.join(f'{x:.1f}' for x in runs[-1]['rss_quarters_mb']) or '-'}"
               f"   ({per / base:.2f}x the first µs/FMU step)")
 
