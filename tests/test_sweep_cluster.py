@@ -230,7 +230,7 @@ base = "base.toml"
 samples = 1
 seed = 5
 [grid]
-"faults.mode" = ["none", "raise", "hang", "crash_once", "none"]
+"faults.mode" = ["crash_once", "none", "raise", "hang", "none"]
 [run]
 timeout = 4.0
 kill_grace = 1.0
@@ -242,14 +242,16 @@ kill_grace = 1.0
     _, rows = read_runs(tmp_path / "out")
     status = {r["faults.mode"] + str(r["index"]): r for r in rows}
     assert [r["index"] for r in rows] == list(range(5))
-    assert status["none0"]["status"] == "ok" and status["none4"]["status"] == "ok"
-    raised = status["raise1"]
+    assert status["none1"]["status"] == "ok" and status["none4"]["status"] == "ok"
+    raised = status["raise2"]
     assert raised["status"] == "failed"
     assert "deliberate failure" in raised["message"] or "faults" in raised["message"]
     assert raised["simulated_until_s"] == pytest.approx(0.2, abs=0.011)
-    hung = status["hang2"]
+    hung = status["hang3"]
     assert hung["status"] == "timeout" and "worker restarted" in hung["message"]
-    crashed = status["crash_once3"]
+    # first in the grid, so its crash cannot coincide with a worker restart we asked for (after
+    # the raise run), which would requeue it without counting an attempt
+    crashed = status["crash_once0"]
     assert crashed["status"] == "ok" and crashed["attempts"] == 2
     assert marker.exists()
     assert summary.statuses == {"ok": 3, "failed": 1, "timeout": 1}

@@ -152,8 +152,14 @@ def _check_parameter_value(where: str, var: Variable, value: Any) -> Any:
     raise WmrFmuError(f"{where}: parameters of type {t} are not supported")
 
 
-def load_system(scenario: Scenario, resolve_fmu: FmuResolver | None = None) -> LoadedSystem:
-    """Read every FMU of the scenario and check everything that can be checked statically."""
+def load_system(scenario: Scenario, resolve_fmu: FmuResolver | None = None,
+                loaded_fmus: dict[Path, LoadedFmu] | None = None) -> LoadedSystem:
+    """Read every FMU of the scenario and check everything that can be checked statically.
+
+    ``loaded_fmus`` (path → :class:`LoadedFmu`) lets a caller that runs many scenarios over the
+    same FMU files (a sweep worker) read and check each archive once: an FMU found there is
+    reused, and FMUs read here are added to it. The caller then owns their clean-up.
+    """
     resolver = resolve_fmu or default_fmu_resolver
     fmus: dict[Path, LoadedFmu] = {}
     instance_fmu: dict[str, LoadedFmu] = {}
@@ -170,7 +176,12 @@ def load_system(scenario: Scenario, resolve_fmu: FmuResolver | None = None) -> L
                 raise WmrFmuError(f"{where}: {exc}") from None
         path = path.resolve()
         if path not in fmus:
-            fmus[path] = LoadedFmu(path, where)
+            if loaded_fmus is not None and path in loaded_fmus:
+                fmus[path] = loaded_fmus[path]
+            else:
+                fmus[path] = LoadedFmu(path, where)
+                if loaded_fmus is not None:
+                    loaded_fmus[path] = fmus[path]
         instance_fmu[name] = fmus[path]
 
     def var_of(inst: str, name: str, item: str, what: str) -> Variable:

@@ -101,6 +101,7 @@ class FmuBundle(WorkerPlugin):
         self.directory: Path | None = None
         self.paths: dict[str, Path] = {}
         self.loaded: dict[Path, LoadedFmu] = {}
+        self._extracted: set[Path] = set()
         self._outputs: dict[str, frozenset[str]] = {}
 
     def __getstate__(self) -> dict[str, Any]:
@@ -121,6 +122,7 @@ class FmuBundle(WorkerPlugin):
         for fmu in self.loaded.values():
             fmu.cleanup()
         self.loaded.clear()
+        self._extracted.clear()
         if self.directory is not None:
             _remove_bundle(self.directory)
             self.directory = None
@@ -155,15 +157,19 @@ class FmuBundle(WorkerPlugin):
         return cached
 
     def share_extractions(self, system: Any) -> None:
-        """Make a freshly loaded system use this worker's extracted FMUs (extracted once)."""
+        """Make a freshly loaded system use this worker's FMUs, each read and extracted once.
+
+        ``load_system(..., loaded_fmus=self.loaded)`` already reuses the archives read by
+        earlier runs; this extracts new ones now and notes where (for stale clean-up).
+        """
         for name, fmu in list(system.instance_fmu.items()):
-            cached = self.loaded.get(fmu.path)
-            if cached is None:
-                cached = self.loaded[fmu.path] = fmu
-                extracted = fmu.unzip_dir  # extract now, and note where (for stale clean-up)
+            cached = self.loaded.setdefault(fmu.path, fmu)
+            if cached.path not in self._extracted:
+                extracted = cached.unzip_dir  # extract now, and note where
                 assert self.directory is not None
                 with open(self.directory / _EXTRACTIONS, "a", encoding="utf-8") as f:
                     f.write(f"{extracted}\n")
+                self._extracted.add(cached.path)
             system.instance_fmu[name] = cached
         system.fmus = {}  # the master's cleanup must not delete the shared extractions
 
@@ -324,7 +330,7 @@ def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, scratch: Pat
     simulated_until = math.nan
     try:
         scenario = run.scenario if keep_series else _metrics_only(run.scenario, limits, bundle)
-        system = load_system(scenario, bundle.resolve)
+        system = load_system(scenario, bundle.resolve, bundle.loaded)
         bundle.share_extractions(system)
         master = Master(system, out_dir, progress=False, timer=guard)
         guard.master = master
