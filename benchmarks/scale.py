@@ -11,7 +11,9 @@
   ``--tcc-stop`` s. Printed: stepping wall time, µs per FMU step (constant = linear in N).
 
 ``2nd/1st half`` is the stepping time of the second half of a run's ``fmi2DoStep`` calls over
-that of the first half (1.0 = the cost per step does not change during a run). Every run is a
+that of the first half (1.0 = the cost per step does not change during a run); ``best 1/10`` the
+µs per FMU step of the fastest tenth of the doStep calls over all repetitions (the figure least
+disturbed by other load on a shared machine: a long run is more exposed to it). Every run is a
 fresh subprocess (so its peak RSS, ``ru_maxrss``, is its own); the runs of one
 table are interleaved over ``--repeat`` repetitions; medians.
 
@@ -60,15 +62,17 @@ class RssSampler(threading.Thread):
             self.samples.append(current_rss_mb())
 
 
-class HalfTimer:
-    """Wraps ``fmi2DoStep`` only: the wall clock at the first call, at call ``half`` and at the
-    last call, so the second half of a run can be compared with the first (same cost = linear
-    in time). Costs one counter increment per doStep."""
+class DecileTimer:
+    """Wraps ``fmi2DoStep`` only and notes the wall clock at every tenth of a run's doStep calls:
+    the second half of a run can be compared with the first (same cost = linear in time), and
+    the fastest tenth is the figure least disturbed by other load on a shared machine (a tenth
+    that was preempted only gets slower). Costs one counter increment per doStep."""
 
-    def __init__(self, half: int) -> None:
-        self.half = half
+    def __init__(self, total: int) -> None:
+        self.total = total
         self.count = 0
-        self.first = self.middle = self.last = 0.0
+        self.marks: list[float] = []
+        self.next_mark = 1
 
     def __call__(self, fn: Any) -> Any:
         if getattr(fn, "__name__", "") != "fmi2DoStep":
@@ -76,20 +80,19 @@ class HalfTimer:
         clock = time.perf_counter
 
         def wrapped(*args: Any) -> int:
-            self.count += 1
-            if self.count == 1:
-                self.first = clock()
-            elif self.count == self.half:
-                self.middle = clock()
+            if self.count == 0:
+                self.marks.append(clock())
             status = fn(*args)
-            self.last = clock()
+            self.count += 1
+            if self.count * 10 >= self.next_mark * self.total:
+                self.marks.append(clock())
+                self.next_mark += 1
             return status
 
         return wrapped
 
-    @property
-    def second_over_first(self) -> float:
-        return (self.last - self.middle) / max(self.middle - self.first, 1e-12)
+    def tenths(self) -> list[float]:
+        return [b - a for a, b in zip(self.marks, self.marks[1:], strict=False)]
 
 
 def child(spec: dict) -> dict:
@@ -102,8 +105,8 @@ def child(spec: dict) -> dict:
         rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         sampler = RssSampler()
         sampler.start()
-        halves = HalfTimer(fmu_steps(sc) // 2)
-        result = Master(load_system(sc), Path(tmp) / "out", progress=False, timer=halves).run()
+        deciles = DecileTimer(fmu_steps(sc))
+        result = Master(load_system(sc), Path(tmp) / "out", progress=False, timer=deciles).run()
         sampler.stop.set()
         sampler.join()
         size = result.csv_path.stat().st_size
@@ -114,7 +117,7 @@ def child(spec: dict) -> dict:
         "instances": len(sc.instances), "status": meta["status"],
         "maxrss_kb_before_run": rss_before,
         "maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
-        "second_over_first_half": halves.second_over_first,
+        "tenths_s": deciles.tenths(),
         # current RSS at 1/4, 1/2, 3/4 and the end of the run (flat = no growth with time)
         "rss_quarters_mb": [sampler.samples[min(len(sampler.samples) - 1,
                                                  (len(sampler.samples) * q) // 4)]
@@ -138,8 +141,9 @@ def table(title: str, specs: list[dict], label: str, repeat: int) -> None:
     print(f"\n{title} (median of {repeat}; every run a fresh process)")
     print(f"  {label:>10s} {'FMU steps':>10s} {'stepping s':>11s} {'µs/FMU step':>12s} "
           f"{'whole run s':>12s} {'peak RSS MB':>12s} {'RSS before MB':>14s} {'rows':>8s} "
-          f"{'result.csv MB':>14s} {'2nd/1st half':>13s}   RSS at 1/4, 1/2, 3/4, end [MB]")
-    base = None
+          f"{'result.csv MB':>14s} {'2nd/1st half':>13s} {'best 1/10':>11s}"
+          f"   RSS at 1/4, 1/2, 3/4, end [MB]")
+    base = best_base = None
     for spec, runs in zip(specs, results, strict=True):
         s = statistics.median(r["stepping"] for r in runs)
         w = statistics.median(r["wall"] for r in runs)
@@ -148,12 +152,18 @@ def table(title: str, specs: list[dict], label: str, repeat: int) -> None:
         r0 = runs[0]
         per = s / r0["fmu_steps"] * 1e6
         base = base or per
+        tenths = [t for r in runs for t in r["tenths_s"]]
+        best = min(tenths) / (r0["fmu_steps"] / 10) * 1e6 if tenths else float("nan")
+        best_base = best_base or best
+        halves = statistics.median(sum(r["tenths_s"][5:]) / max(sum(r["tenths_s"][:5]), 1e-12)
+                                   for r in runs if len(r["tenths_s"]) == 10)
         key = spec["robots"] or spec["stop"]
         print(f"  {key!s:>10s} {r0['fmu_steps']:10d} {s:11.3f} {per:12.2f} {w:12.3f} "
               f"{rss:12.1f} {before:14.1f} {r0['rows']:8d} {r0['csv_bytes'] / 2**20:14.2f}"
-              f" {statistics.median(r['second_over_first_half'] for r in runs):13.2f}"
+              f" {halves:13.2f} {best:11.2f}"
               f"   {' '.join(f'{x:.1f}' for x in runs[-1]['rss_quarters_mb']) or '-'}"
-              f"   ({per / base:.2f}x the first µs/FMU step)")
+              f"   (µs/FMU step {per / base:.2f}x the first, best tenth "
+              f"{best / best_base:.2f}x)")
 
 
 def main() -> None:
