@@ -13,7 +13,12 @@
 ``2nd/1st half`` is the stepping time of the second half of a run's ``fmi2DoStep`` calls over
 that of the first half (1.0 = the cost per step does not change during a run); ``best 1/10`` the
 µs per FMU step of the fastest tenth of the doStep calls over all repetitions (the figure least
-disturbed by other load on a shared machine: a long run is more exposed to it). Every run is a
+disturbed by other load on a shared machine: a long run is more exposed to it). The stepping
+time of a run includes formatting the CSV chunks that fill up during it (8192 rows each, ≈ 45 µs
+per row of 42 columns here): a 10 s run (1001 rows) formats its only chunk after the loop, a
+1000 s run twelve inside it. The last line of each table is therefore the whole-run time per
+*additional* FMU step between consecutive rows, where fixed costs cancel and every row is
+formatted once: constant = linear. Every run is a
 fresh subprocess (so its peak RSS, ``ru_maxrss``, is its own); the runs of one
 table are interleaved over ``--repeat`` repetitions; medians.
 
@@ -144,12 +149,20 @@ def table(title: str, specs: list[dict], label: str, repeat: int) -> None:
           f"{'result.csv MB':>14s} {'2nd/1st half':>13s} {'best 1/10':>11s}"
           f"   RSS at 1/4, 1/2, 3/4, end [MB]")
     base = best_base = None
+    previous: tuple[int, float] | None = None
+    increments: list[str] = []
     for spec, runs in zip(specs, results, strict=True):
         s = statistics.median(r["stepping"] for r in runs)
         w = statistics.median(r["wall"] for r in runs)
         rss = statistics.median(r["maxrss_kb"] for r in runs) / 1024
         before = statistics.median(r["maxrss_kb_before_run"] for r in runs) / 1024
         r0 = runs[0]
+        if previous is not None:
+            # whole-run time per additional FMU step: load/instantiate/write costs cancel, and
+            # CSV chunks formatted inside or after the stepping loop count alike
+            increments.append(f"{previous[0]}->{r0['fmu_steps']} FMU steps: "
+                              f"{(w - previous[1]) / (r0['fmu_steps'] - previous[0]) * 1e6:.1f}")
+        previous = (r0["fmu_steps"], w)
         per = s / r0["fmu_steps"] * 1e6
         base = base or per
         tenths = [t for r in runs for t in r["tenths_s"]]
@@ -164,6 +177,7 @@ def table(title: str, specs: list[dict], label: str, repeat: int) -> None:
               f"   {' '.join(f'{x:.1f}' for x in runs[-1]['rss_quarters_mb']) or '-'}"
               f"   (µs/FMU step {per / base:.2f}x the first, best tenth "
               f"{best / best_base:.2f}x)")
+    print(f"  whole-run µs per additional FMU step: {'; '.join(increments)}")
 
 
 def main() -> None:
@@ -174,6 +188,8 @@ def main() -> None:
     ap.add_argument("--robots", default="1,4,16")
     ap.add_argument("--upcc-stop", type=float, default=20.0)
     ap.add_argument("--tcc-stop", type=float, default=1.0)
+    ap.add_argument("--tables", default="duration,upcc-robots,tcc-robots",
+                    help="which tables to run (comma-separated)")
     args = ap.parse_args()
     if args.child is not None:
         print(json.dumps(child(json.loads(args.child))))
@@ -181,14 +197,19 @@ def main() -> None:
     fmubuild.build_all()
     durations = [float(x) for x in args.durations.split(",")]
     robots = [int(x) for x in args.robots.split(",")]
-    table("upcc at its own rates vs simulated duration [s]",
-          [{"scenario": "upcc", "stop": d, "robots": 0} for d in durations], "duration", args.repeat)
-    table(f"upcc ({args.upcc_stop:g} s) vs number of robots N in one system",
-          [{"scenario": "upcc", "stop": args.upcc_stop, "robots": n} for n in robots], "N",
-          args.repeat)
-    table(f"tcc ({args.tcc_stop:g} s) vs number of robots N in one system",
-          [{"scenario": "tcc", "stop": args.tcc_stop, "robots": n} for n in robots], "N",
-          args.repeat)
+    tables = set(args.tables.split(","))
+    if "duration" in tables:
+        table("upcc at its own rates vs simulated duration [s]",
+              [{"scenario": "upcc", "stop": d, "robots": 0} for d in durations], "duration",
+              args.repeat)
+    if "upcc-robots" in tables:
+        table(f"upcc ({args.upcc_stop:g} s) vs number of robots N in one system",
+              [{"scenario": "upcc", "stop": args.upcc_stop, "robots": n} for n in robots], "N",
+              args.repeat)
+    if "tcc-robots" in tables:
+        table(f"tcc ({args.tcc_stop:g} s) vs number of robots N in one system",
+              [{"scenario": "tcc", "stop": args.tcc_stop, "robots": n} for n in robots], "N",
+              args.repeat)
 
 
 if __name__ == "__main__":
