@@ -21,9 +21,9 @@ from .support import REPO, child_env, count
 
 SHORT_CYCLES = 90
 #: Resident-memory growth allowed per run after warm-up. Measured here: 0.5 MB per run before
-#: the master's logger callbacks stopped holding their instances; ~0.19 MB per run remain, all
-#: inside pythonfmu (its slave class and module globals are re-created on every instantiate and
-#: kept; ~50 kB per instance).
+#: the master's logger callbacks stopped holding their instances; 90 kB per run remain over 1,000
+#: runs (150 kB per run over the first 90), inside pythonfmu: every instantiate re-creates the
+#: slave class and its objects, which are never released (about 23 kB per instance).
 MAX_GROWTH_KB_PER_RUN = 300
 
 
@@ -78,7 +78,8 @@ def test_one_hour_upcc_flat_memory_and_bitwise_deterministic(tmp_path: Path) -> 
         return _run_with_rusage(["run", "upcc", "--out", str(tmp_path / label), "--stop-time",
                                  stop, "--no-plots", "--no-progress"])
 
-    short = run("one-minute", "60")
+    # the baseline writes several full 8192-row chunks too (a shorter run never formats one)
+    short = run("ten-minutes", "600")
     with ThreadPoolExecutor(max_workers=2) as pool:
         first, second = pool.map(lambda label: run(label, "3600"), ["hour-a", "hour-b"])
     for rc, _, _ in (short, first, second):
@@ -90,9 +91,9 @@ def test_one_hour_upcc_flat_memory_and_bitwise_deterministic(tmp_path: Path) -> 
     assert rows == 360_001
     meta = json.loads((tmp_path / "hour-a" / "meta.json").read_text(encoding="utf-8"))
     assert meta["status"] == "ok" and meta["simulated_until"] == 3600.0
-    # flat memory: the hour needs no more than a minute does, up to a small allowance
+    # flat memory: the hour needs no more than ten minutes do, up to a small allowance
     growth_mb = (max(first[1], second[1]) - short[1]) / 1024
-    assert growth_mb < 20, (short, first, second)
-    count("1-hour upcc", f"peak RSS {first[1] / 1024:.1f} / {second[1] / 1024:.1f} MB (a 60 s run: "
+    assert growth_mb < 5, (short, first, second)
+    count("1-hour upcc", f"peak RSS {first[1] / 1024:.1f} / {second[1] / 1024:.1f} MB (a 600 s run: "
           f"{short[1] / 1024:.1f} MB), wall {first[2]:.0f} / {second[2]:.0f} s (two runs in "
           f"parallel), {rows} rows, result.csv of {len(a) / 1e6:.1f} MB identical bit for bit")
