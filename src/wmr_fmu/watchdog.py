@@ -23,8 +23,9 @@ How it is race-free: the master's thread holds :attr:`StepWatchdog.lock` wheneve
 inside a watched call and releases it for the duration of each call. The watchdog can take the
 lock only while a call is in progress; while it holds it, a call that returns blocks before the
 master touches anything, so the watchdog writes the results while nothing else does. The cost
-is one Python wrapper and a lock release/acquire per watched call (about 0.3 µs), which is why
-it is off unless asked for.
+is one Python wrapper and a lock release/acquire per watched call: measured ≈ +10 % stepping
+time on upcc (0.247 → 0.275 s for 20 s simulated, best of 8), which is why it is off unless
+asked for.
 
 Limits: calls outside the hot path (instantiate, initialisation, terminate, free) are not timed;
 an FMU that hangs while holding the interpreter lock inside C code (not a Python loop, not a
