@@ -14,9 +14,9 @@ NaN) and a warning is logged when visibility is lost (an info message when it re
 """
 
 import math
+import random
 from collections import deque
 
-import numpy as np
 from pythonfmu import DefaultExperiment
 
 from wmr_fmu.fmu_adapter import WmrSlave
@@ -110,7 +110,8 @@ class CameraSensor(WmrSlave):
             raise ValueError(f"latency_frames must be >= 0, got {p['latency_frames']!r}")
         if p["noise_seed"] < 0:
             raise ValueError(f"noise_seed must be >= 0, got {p['noise_seed']!r}")
-        self.rng = np.random.Generator(np.random.PCG64(int(p["noise_seed"])))
+        # Python's Mersenne Twister (seeded, part of the FMU state): no numpy at run time
+        self.rng = random.Random(int(p["noise_seed"]))
         self.history: deque = deque(maxlen=int(p["latency_frames"]))
         self.last_visible_uv = (0.0, 0.0)
         self.was_visible = True
@@ -120,8 +121,7 @@ class CameraSensor(WmrSlave):
         std = self.values["noise_std"]
         if std <= 0.0:
             return (0.0, 0.0)
-        a, b = self.rng.normal(0.0, std, size=2)
-        return float(a), float(b)
+        return self.rng.gauss(0.0, std), self.rng.gauss(0.0, std)
 
     def _live_frame(self) -> tuple[float, float, bool, float]:
         """(u, v, visible, depth) of the frame at the current communication point."""

@@ -69,7 +69,7 @@ def test_bundle_is_self_contained_and_uniquely_named(built_fmus: dict[str, Path]
         record = json.loads(archive.read("resources/wmr_fmu_build.json"))
         module = archive.read("resources/slavemodule.txt").decode().strip()
         source = archive.read(f"resources/{module}.py").decode()
-        assert archive.read("resources/requirements.txt").decode().startswith("numpy")
+        assert archive.read("resources/requirements.txt").decode().startswith("# none")
     package = record["package"]
     assert module == record["module"] and module.endswith(record["source_hash"])
     for part in ("model/avskc.py", "fmu_adapter.py", "fmu_contract.py", "pythonfmu/fmi2slave.py"):
@@ -129,3 +129,52 @@ def test_model_description_is_well_formed_xml(built_fmus: dict[str, Path]) -> No
         root = ET.fromstring(archive.read("modelDescription.xml"))
     tags = [child.tag for child in root]
     assert tags.index("CoSimulation") < tags.index("UnitDefinitions") < tags.index("ModelVariables")
+
+
+NUMPY_FREE_RUN = """
+import importlib
+import inspect
+import sys
+from importlib.abc import MetaPathFinder
+
+
+class NoNumpy(MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name in ("numpy", "wmr_fmu") or name.startswith(("numpy.", "wmr_fmu.")):
+            raise ImportError(f"{name} is blocked: the FMU must run on the standard library")
+        return None
+
+
+sys.meta_path.insert(0, NoNumpy())
+resources = sys.argv[1]
+sys.path.insert(0, resources)
+module = importlib.import_module(open(resources + "/slavemodule.txt").read().strip())
+slave_classes = [c for _, c in inspect.getmembers(module, inspect.isclass)
+                 if c.__module__ == module.__name__]
+slave = slave_classes[0](instance_name="numpy_free", resources=resources)
+slave.setup_experiment(0.0, None, None)
+slave.enter_initialization_mode()
+slave.exit_initialization_mode()
+for k in range(3):
+    assert slave.do_step(0.01 * k, 0.01) is not False
+assert "numpy" not in sys.modules
+print("ran", module.__name__)
+"""
+
+
+def test_fmus_run_on_the_standard_library_alone(built_fmus: dict[str, Path], tmp_path: Path) -> None:
+    """The bundled code never imports numpy: a non-Python host needs only a Python, and no numpy
+    finaliser (libgfortran's, seen to corrupt the heap at a C host's exit) is ever loaded."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "numpy_free.py"
+    script.write_text(NUMPY_FREE_RUN)
+    for name, path in built_fmus.items():
+        unzip = tmp_path / name
+        with zipfile.ZipFile(path) as archive:
+            archive.extractall(unzip)
+        done = subprocess.run([sys.executable, str(script), str(unzip / "resources")],
+                              capture_output=True, text=True, timeout=60, check=False)
+        assert done.returncode == 0, f"{name}: {done.stderr[-2000:]}"
+        assert done.stdout.startswith("ran "), name

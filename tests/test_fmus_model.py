@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import math
+import random
 
-import numpy as np
 import pytest
 from conftest import FMI_OK
 
@@ -76,9 +76,9 @@ def test_camera_custom_pose_noise_quantization_latency(built_fmus, fmu_instance)
     exact = [upcc.project(x, y)[:2] for x, y in points]
     assert frames() == pytest.approx(flat(exact), abs=1e-9)  # custom pose = UPCC preset
     noisy = frames(noise_std=0.5, noise_seed=7)
-    rng = np.random.Generator(np.random.PCG64(7))
-    expected = [(u + a, v + b) for (u, v), (a, b) in zip(exact, rng.normal(0, 0.5, (8, 2)),
-                                                          strict=True)]
+    rng = random.Random(7)  # the FMU's generator: Python's Mersenne Twister, no numpy
+    draws = [(rng.gauss(0.0, 0.5), rng.gauss(0.0, 0.5)) for _ in exact]
+    expected = [(u + a, v + b) for (u, v), (a, b) in zip(exact, draws, strict=True)]
     assert noisy == pytest.approx(flat(expected), abs=1e-9)
     assert frames(noise_std=0.5, noise_seed=7) == noisy  # reproducible
     assert frames(noise_std=0.5, noise_seed=8) != noisy

@@ -17,7 +17,8 @@ the archive is rewritten:
    by source hash); pythonfmu's library is shipped next to it as ``pythonfmu-export.<ext>``. The
    shim turns logged errors into fmi2Error and percent-decodes the resource URI (see the C file).
    Without a C compiler the stock pythonfmu binary is kept and a warning explains what degrades.
-4. ``resources/requirements.txt`` lists the run-time needs (numpy; ``pythonfmu deploy`` reads it)
+4. ``resources/requirements.txt`` lists the run-time needs (none beyond the standard library:
+   the bundled model is numpy-free; ``pythonfmu deploy`` reads it)
    and ``resources/wmr_fmu_build.json`` records name, version and content hash, which
    :func:`ensure_built` compares to decide whether a rebuild is needed.
 """
@@ -351,7 +352,8 @@ def _rewrite_archive(
             out_info.external_attr = info.external_attr
             out_info.compress_type = zipfile.ZIP_DEFLATED
             dst.writestr(out_info, data)
-        dst.writestr("resources/requirements.txt", "numpy>=1.26\n")
+        dst.writestr("resources/requirements.txt",
+                     "# none: the bundled code needs only the Python >= 3.11 standard library\n")
         record = {
             "name": name, "version": __version__, "source_hash": digest,
             "module": module, "package": package, "status_shim": shim is not None,

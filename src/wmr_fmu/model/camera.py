@@ -3,34 +3,71 @@
 The camera pose is the camera frame expressed in the base frame, H = [R p; 0 1]; the extrinsic
 transformation of the paper is T = H^-1 (Table 1) and the perspective projection matrix is
 D = Omega T (6). The floor is z_b = 0, so only columns 1, 2 and 4 of D act on a floor point.
+
+The FMUs run this module without numpy (plain-float matrices; numpy is imported only by the
+methods that return arrays, for tests and the reference simulation): a pythonfmu FMU that
+imports numpy can abort its host at exit (numpy's bundled libgfortran finaliser after the
+embedded interpreter is gone), and a non-Python host then needs nothing but a Python.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from ._checks import require_finite, require_positive
+
+if TYPE_CHECKING:
+    import numpy as np
+
+Matrix = tuple[tuple[float, ...], ...]
+
+
+def _matmul(a: Matrix, b: Matrix) -> Matrix:
+    return tuple(
+        tuple(sum(a[i][k] * b[k][j] for k in range(len(b))) for j in range(len(b[0])))
+        for i in range(len(a))
+    )
+
+
+def _array(m: Matrix) -> np.ndarray:
+    import numpy as np
+
+    return np.array(m, dtype=float)
+
+
+def rotation_x(angle: float) -> Matrix:
+    """Rot(x, angle) as plain floats."""
+    c, s = math.cos(angle), math.sin(angle)
+    return ((1.0, 0.0, 0.0), (0.0, c, -s), (0.0, s, c))
+
+
+def rotation_y(angle: float) -> Matrix:
+    """Rot(y, angle) as plain floats."""
+    c, s = math.cos(angle), math.sin(angle)
+    return ((c, 0.0, s), (0.0, 1.0, 0.0), (-s, 0.0, c))
+
+
+def rotation_z(angle: float) -> Matrix:
+    """Rot(z, angle) as plain floats."""
+    c, s = math.cos(angle), math.sin(angle)
+    return ((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))
 
 
 def rot_x(angle: float) -> np.ndarray:
     """Rotation about the x axis, Rot(x, angle)."""
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    return _array(rotation_x(angle))
 
 
 def rot_y(angle: float) -> np.ndarray:
     """Rotation about the y axis, Rot(y, angle)."""
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    return _array(rotation_y(angle))
 
 
 def rot_z(angle: float) -> np.ndarray:
     """Rotation about the z axis, Rot(z, angle)."""
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return _array(rotation_z(angle))
 
 
 @dataclass(frozen=True)
@@ -54,18 +91,20 @@ class Intrinsics:
         if not 0.0 < self.skew_angle < math.pi:
             raise ValueError(f"skew_angle must be in (0, pi), got {self.skew_angle!r}")
 
-    def matrix(self) -> np.ndarray:
+    def rows(self) -> Matrix:
         """Internal transformation matrix Ω ∈ R^{3×4} (standard form with skew angle ε)."""
         fu = self.focal_length * self.scale_u
         fv = self.focal_length * self.scale_v
         eps = self.skew_angle
-        return np.array(
-            [
-                [fu, -fu / math.tan(eps), self.principal_u, 0.0],
-                [0.0, fv / math.sin(eps), self.principal_v, 0.0],
-                [0.0, 0.0, 1.0, 0.0],
-            ]
+        return (
+            (fu, -fu / math.tan(eps), self.principal_u, 0.0),
+            (0.0, fv / math.sin(eps), self.principal_v, 0.0),
+            (0.0, 0.0, 1.0, 0.0),
         )
+
+    def matrix(self) -> np.ndarray:
+        """Ω as a numpy array."""
+        return _array(self.rows())
 
 
 @dataclass(frozen=True)
@@ -85,23 +124,31 @@ class CameraPose:
         for name in ("roll", "pitch", "yaw"):
             require_finite(name, getattr(self, name))
 
+    def rotation_rows(self) -> Matrix:
+        """R = Rz(yaw) Ry(pitch) Rx(roll) as plain floats."""
+        return _matmul(_matmul(rotation_z(self.yaw), rotation_y(self.pitch)),
+                       rotation_x(self.roll))
+
     def rotation(self) -> np.ndarray:
-        return rot_z(self.yaw) @ rot_y(self.pitch) @ rot_x(self.roll)
+        return _array(self.rotation_rows())
 
     def homogeneous(self) -> np.ndarray:
         """H = [R p; 0 1], the camera pose in the base frame."""
-        h = np.eye(4)
-        h[:3, :3] = self.rotation()
-        h[:3, 3] = self.position
-        return h
+        r = self.rotation_rows()
+        p = self.position
+        return _array((*((*r[i], float(p[i])) for i in range(3)), (0.0, 0.0, 0.0, 1.0)))
+
+    def extrinsic_rows(self) -> Matrix:
+        """T = H^-1 = [Rᵀ, −Rᵀp; 0 1], from base frame to camera frame (Table 1)."""
+        r = self.rotation_rows()
+        p = self.position
+        rt = tuple(tuple(r[j][i] for j in range(3)) for i in range(3))
+        t = tuple(-sum(rt[i][k] * p[k] for k in range(3)) for i in range(3))
+        return (*(rt[i] + (t[i],) for i in range(3)), (0.0, 0.0, 0.0, 1.0))
 
     def extrinsic_matrix(self) -> np.ndarray:
         """T = H^-1, the homogeneous transformation from base frame to camera frame (Table 1)."""
-        r = self.rotation()
-        t = np.eye(4)
-        t[:3, :3] = r.T
-        t[:3, 3] = -r.T @ np.asarray(self.position, dtype=float)
-        return t
+        return _array(self.extrinsic_rows())
 
 
 @dataclass(frozen=True)
@@ -116,27 +163,29 @@ class Camera:
     def __post_init__(self) -> None:
         require_positive("image_width", self.image_width)
         require_positive("image_height", self.image_height)
-        d = self.intrinsics.matrix() @ self.pose.extrinsic_matrix()
+        d = _matmul(self.intrinsics.rows(), self.pose.extrinsic_rows())
         # Round-off of cos(π) etc. leaves entries like 1e-14 where the exact value is 0; a zero
         # nominal parameter has the box {0} (math notes), so make such entries exactly zero.
-        d[np.abs(d) < 1e-12 * np.max(np.abs(d))] = 0.0
+        tiny = 1e-12 * max(abs(x) for row in d for x in row)
+        d = tuple(tuple(0.0 if abs(x) < tiny else float(x) for x in row) for row in d)
         object.__setattr__(self, "_D", d)
-        # Plain-float copies of the floor columns for the per-step hot path.
-        object.__setattr__(
-            self,
-            "_floor",
-            tuple(tuple(float(d[i, j]) for j in (0, 1, 3)) for i in range(3)),
-        )
+        # The floor columns (1, 2, 4) for the per-step hot path.
+        object.__setattr__(self, "_floor", tuple((row[0], row[1], row[3]) for row in d))
+
+    @property
+    def projection_rows(self) -> Matrix:
+        """Perspective projection matrix D = Ω T ∈ R^{3×4} (6), as plain floats."""
+        return self._D  # type: ignore[attr-defined,no-any-return]
 
     @property
     def projection_matrix(self) -> np.ndarray:
         """Perspective projection matrix D = Ω T ∈ R^{3×4} (6)."""
-        return self._D.copy()  # type: ignore[attr-defined]
+        return _array(self._D)  # type: ignore[attr-defined]
 
     @property
     def floor_matrix(self) -> np.ndarray:
         """D̄ ∈ R^{3×2}: columns 1-2 of D, which multiply the floor coordinates (8)."""
-        return self._D[:, :2].copy()  # type: ignore[attr-defined]
+        return _array(tuple(row[:2] for row in self._D))  # type: ignore[attr-defined]
 
     def depth(self, xp: float, yp: float) -> float:
         """Depth z = D_3^T [x; 0; 1] of a floor point (7)."""
@@ -167,11 +216,11 @@ class Camera:
 
         N is 2×2 (the paper's "R^{2×1}" in (8) is a misprint); ẏ = N τ_K / z.
         """
-        dbar = self._D[:, :2]  # type: ignore[attr-defined]
+        import numpy as np
+
+        dbar = self.floor_matrix
         yv = np.asarray(y, dtype=float).reshape(2, 1)
-        c, s = math.cos(theta), math.sin(theta)
-        jac = np.array([[c, -d * s], [s, d * c]])
-        return (dbar[:2, :] - yv @ dbar[2:3, :]) @ jac
+        return (dbar[:2, :] - yv @ dbar[2:3, :]) @ feature_jacobian(theta, d)
 
     def require_in_front(self, xp: float, yp: float, what: str = "robot position") -> None:
         """Raise ``ValueError`` if the floor depth at (xp, yp) is ≤ 0."""
@@ -183,7 +232,7 @@ class Camera:
 def feature_jacobian(theta: float, d: float) -> np.ndarray:
     """J(θ, d) of (5): ẋ = J τ_K for the feature point."""
     c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -d * s], [s, d * c]])
+    return _array(((c, -d * s), (s, d * c)))
 
 
 #: The paper's cameras (Table 1). PCC uses p_z = +3 (the printed −3 puts the floor behind the

@@ -12,8 +12,6 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
 
 @dataclass(frozen=True)
 class ParameterBox:
@@ -118,7 +116,7 @@ def integrate_projected(
 
 
 def box_from_nominal(
-    nominal: Sequence[float] | np.ndarray,
+    nominal: Sequence[float],
     low_factor: float = 0.6,
     high_factor: float = 1.3,
     margin: float = 0.0,
@@ -136,7 +134,7 @@ def box_from_nominal(
     if margin < 0.0 or not math.isfinite(margin):
         raise ValueError(f"margin must be finite and >= 0, got {margin!r}")
     lower, upper = [], []
-    for p in np.asarray(nominal, dtype=float):
+    for p in (float(x) for x in nominal):
         a, b = low_factor * p, high_factor * p
         lower.append(min(a, b) - margin)
         upper.append(max(a, b) + margin)

@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from ._checks import require_finite, require_non_negative, require_positive
+
+if TYPE_CHECKING:
+    import numpy as np
 
 PLANT_MODES: tuple[str, ...] = ("kinematic", "dynamic")
 
@@ -46,29 +48,39 @@ class RobotParameters:
         """I_c + m a², the inertia about the axle midpoint."""
         return self.inertia + self.mass * self.com_offset**2
 
-    def phi_d(self) -> np.ndarray:
+    def phi_d_values(self) -> tuple[float, float, float, float, float]:
         """Dynamics parameter vector φ_d = [m, m a, I_c + m a², f_v, f_ω] of (22)."""
-        return np.array(
-            [
-                self.mass,
-                self.mass * self.com_offset,
-                self.rotational_inertia,
-                self.friction_linear,
-                self.friction_angular,
-            ]
+        return (
+            self.mass,
+            self.mass * self.com_offset,
+            self.rotational_inertia,
+            self.friction_linear,
+            self.friction_angular,
         )
+
+    def phi_d(self) -> np.ndarray:
+        """φ_d of (22) as a numpy array."""
+        import numpy as np
+
+        return np.array(self.phi_d_values())
 
     def inertia_matrix(self) -> np.ndarray:
         """M̄ of (19)."""
+        import numpy as np
+
         return np.diag([self.mass, self.rotational_inertia])
 
     def coriolis_matrix(self, omega: float) -> np.ndarray:
         """V̄(θ, θ̇) of (19)."""
+        import numpy as np
+
         ma = self.mass * self.com_offset
         return np.array([[0.0, -ma * omega], [ma * omega, 0.0]])
 
     def friction_matrix(self) -> np.ndarray:
         """F = diag(f_v, f_ω)."""
+        import numpy as np
+
         return np.diag([self.friction_linear, self.friction_angular])
 
 

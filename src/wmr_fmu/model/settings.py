@@ -11,13 +11,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from .camera import Camera
 from .projection import ParameterBox, box_from_nominal
-from .regressors import phi_a, phi_b
 from .robot import RobotParameters
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 @dataclass(frozen=True)
@@ -31,10 +32,36 @@ class EstimateSettings:
     phi_d_initial: tuple[float, ...] = ()
 
 
+def nominal_phi_values(
+    camera: Camera, feature_offset: float
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(φ_a, φ_b) of (11)-(14) for a camera and feature offset d, as plain floats.
+
+    φ_a = [D11, D12, d D11, d D12, D21, D22, d D21, d D22], φ_b = [D31, D32, d D31, d D32, D34].
+    """
+    if not feature_offset > 0.0:
+        raise ValueError(f"feature_offset d must be > 0, got {feature_offset!r}")
+    (d11, d12, _, _), (d21, d22, _, _), (d31, d32, _, d34) = camera.projection_rows
+    d = feature_offset
+    return ((d11, d12, d * d11, d * d12, d21, d22, d * d21, d * d22),
+            (d31, d32, d * d31, d * d32, d34))
+
+
 def nominal_phi(camera: Camera, feature_offset: float) -> tuple[np.ndarray, np.ndarray]:
-    """(φ_a, φ_b) of a camera and feature offset d (Property 1)."""
-    d = camera.projection_matrix
-    return phi_a(d, feature_offset), phi_b(d, feature_offset)
+    """(φ_a, φ_b) of a camera and feature offset d (Property 1), as numpy arrays."""
+    import numpy as np
+
+    pa, pb = nominal_phi_values(camera, feature_offset)
+    return np.array(pa), np.array(pb)
+
+
+def _scaled(nominal: Sequence[float], factors: Sequence[float] | float, name: str) -> tuple[float, ...]:
+    if isinstance(factors, int | float):
+        factors = [float(factors)] * len(nominal)
+    factors = [float(f) for f in factors]
+    if len(factors) != len(nominal):
+        raise ValueError(f"{name} needs {len(nominal)} factors, got {len(factors)}")
+    return tuple(p * f for p, f in zip(nominal, factors, strict=True))
 
 
 def estimates_with_factors(
@@ -50,15 +77,14 @@ def estimates_with_factors(
     margin: float = 0.0,
 ) -> EstimateSettings:
     """Boxes [low·φ, high·φ] (± margin) and initial estimates factor·φ, element-wise."""
-    pa, pb = nominal_phi(camera, feature_offset)
+    pa, pb = nominal_phi_values(camera, feature_offset)
     box_a = box_from_nominal(pa, low_factor, high_factor, margin, name="phi_a")
     box_b = box_from_nominal(pb, low_factor, high_factor, margin, name="phi_b")
-    ia = tuple(float(x) for x in pa * np.broadcast_to(np.asarray(factors_a, float), pa.shape))
-    ib = tuple(float(x) for x in pb * np.broadcast_to(np.asarray(factors_b, float), pb.shape))
+    ia = _scaled(pa, factors_a, "factors_a")
+    ib = _scaled(pb, factors_b, "factors_b")
     idd: tuple[float, ...] = ()
     if robot is not None:
-        pd = robot.phi_d()
-        idd = tuple(float(x) for x in pd * np.broadcast_to(np.asarray(factors_d, float), pd.shape))
+        idd = _scaled(robot.phi_d_values(), factors_d, "factors_d")
     box_a.check_inside(ia)
     box_b.check_inside(ib)
     return EstimateSettings(box_a, box_b, ia, ib, idd)
