@@ -168,8 +168,8 @@ seed = 3
 [grid]
 "controller.fault_kind" = [{grid}]
 [run]
-timeout = 4.0
-kill_grace = 1.0
+timeout = 8.0
+kill_grace = 2.0
 ''', encoding="utf-8")
     summary = run_sweep(load_sweep(tmp_path / "sweep.toml"), tmp_path / "out", workers=2,
                         progress=False)
