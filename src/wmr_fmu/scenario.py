@@ -338,22 +338,26 @@ def parse_scenario(data: dict[str, Any], path: Path) -> Scenario:
     )
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; errors are one-line :class:`WmrFmuError`."""
+def read_toml(path: str | Path, what: str = "scenario") -> dict[str, Any]:
+    """Read a TOML file (``what`` names it in messages); errors are one-line WmrFmuError."""
     p = Path(path)
     try:
         raw = p.read_bytes()
     except FileNotFoundError:
-        raise WmrFmuError(f"{p}: scenario file not found") from None
+        raise WmrFmuError(f"{p}: {what} file not found") from None
     except OSError as exc:
-        raise WmrFmuError(f"{p}: cannot read scenario file ({exc.strerror})") from None
+        raise WmrFmuError(f"{p}: cannot read {what} file ({exc.strerror})") from None
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        return tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise WmrFmuError(f"{p}: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
         raise WmrFmuError(f"{p}: invalid TOML: {exc}") from None
-    return parse_scenario(data, p)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; errors are one-line :class:`WmrFmuError`."""
+    return parse_scenario(read_toml(path, "scenario"), Path(path))
 
 
 def parse_override_value(text: str) -> ParameterValue:

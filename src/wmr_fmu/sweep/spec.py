@@ -69,7 +69,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -80,7 +79,7 @@ from ..errors import WmrFmuError
 from ..master.timebase import exact_seconds
 from ..model.camera import CAMERA_PRESETS, Camera, CameraPose, Intrinsics
 from ..model.settings import estimates_with_factors
-from ..scenario import Scenario, load_scenario, parse_port, with_overrides
+from ..scenario import Scenario, load_scenario, parse_port, read_toml, with_overrides
 
 DISTRIBUTIONS = ("uniform", "normal", "loguniform", "integer", "choice")
 _TOP_KEYS = frozenset({"name", "description", "base", "stop_time", "samples", "seed", "run", "grid",
@@ -580,16 +579,4 @@ def parse_sweep(data: dict[str, Any], path: Path) -> Sweep:
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep file; errors are one-line :class:`WmrFmuError`."""
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise WmrFmuError(f"{p}: sweep file not found") from None
-    except OSError as exc:
-        raise WmrFmuError(f"{p}: cannot read sweep file ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise WmrFmuError(f"{p}: not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise WmrFmuError(f"{p}: invalid TOML: {exc}") from None
-    return parse_sweep(data, p.resolve())
+    return parse_sweep(read_toml(p, "sweep"), p.resolve())
