@@ -64,8 +64,10 @@ ADAPTER_FILE = PACKAGE_DIR / "fmu_adapter.py"
 #: Modules of ``wmr_fmu`` bundled into every FMU besides the model package.
 BUNDLED_MODULES: tuple[Path, ...] = (ADAPTER_FILE, PACKAGE_DIR / "fmu_contract.py")
 SHIM_SOURCE = PACKAGE_DIR / "fmi_shim" / "wmr_fmi_shim.c"
-#: Where the slave scripts live (repository checkout or editable install).
-SLAVE_DIR = REPO_ROOT / "fmus"
+#: Where the slave scripts live: ``fmus/`` of a checkout (editable install), else the copy that
+#: a regular install ships inside the package (``wmr_fmu._fmu_scripts``, see pyproject.toml).
+SLAVE_DIR = (REPO_ROOT / "fmus" if (REPO_ROOT / "fmus").is_dir()
+             and (REPO_ROOT / "pyproject.toml").is_file() else PACKAGE_DIR / "_fmu_scripts")
 
 _BUILD_RECORD = "resources/wmr_fmu_build.json"
 _GUID_NAMESPACE = uuid.UUID("6f1f6a52-8d0e-4f5e-9a57-2f0c4b8e0a11")
@@ -98,7 +100,7 @@ UNIT_DEFINITIONS: dict[str, dict[str, str]] = {
 
 
 def _is_checkout() -> bool:
-    return SLAVE_DIR.is_dir() and (REPO_ROOT / "pyproject.toml").is_file()
+    return SLAVE_DIR == REPO_ROOT / "fmus"
 
 
 def _user_cache_dir() -> Path:
