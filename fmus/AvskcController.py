@@ -18,7 +18,7 @@ from wmr_fmu.fmu_contract import (
     write_logging_outputs,
 )
 from wmr_fmu.model.avskc import AvskcController as AvskcLaw
-from wmr_fmu.model.avskc import AvskcGains, avskc_command
+from wmr_fmu.model.avskc import AvskcGains
 from wmr_fmu.model.projection import ParameterBox
 
 #: False for the baseline: the same law with the estimates frozen at their initial values.
@@ -69,8 +69,8 @@ class AvskcController(WmrSlave):
         law = self.law
         if self.values["visible"]:
             y, y_d, yd_dot, theta, xb, yb = self._measurement()
-            v, w, z_hat = avskc_command(law.phi_a, law.phi_b, y, y_d, yd_dot, theta, xb, yb,
-                                        law.gains.alpha)
+            # this sample's command; fmi2DoStep's law.step reuses it (the law caches it)
+            v, w, z_hat = law.evaluate(y, y_d, yd_dot, theta, xb, yb)
             command, error = (v, w), (y[0] - y_d[0], y[1] - y_d[1])
         else:
             command, error, z_hat = self.held_command, self.held_error, law.depth_estimate

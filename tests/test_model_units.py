@@ -275,3 +275,22 @@ def test_built_in_disturbance_is_integrated_at_stage_times() -> None:
     assert plant.state[3] == pytest.approx(3.0 / robot.mass * (1 - math.cos(2.0)), abs=1e-10)
     # f_2 = 3 cos t on the rotation: ω(t) = (3 / I) sin t
     assert plant.state[4] == pytest.approx(3.0 / robot.rotational_inertia * math.sin(2.0), abs=1e-10)
+
+
+def test_avskc_evaluate_is_side_effect_free_and_step_reuses_it() -> None:
+    cam = camera_from_preset("upcc")
+    est = estimates_with_factors(cam, 0.3, (0.85, 1.1, 0.9, 1.15, 0.95, 0.88, 1.05, 0.92))
+
+    def make() -> AvskcController:
+        return AvskcController(AvskcGains(adaptation_gain_b=1e8), est.box_a, est.box_b,
+                               est.phi_a_initial, est.phi_b_initial)
+
+    a, b = make(), make()
+    for k in range(20):
+        meas = ((284.0 + 0.5 * k, 298.0 + 0.2 * k), (310.0, 350.0), (10.0, 0.0), 0.02 * k, 0.1, 0.1)
+        before = a.get_state()
+        v, w, z_hat = a.evaluate(*meas)
+        assert a.get_state() == before
+        assert a.step(0.01, *meas) == b.step(0.01, *meas) == (v, w)
+        assert a.get_state() == b.get_state()
+        assert a.depth_estimate == z_hat

@@ -169,6 +169,23 @@ class AvskcController:
         self.depth_estimate = 0.0
         self.image_error = (0.0, 0.0)
         self.projection_active = False
+        self._cache: tuple[tuple[float, ...], tuple[float, float, float]] | None = None
+
+    def evaluate(
+        self, y: Vec, y_d: Vec, yd_dot: Vec, theta: float, xb: float, yb: float
+    ) -> tuple[float, float, float]:
+        """(v, ω, ẑ) of (24) for this sample from the current estimates, changing nothing.
+
+        The result is cached: a following :meth:`step` with the same measurement reuses it.
+        """
+        key = (y[0], y[1], y_d[0], y_d[1], yd_dot[0], yd_dot[1], theta, xb, yb)
+        cached = self._cache
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        result = avskc_command(self.phi_a, self.phi_b, y, y_d, yd_dot, theta, xb, yb,
+                               self.gains.alpha)
+        self._cache = (key, result)
+        return result
 
     def check_depth(self, theta: float, xb: float, yb: float) -> None:
         """Raise ``ValueError`` if the estimated depth at the robot position is not positive."""
@@ -182,7 +199,8 @@ class AvskcController:
     ) -> tuple[float, float]:
         """Command for this sample, then advance the estimates over dt. Returns (v, ω)."""
         g = self.gains
-        v, w, z_hat = avskc_command(self.phi_a, self.phi_b, y, y_d, yd_dot, theta, xb, yb, g.alpha)
+        v, w, z_hat = self.evaluate(y, y_d, yd_dot, theta, xb, yb)
+        self._cache = None  # the estimates change below
         self.command = (v, w)
         self.depth_estimate = z_hat
         self.image_error = (y[0] - y_d[0], y[1] - y_d[1])
@@ -212,6 +230,7 @@ class AvskcController:
         self.depth_estimate = float(state[15])
         self.image_error = (float(state[16]), float(state[17]))
         self.projection_active = bool(state[18])
+        self._cache = None
 
 
 def require_finite_vector(name: str, values: Vec) -> None:
