@@ -125,18 +125,10 @@ class CameraSensor(WmrSlave):
 
     def _live_frame(self) -> tuple[float, float, bool, float]:
         """(u, v, visible, depth) of the frame at the current communication point."""
-        xp, yp = self.values["x_p"], self.values["y_p"]
-        depth = self.camera.depth(xp, yp)
-        if not depth > 0.0:
-            return (*self.last_visible_uv, False, depth)
-        u, v, _ = self.camera.project(xp, yp)
-        u += self.frame_noise[0]
-        v += self.frame_noise[1]
-        q = self.values["quantization"]
-        if q > 0.0:
-            u = round(u / q) * q
-            v = round(v / q) * q
-        if not self.camera.in_image(u, v):
+        p = self.values
+        u, v, depth, visible = self.camera.observe(p["x_p"], p["y_p"], self.frame_noise,
+                                                   p["quantization"])
+        if not visible:
             return (*self.last_visible_uv, False, depth)
         return (u, v, True, depth)
 

@@ -294,3 +294,13 @@ def test_avskc_evaluate_is_side_effect_free_and_step_reuses_it() -> None:
         assert a.step(0.01, *meas) == b.step(0.01, *meas) == (v, w)
         assert a.get_state() == b.get_state()
         assert a.depth_estimate == z_hat
+
+
+def test_camera_observe_adds_noise_quantises_and_flags_visibility() -> None:
+    cam = camera_from_preset("pcc")
+    assert cam.observe(0.4, 0.1) == (284.0, 324.0, 3.0, True)
+    u, v, z, visible = cam.observe(0.4, 0.1, noise=(0.3, -0.2), quantization=0.5)
+    assert (u, v, z, visible) == (284.5, 324.0, 3.0, True)
+    assert cam.observe(50.0, 0.1)[3] is False  # far outside the image
+    behind = Camera(Intrinsics(), CameraPose(position=(1.0, 1.0, -3.0), roll=math.pi))
+    assert behind.observe(0.4, 0.1) == (0.0, 0.0, -3.0, False)

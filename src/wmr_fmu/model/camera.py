@@ -207,6 +207,27 @@ class Camera:
         v = (r2[0] * xp + r2[1] * yp + r2[2]) / z
         return u, v, z
 
+    def observe(
+        self, xp: float, yp: float, noise: tuple[float, float] = (0.0, 0.0),
+        quantization: float = 0.0,
+    ) -> tuple[float, float, float, bool]:
+        """A frame as the sensor delivers it: (u, v, depth, visible).
+
+        The projection (6)-(7) plus pixel ``noise``, rounded to multiples of ``quantization``
+        (0 = off). ``visible`` is false when the point is behind the camera (then u = v = 0) or
+        the noisy, quantised point lies outside the image.
+        """
+        r1, r2, r3 = self._floor  # type: ignore[attr-defined]
+        z = r3[0] * xp + r3[1] * yp + r3[2]
+        if not z > 0.0:
+            return 0.0, 0.0, z, False
+        u = (r1[0] * xp + r1[1] * yp + r1[2]) / z + noise[0]
+        v = (r2[0] * xp + r2[1] * yp + r2[2]) / z + noise[1]
+        if quantization > 0.0:
+            u = round(u / quantization) * quantization
+            v = round(v / quantization) * quantization
+        return u, v, z, self.in_image(u, v)
+
     def in_image(self, u: float, v: float) -> bool:
         """True when (u, v) lies inside the image rectangle [0, width] × [0, height]."""
         return 0.0 <= u <= self.image_width and 0.0 <= v <= self.image_height
