@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 from ._checks import require_finite
 
 Vec2 = tuple[float, float]
+
+
+def _require_finite_fields(shape: object) -> None:
+    """Every parameter of a trajectory must be finite (``ValueError`` names the field)."""
+    for f in fields(shape):  # type: ignore[arg-type]
+        require_finite(f.name, getattr(shape, f.name))
 TrajectorySample = tuple[Vec2, Vec2, Vec2]
 
 
@@ -23,8 +29,7 @@ class Circle:
     phase: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("center_u", "center_v", "amplitude_u", "amplitude_v", "angular_rate", "phase"):
-            require_finite(name, getattr(self, name))
+        _require_finite_fields(self)
 
     def evaluate(self, t: float) -> TrajectorySample:
         """(y_d, ẏ_d, ÿ_d) at time t."""
@@ -49,8 +54,7 @@ class Line:
     velocity_v: float = 3.0
 
     def __post_init__(self) -> None:
-        for name in ("center_u", "center_v", "velocity_u", "velocity_v"):
-            require_finite(name, getattr(self, name))
+        _require_finite_fields(self)
 
     def evaluate(self, t: float) -> TrajectorySample:
         return (
@@ -72,8 +76,7 @@ class FigureEight:
     phase: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("center_u", "center_v", "amplitude_u", "amplitude_v", "angular_rate", "phase"):
-            require_finite(name, getattr(self, name))
+        _require_finite_fields(self)
 
     def evaluate(self, t: float) -> TrajectorySample:
         w = self.angular_rate
