@@ -8,13 +8,13 @@ from dataclasses import dataclass, fields
 from ._checks import require_finite
 
 Vec2 = tuple[float, float]
+TrajectorySample = tuple[Vec2, Vec2, Vec2]
 
 
 def _require_finite_fields(shape: object) -> None:
     """Every parameter of a trajectory must be finite (``ValueError`` names the field)."""
     for f in fields(shape):  # type: ignore[arg-type]
         require_finite(f.name, getattr(shape, f.name))
-TrajectorySample = tuple[Vec2, Vec2, Vec2]
 
 
 @dataclass(frozen=True)
