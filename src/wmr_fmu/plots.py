@@ -100,6 +100,26 @@ def _image_error(d: RunData) -> tuple[np.ndarray, np.ndarray] | None:
     return None
 
 
+def _path_figure(plt: object, d: RunData, main: tuple[str, str, str],
+                 other: tuple[str, str, str], axis_labels: tuple[str, str], title: str,
+                 path: Path) -> Path:
+    """A square x–y plot of ``main`` (with its start point) and, if recorded, ``other``."""
+    fig, ax = plt.subplots(figsize=(6, 6))  # type: ignore[attr-defined]
+    x, y = d.get(main[0]), d.get(main[1])
+    ax.plot(x, y, label=main[2])
+    if d.has(other[0], other[1]):
+        ax.plot(d.get(other[0]), d.get(other[1]), "--", label=other[2])
+    ax.plot(x[0], y[0], "o", color="C0", label="start")  # type: ignore[index]
+    ax.set_xlabel(axis_labels[0])
+    ax.set_ylabel(axis_labels[1])
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def make_plots(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
     """Write the PNGs of a run directory (into ``out_dir``, default the run directory).
 
@@ -134,20 +154,9 @@ def make_plots(run_dir: str | Path, out_dir: str | Path | None = None) -> list[P
         written.append(_save(fig, dest / "image_error.png"))
 
     if d.has("u", "v"):
-        fig, ax = plt.subplots(figsize=(6, 6))
-        ax.plot(d.get("u"), d.get("v"), label="real")
-        if d.has("u_d", "v_d"):
-            ax.plot(d.get("u_d"), d.get("v_d"), "--", label="desired")
-        u, v = d.get("u"), d.get("v")
-        ax.plot(u[0], v[0], "o", color="C0", label="start")  # type: ignore[index]
-        ax.set_xlabel("u [px]")
-        ax.set_ylabel("v [px]")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title(f"{title}: real and desired image trajectory")
-        ax.grid(True, alpha=0.3)
-        ax.legend()
-        fig.tight_layout()
-        written.append(_save(fig, dest / "image_trajectory.png"))
+        written.append(_path_figure(
+            plt, d, ("u", "v", "real"), ("u_d", "v_d", "desired"), ("u [px]", "v [px]"),
+            f"{title}: real and desired image trajectory", dest / "image_trajectory.png"))
 
     pairs = [("v_cmd", "omega_cmd", "v [m/s]", "ω [rad/s]"),
              ("force_cmd", "torque_cmd", "force [N]", "torque [N·m]")]
@@ -202,19 +211,9 @@ def make_plots(run_dir: str | Path, out_dir: str | Path | None = None) -> list[P
         written.append(_save(fig, dest / "estimates.png"))
 
     if d.has("x_b", "y_b"):
-        fig, ax = plt.subplots(figsize=(6, 6))
-        ax.plot(d.get("x_b"), d.get("y_b"), label="axle midpoint (x_b, y_b)")
-        if d.has("x_p", "y_p"):
-            ax.plot(d.get("x_p"), d.get("y_p"), "--", label="feature point")
-        xb, yb = d.get("x_b"), d.get("y_b")
-        ax.plot(xb[0], yb[0], "o", color="C0", label="start")  # type: ignore[index]
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title(f"{title}: path of the robot on the floor")
-        ax.grid(True, alpha=0.3)
-        ax.legend()
-        fig.tight_layout()
-        written.append(_save(fig, dest / "floor_path.png"))
+        written.append(_path_figure(
+            plt, d, ("x_b", "y_b", "axle midpoint (x_b, y_b)"), ("x_p", "y_p", "feature point"),
+            ("x [m]", "y [m]"), f"{title}: path of the robot on the floor",
+            dest / "floor_path.png"))
 
     return written
