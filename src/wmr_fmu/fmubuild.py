@@ -1,4 +1,4 @@
-"""Build the wmr-fmu FMUs: bundle the model under a unique name, post-process the XML, add the shim.
+"""Build the wmr-fmu FMUs: bundle the model under a unique name, post-process the XML, add the native runtime.
 
 Each FMU is built from its slave script ``fmus/<Name>.py`` with pythonfmu's ``FmuBuilder``, then
 the archive is rewritten:
@@ -13,9 +13,12 @@ the archive is rewritten:
    ``InitialUnknowns`` come from the slave's port declarations; the GUID is derived from the
    content hash; ``canGetAndSetFMUstate``/``canSerializeFMUstate`` are declared (and honoured by
    the adapter).
-3. **Status shim.** The binary for Linux/macOS is ``fmi_shim/wmr_fmi_shim.c`` compiled here (cached
-   by source hash); pythonfmu's library is shipped next to it as ``pythonfmu-export.<ext>``. The
-   shim turns logged errors into fmi2Error and percent-decodes the resource URI (see the C file).
+3. **Native runtime.** The binary for Linux/macOS is our C runtime ``fmi_runtime/wmr_fmi_runtime.c``
+   compiled here (cached by source hash) in place of pythonfmu's C++ library: it drives the
+   pythonfmu slave through Python's C API, finds and starts a Python itself when the host runs
+   none, checks the archive before touching Python, and turns logged errors into fmi2Error (see
+   the C file). ``resources/wmr_fmu_runtime.txt`` is its manifest: GUID, modelIdentifier, slave
+   class, the building interpreter (version, executable, home, libpython) and every bundled file.
    Without a C compiler the stock pythonfmu binary is kept and a warning explains what degrades.
 4. ``resources/requirements.txt`` lists the run-time needs (none beyond the standard library:
    the bundled model is numpy-free; ``pythonfmu deploy`` reads it)
@@ -63,7 +66,9 @@ MODEL_DIR = PACKAGE_DIR / "model"
 ADAPTER_FILE = PACKAGE_DIR / "fmu_adapter.py"
 #: Modules of ``wmr_fmu`` bundled into every FMU besides the model package.
 BUNDLED_MODULES: tuple[Path, ...] = (ADAPTER_FILE, PACKAGE_DIR / "fmu_contract.py")
-SHIM_SOURCE = PACKAGE_DIR / "fmi_shim" / "wmr_fmi_shim.c"
+RUNTIME_SOURCE = PACKAGE_DIR / "fmi_runtime" / "wmr_fmi_runtime.c"
+#: The runtime's manifest inside the FMU (read by the C runtime at fmi2Instantiate).
+RUNTIME_MANIFEST = "resources/wmr_fmu_runtime.txt"
 #: Where the slave scripts live: ``fmus/`` of a checkout (editable install), else the copy that
 #: a regular install ships inside the package (``wmr_fmu._fmu_scripts``, see pyproject.toml).
 SLAVE_DIR = (REPO_ROOT / "fmus" if (REPO_ROOT / "fmus").is_dir()
@@ -137,10 +142,10 @@ def slave_script(name: str) -> Path:
 
 
 def source_hash(script: Path, model_dir: Path = MODEL_DIR) -> str:
-    """Digest of everything that goes into one FMU (script, model, adapter, shim, builder)."""
+    """Digest of everything that goes into one FMU (script, model, adapter, runtime, builder)."""
     digest = hashlib.sha256()
     digest.update(__version__.encode())
-    files = [script, *BUNDLED_MODULES, SHIM_SOURCE, Path(__file__).resolve()]
+    files = [script, *BUNDLED_MODULES, RUNTIME_SOURCE, Path(__file__).resolve()]
     files += _python_sources(model_dir)
     files += _python_sources(_pythonfmu_dir())
     for path in files:
@@ -149,7 +154,7 @@ def source_hash(script: Path, model_dir: Path = MODEL_DIR) -> str:
     return digest.hexdigest()[:12]
 
 
-# --------------------------------------------------------------------------- shim
+# --------------------------------------------------------------------------- runtime
 def _shim_extension() -> str | None:
     if sys.platform.startswith("linux"):
         return ".so"
@@ -166,37 +171,117 @@ def _platform_folder() -> str | None:
     return None
 
 
-def compile_shim(cache_dir: Path) -> Path | None:
-    """Compile the status shim (cached by source hash); None if no C compiler is available."""
+def _compiler() -> list[str] | None:
+    compiler = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
+    command = compiler.split()
+    if shutil.which(command[0]) is not None:
+        return command
+    return ["cc"] if shutil.which("cc") is not None else None
+
+
+def _run_compiler(cmd: list[str], what: str) -> None:
+    result = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if result.returncode != 0:
+        raise WmrFmuError(f"compiling {what} failed: {' '.join(cmd)}\n{result.stderr}")
+
+
+#: glibc's base symbol version per architecture (what the runtime's dl* calls are bound to).
+_GLIBC_BASE_VERSION = {"x86_64": "GLIBC_2.2.5", "aarch64": "GLIBC_2.17"}
+
+
+def _libdl_stub(compiler: list[str], cache_dir: Path) -> Path | None:
+    """A link-time stand-in for libdl.so.2 that defines the dl* functions at glibc's base version.
+
+    Since glibc 2.34 the dl* functions live in libc.so.6 (new versions, old ones kept for old
+    binaries) and libdl.so.2 is an empty compatibility library. Linking against this stub makes the
+    runtime ask for dlopen@GLIBC_2.2.5 *from libdl.so.2*, exactly like a binary built on an older
+    system, so it loads on older glibc (where only libdl has them) and on newer (where libc has).
+    None where not needed (not glibc >= 2.34 on a known architecture).
+    """
+    import platform
+
+    libc, version = platform.libc_ver()
+    base = _GLIBC_BASE_VERSION.get(platform.machine())
+    if libc != "glibc" or base is None:
+        return None
+    try:
+        major, minor = (int(part) for part in version.split(".")[:2])
+    except ValueError:
+        return None
+    if (major, minor) < (2, 34):
+        return None
+    stub_dir = cache_dir / f"libdl_stub_{base}"
+    stub = stub_dir / "libdl.so"
+    if stub.is_file():
+        return stub_dir
+    stub_dir.mkdir(parents=True, exist_ok=True)
+    functions = ("dlopen", "dlsym", "dlerror", "dladdr", "dlclose")
+    source = stub_dir / "stub.c"
+    source.write_text("".join(f"void {name}(void) {{}}\n" for name in functions))
+    script = stub_dir / "stub.map"
+    script.write_text(f"{base} {{ global: {'; '.join(functions)}; local: *; }};\n")
+    tmp = stub_dir / f".libdl.so.{os.getpid()}.tmp"
+    _run_compiler([*compiler, "-shared", "-fPIC", "-nostdlib", "-Wl,-soname,libdl.so.2",
+                   f"-Wl,--version-script={script}", "-o", str(tmp), str(source)],
+                  "the libdl link stub")
+    os.replace(tmp, stub)
+    return stub_dir
+
+
+def compile_runtime(cache_dir: Path) -> Path | None:
+    """Compile the native FMI runtime (cached by source hash); None without a C compiler."""
     ext = _shim_extension()
     if ext is None:
         return None
     import fmpy
 
     headers = Path(fmpy.__file__).resolve().parent / "c-code"
-    digest = hashlib.sha256(SHIM_SOURCE.read_bytes()).hexdigest()[:12]
-    target = cache_dir / f"wmr_fmi_shim_{digest}{ext}"
+    digest = hashlib.sha256(RUNTIME_SOURCE.read_bytes()).hexdigest()[:12]
+    target = cache_dir / f"wmr_fmi_runtime_{digest}{ext}"
     if target.is_file():
         return target
-    compiler = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
-    compiler_cmd = compiler.split()
-    if shutil.which(compiler_cmd[0]) is None:
-        compiler_cmd = ["cc"]
-        if shutil.which("cc") is None:
-            return None
+    compiler = _compiler()
+    if compiler is None:
+        return None
     cache_dir.mkdir(parents=True, exist_ok=True)
     tmp = target.with_suffix(f".{os.getpid()}.tmp")
-    cmd = [
-        *compiler_cmd, "-shared", "-fPIC", "-O2", "-I", str(headers),
-        "-o", str(tmp), str(SHIM_SOURCE),
-    ]
+    cmd = [*compiler, "-shared", "-fPIC", "-O2", "-Wall", "-I", str(headers), "-o", str(tmp),
+           str(RUNTIME_SOURCE)]
     if sys.platform.startswith("linux"):
-        cmd.append("-ldl")
-    result = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if result.returncode != 0:
-        raise WmrFmuError(f"compiling the FMU status shim failed: {' '.join(cmd)}\n{result.stderr}")
+        stub_dir = _libdl_stub(compiler, cache_dir)
+        if stub_dir is not None:
+            cmd += [f"-L{stub_dir}", "-Wl,--no-as-needed"]
+        cmd += ["-ldl"]
+    _run_compiler(cmd, "the FMU runtime")
     os.replace(tmp, target)
     return target
+
+
+def _libpython() -> str:
+    """The shared libpython of this interpreter ("" if it has none)."""
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    for name in (sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LDLIBRARY")):
+        if name and libdir and (".so" in name or name.endswith(".dylib")):
+            path = Path(libdir) / name
+            if path.is_file():
+                return str(path)
+    return ""
+
+
+def runtime_manifest(*, guid: str, name: str, files: Iterable[str]) -> str:
+    """The runtime manifest (``resources/wmr_fmu_runtime.txt``) of FMU ``name``."""
+    lines = [
+        f"# wmr-fmu {__version__}: read by the FMU's binary (fmi_runtime/wmr_fmi_runtime.c)",
+        f"guid={guid}",
+        f"model_identifier={name}",
+        f"slave_class={name}",
+        f"python_version={sys.version_info.major}.{sys.version_info.minor}",
+        f"python_executable={getattr(sys, '_base_executable', '') or sys.executable}",
+        f"python_home={sys.base_prefix}",
+        f"python_libpython={_libpython()}",
+    ]
+    lines += [f"require={path}" for path in sorted(files)]
+    return "\n".join(lines) + "\n"
 
 
 # --------------------------------------------------------------------------- rewriting
@@ -240,9 +325,14 @@ def _fmt(value: float) -> str:
     return f"{float(value):.16g}"
 
 
+def fmu_guid(name: str, digest: str) -> str:
+    """The GUID of FMU ``name`` built from sources with content hash ``digest``."""
+    return "{" + str(uuid.uuid5(_GUID_NAMESPACE, f"{name}-{digest}")) + "}"
+
+
 def _post_process_xml(xml: bytes, name: str, ports: dict, cls: type, digest: str) -> bytes:
     root = ET.fromstring(xml)
-    root.set("guid", "{" + str(uuid.uuid5(_GUID_NAMESPACE, f"{name}-{digest}")) + "}")
+    root.set("guid", fmu_guid(name, digest))
     root.set("version", f"{__version__}+{digest}")
     root.set("generationTool", f"{root.get('generationTool', 'PythonFMU')} + wmr-fmu {__version__}")
     if getattr(cls, "description", ""):
@@ -320,7 +410,7 @@ def _post_process_xml(xml: bytes, name: str, ports: dict, cls: type, digest: str
 
 def _rewrite_archive(
     built: Path, target: Path, *, name: str, module: str, package: str, digest: str,
-    ports: dict, cls: type, shim: Path | None, staged: tuple[str, str],
+    ports: dict, cls: type, runtime: Path | None, staged: tuple[str, str],
 ) -> None:
     stage_module, stage_package = staged
     platform_folder = _platform_folder()
@@ -328,6 +418,7 @@ def _rewrite_archive(
     stock_binary = f"binaries/{platform_folder}/{name}{ext}" if platform_folder else None
     bundled = {f"resources/{package}/{path.name}" for path in BUNDLED_MODULES}
     buffer = io.BytesIO()
+    resources: list[str] = []
     with zipfile.ZipFile(built) as src, zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as dst:
         for info in src.infolist():
             data = src.read(info.filename)
@@ -345,20 +436,24 @@ def _rewrite_archive(
                 arcname = f"resources/{package}/pythonfmu/" + arcname[len("resources/pythonfmu/"):]
             elif arcname == f"resources/{module}.py" or arcname in bundled:
                 data = _rewrite_imports(data.decode(), package, pythonfmu=True).encode()
-            elif shim is not None and arcname == stock_binary:
-                dst.writestr(f"binaries/{platform_folder}/pythonfmu-export{ext}", data)
-                data = shim.read_bytes()
+            elif runtime is not None and arcname == stock_binary:
+                data = runtime.read_bytes()
             if arcname.endswith("/") or "__pycache__" in arcname:
                 continue
+            if arcname.startswith("resources/"):
+                resources.append(arcname[len("resources/"):])
             out_info = zipfile.ZipInfo(arcname, date_time=info.date_time)
             out_info.external_attr = info.external_attr
             out_info.compress_type = zipfile.ZIP_DEFLATED
             dst.writestr(out_info, data)
         dst.writestr("resources/requirements.txt",
                      "# none: the bundled code needs only the Python >= 3.11 standard library\n")
+        if runtime is not None:
+            dst.writestr(RUNTIME_MANIFEST, runtime_manifest(
+                guid=fmu_guid(name, digest), name=name, files=resources))
         record = {
             "name": name, "version": __version__, "source_hash": digest,
-            "module": module, "package": package, "status_shim": shim is not None,
+            "module": module, "package": package, "native_runtime": runtime is not None,
         }
         dst.writestr(_BUILD_RECORD, json.dumps(record, indent=2) + "\n")
     tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
@@ -383,11 +478,12 @@ def build_fmu(
     digest = source_hash(script, model_dir)
     module = f"{name.lower()}_{digest}"
     package = f"wmr_fmu_{name.lower()}_{digest}"
-    shim = compile_shim(out / ".shim")
-    if shim is None:
+    runtime = compile_runtime(out / ".runtime")
+    if runtime is None:
         log.warning(
-            "%s: no C compiler / unsupported platform: keeping pythonfmu's stock binary; errors "
-            "are then reported as fmi2Discard (doStep) or only logged (initialization)", name,
+            "%s: no C compiler / unsupported platform: keeping pythonfmu's stock binary; a native "
+            "host then needs libpython preloaded, and errors are reported as fmi2Discard (doStep) "
+            "or only logged (initialization)", name,
         )
     with tempfile.TemporaryDirectory(prefix=f"wmr_fmu_build_{name}_") as tmpdir:
         stage = Path(tmpdir) / "stage"
@@ -417,7 +513,7 @@ def build_fmu(
         target = out / f"{name}.fmu"
         _rewrite_archive(
             Path(built), target, name=name, module=module, package=package, digest=digest,
-            ports=ports, cls=cls, shim=shim, staged=(stage_module, stage_package),
+            ports=ports, cls=cls, runtime=runtime, staged=(stage_module, stage_package),
         )
     log.info("built %s", target)
     return target

@@ -13,7 +13,7 @@ def run(args: argparse.Namespace) -> int:
     built = fmubuild.build_all(args.out, names)
     for name, path in built.items():
         record = fmubuild.build_record(path) or {}
-        shim = "status shim" if record.get("status_shim") else "stock pythonfmu binary"
+        shim = "native runtime" if record.get("native_runtime") else "stock pythonfmu binary"
         print(f"{name:20s} {path}  ({record.get('source_hash', '?')}, {shim})")
     return 0
 
