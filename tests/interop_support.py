@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import sysconfig
 from dataclasses import replace
 from fractions import Fraction
 from pathlib import Path
@@ -104,19 +103,8 @@ def run_libcosim(config: Path, out: Path, scenario: Scenario | None, timeout: fl
     return subprocess.run(command, capture_output=True, text=True, timeout=timeout, check=False)
 
 
-def libpython() -> Path:
-    """The shared libpython of the running interpreter (what a non-Python host must preload)."""
-    name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
-    path = Path(sysconfig.get_config_var("LIBDIR")) / name
-    assert path.is_file(), f"no shared libpython at {path} (Python built without --enable-shared?)"
-    return path
-
-
-def native_host_environment() -> dict[str, str]:
-    """What a non-Python FMI host needs to run a pythonfmu FMU: libpython preloaded (the FMU's
-    pythonfmu-export library does not link it) and this interpreter first on PATH (the embedded
-    interpreter finds its home, hence numpy, from the ``python3`` on PATH)."""
-    env = dict(os.environ)
-    env["LD_PRELOAD"] = str(libpython())
-    env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
-    return env
+def scrubbed_environment(**extra: str) -> dict[str, str]:
+    """The environment of a native FMI host that knows nothing of Python: ``HOME`` only (no
+    ``LD_PRELOAD``, no ``PATH``, no ``PYTHONHOME``), plus ``extra``. The FMUs' binary finds and
+    starts its Python by itself."""
+    return {"HOME": os.environ.get("HOME", "/root"), **extra}

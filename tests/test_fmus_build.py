@@ -24,7 +24,7 @@ def test_all_fmus_are_built(built_fmus: dict[str, Path]) -> None:
         record = fmubuild.build_record(path)
         assert record is not None and record["name"] == name
         assert record["source_hash"] == fmubuild.source_hash(fmubuild.slave_script(name))
-        assert record["status_shim"] is True
+        assert record["native_runtime"] is True
 
 
 @pytest.mark.parametrize("name", fmubuild.FMU_NAMES)
@@ -77,7 +77,8 @@ def test_bundle_is_self_contained_and_uniquely_named(built_fmus: dict[str, Path]
     assert "resources/pythonfmu/__init__.py" not in names
     assert "from wmr_fmu." not in source and "from pythonfmu " not in source
     assert f"from {package}.fmu_adapter import WmrSlave" in source
-    assert "binaries/linux64/pythonfmu-export.so" in names
+    assert "binaries/linux64/pythonfmu-export.so" not in names  # our runtime replaces it
+    assert fmubuild.RUNTIME_MANIFEST in names
 
 
 def test_ensure_built_reuses_and_rebuilds(built_fmus: dict[str, Path], tmp_path: Path) -> None:

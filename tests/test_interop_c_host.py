@@ -1,9 +1,10 @@
 """A plain C FMI 2.0 host (``tests/c_host/fmi2_host.c``, compiled here with the system ``cc``) loads
 each FMU with ``dlopen`` and steps it; its values must equal FMPy driving the same FMU the same way.
 
-The host runs in a subprocess with libpython preloaded and this interpreter first on PATH, as any
-non-Python tool (Simulink, OMSimulator, a test bench) would need (README, "Using the FMUs
-elsewhere"). Parameters come from the paper scenarios, the constant inputs from the inputs each
+The host runs in a subprocess with a scrubbed environment (``HOME`` only: no ``LD_PRELOAD``, no
+Python on ``PATH``, no ``PYTHONHOME``), as a non-Python tool (Simulink, OMSimulator, a test bench)
+starts it: the FMUs' binary finds and starts its Python by itself. Parameters come from the
+paper scenarios, the constant inputs from the inputs each
 instance receives at t = 0 in a run of our master.
 
 Tolerance: none — both hosts pass the same doubles to the same FMU code, so the outputs must be
@@ -22,7 +23,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
-from interop_support import load, native_host_environment, run_master
+from interop_support import load, run_master, scrubbed_environment
 
 C_SOURCE = Path(__file__).parent / "c_host" / "fmi2_host.c"
 STEPS = 40
@@ -145,7 +146,7 @@ def test_c_host_matches_fmpy(case: str, c_host: Path, built_fmus: dict[str, Path
                repr(step), str(STEPS), *(_c_argument(*a) for a in assignments),
                "out=" + ",".join(map(str, outputs))]
     completed = subprocess.run(command, capture_output=True, text=True, timeout=120,
-                               env=native_host_environment(), check=False)
+                               env=scrubbed_environment(), check=False)
     assert completed.returncode == 0, completed.stderr
     from_c = np.array([[float(x) for x in line.split(",")]
                        for line in completed.stdout.strip().splitlines()])
@@ -155,22 +156,3 @@ def test_c_host_matches_fmpy(case: str, c_host: Path, built_fmus: dict[str, Path
     evolves = np.ptp(from_c[:, 1:], axis=0).max() > 0
     assert evolves != (case in STATIC_UNDER_CONSTANT_INPUTS)
     np.testing.assert_array_equal(from_c, from_fmpy)
-
-
-def test_c_host_without_libpython_preloaded_fails_cleanly(
-    c_host: Path, built_fmus: dict[str, Path], tmp_path: Path
-) -> None:
-    """Why the preload is documented: pythonfmu's library does not link libpython itself."""
-    fmu_path = built_fmus["ImageTrajectory"]
-    md = read_model_description(str(fmu_path))
-    unzip = tmp_path / "unzipped"
-    with zipfile.ZipFile(fmu_path) as zf:
-        zf.extractall(unzip)
-    env = native_host_environment()
-    del env["LD_PRELOAD"]
-    binary = unzip / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-    completed = subprocess.run(
-        [str(c_host), str(binary), (unzip / "resources").as_uri(), md.guid, "0", "0.01", "2",
-         "out=1"], capture_output=True, text=True, timeout=120, env=env, check=False)
-    assert completed.returncode == 2
-    assert "undefined symbol" in completed.stderr

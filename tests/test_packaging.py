@@ -20,9 +20,9 @@ def test_every_package_is_listed_in_pyproject() -> None:
     assert found | {"wmr_fmu._fmu_scripts"} == listed
 
 
-def test_wheel_ships_slave_scripts_and_shim(tmp_path: Path) -> None:
+def test_wheel_ships_slave_scripts_and_runtime(tmp_path: Path) -> None:
     """A regular (non-editable) install can build the FMUs: the wheel holds fmus/*.py and the
-    status shim's C source."""
+    native runtime's C source."""
     done = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q",
          "-w", str(tmp_path), str(ROOT)],
@@ -33,5 +33,5 @@ def test_wheel_ships_slave_scripts_and_shim(tmp_path: Path) -> None:
     names = set(zipfile.ZipFile(wheel).namelist())
     for name in FMU_NAMES:
         assert f"wmr_fmu/_fmu_scripts/{name}.py" in names
-    assert "wmr_fmu/fmi_shim/wmr_fmi_shim.c" in names
+    assert "wmr_fmu/fmi_runtime/wmr_fmi_runtime.c" in names
     assert "wmr_fmu/model/avskc.py" in names

@@ -27,7 +27,7 @@ def probe() -> dict[str, int]:
     rss_kb = int(next(line.split()[1] for line in status.splitlines() if line.startswith("VmRSS")))
     maps = Path("/proc/self/maps").read_text()
     return {"rss_kb": rss_kb, "fds": len(os.listdir("/proc/self/fd")),
-            "pythonfmu_maps": sum("pythonfmu-export" in line for line in maps.splitlines()),
+            "fmu_binary_maps": sum("/binaries/linux64/" in line for line in maps.splitlines()),
             "threads": threading.active_count()}
 
 

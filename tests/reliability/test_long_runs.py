@@ -41,15 +41,15 @@ def _check_cycles(result: dict, n: int) -> str:
     warm, last = samples[0], samples[-1]
     for s in samples:
         assert s["fds"] == warm["fds"], samples  # no file descriptor leaks
-        assert s["pythonfmu_maps"] == warm["pythonfmu_maps"], samples  # libraries unloaded
+        assert s["fmu_binary_maps"] == warm["fmu_binary_maps"], samples  # libraries unloaded
         assert s["threads"] == 1, samples
     per_run = (last["rss_kb"] - warm["rss_kb"]) / max(1, last["runs"] - warm["runs"])
     assert per_run < MAX_GROWTH_KB_PER_RUN, samples
     return (f"{n} load/run/free cycles in one process (all six FMUs, every third run each) in "
             f"{result['wall_s']:.0f} s: exit 0, RSS {warm['rss_kb'] / 1024:.1f} MB after "
             f"{warm['runs']} runs -> {last['rss_kb'] / 1024:.1f} MB after {last['runs']} "
-            f"({per_run:.0f} kB/run), open fds {last['fds']} and mapped pythonfmu libraries "
-            f"{last['pythonfmu_maps']} constant")
+            f"({per_run:.0f} kB/run), open fds {last['fds']} and mapped FMU binaries "
+            f"{last['fmu_binary_maps']} constant")
 
 
 def test_repeated_load_run_free(tmp_path: Path) -> None:
