@@ -22,16 +22,16 @@ and from the OSP XML), upcc-baseline (baseline controller), tlc with every insta
 (dynamic plant, AVSDC; at its own rates it diverges under libcosim's Jacobi scheme, which is the
 failure-path test below).
 
-Environment: :data:`FMUS_FIND_THEIR_PYTHON` is the one switch. Today the FMU binary needs the
-recipe of ``native_host_environment`` (libpython preloaded, this interpreter first on PATH);
-once it finds its own Python every test here runs with a scrubbed environment (only ``HOME``).
+Environment: scrubbed (``HOME`` only: no PATH, no LD_PRELOAD, no PYTHONHOME), as a native tool
+starts it; the FMUs' binary finds and starts its Python by itself. The host needs no
+LD_LIBRARY_PATH: it carries libcosimc's directory as its run path, and libcosimc needs only the
+C/C++ runtime.
 """
 
 from __future__ import annotations
 
 import csv
 import importlib.util
-import os
 import shutil
 import subprocess
 from dataclasses import replace
@@ -44,21 +44,16 @@ from interop_support import (
     equal_rates,
     load,
     max_difference,
-    native_host_environment,
     read_csv,
     resolver,
     run_libcosim,
     run_master,
+    scrubbed_environment,
     with_coupling,
 )
 
 from wmr_fmu import fmubuild, ssp
 from wmr_fmu.scenario import Scenario, with_overrides
-
-#: The one switch: False while the FMU binary needs libpython preloaded and its interpreter first
-#: on PATH (``native_host_environment``); True once it finds and loads its Python by itself
-#: (issue 11), and every test here then runs the host with nothing but HOME set.
-FMUS_FIND_THEIR_PYTHON = False
 
 HOST_SOURCE = Path(__file__).parent / "native_host" / "libcosim_host.c"
 NS_PER_S = 10**9
@@ -73,17 +68,6 @@ SYSTEMS: dict[str, tuple[str, tuple[str, str] | None, str]] = {
 }
 #: (system, how libcosim reads it)
 CASES = [("upcc", "ssp"), ("upcc", "osp"), ("upcc-baseline", "ssp"), ("tlc-0.1ms", "ssp")]
-
-
-def scrubbed_environment() -> dict[str, str]:
-    """What ``env -i HOME=$HOME`` leaves: no PATH, no LD_PRELOAD, no PYTHONHOME. The host needs no
-    LD_LIBRARY_PATH: it carries libcosimc's directory as its run path, and libcosimc needs only
-    the C/C++ runtime."""
-    return {"HOME": os.environ.get("HOME", str(Path.home()))}
-
-
-def host_environment(scrubbed: bool = FMUS_FIND_THEIR_PYTHON) -> dict[str, str]:
-    return scrubbed_environment() if scrubbed else native_host_environment()
 
 
 def _system(name: str) -> Scenario:
@@ -170,7 +154,7 @@ def test_libcosim_from_c_matches_libcosimpy_and_our_master(
     system = _system(name)
     config = _export(system, kind, tmp_path, built_fmus)
     completed = _run_host(libcosim_host, kind, config, system, tmp_path / "native.csv",
-                          host_environment())
+                          scrubbed_environment())
     assert completed.returncode == 0, completed.stderr[-3000:]
     times, ours = _read_host_csv(tmp_path / "native.csv")
     rows = int((system.stop_time - system.start_time) / system.output_interval)
@@ -200,7 +184,7 @@ def test_an_fmu_error_while_stepping_ends_the_c_program_with_its_message(
     system = with_overrides(replace(load("tlc", "0.1"), output_interval=Fraction(1, 1000)))
     config = _export(system, "ssp", tmp_path, built_fmus)
     completed = _run_host(libcosim_host, "ssp", config, system, tmp_path / "native.csv",
-                          host_environment())
+                          scrubbed_environment())
     assert completed.returncode == 1, (completed.returncode, completed.stderr[-3000:])
     failure = [line for line in completed.stderr.splitlines()
                if line.startswith("libcosim_host: simulating until")]
@@ -213,23 +197,4 @@ def test_an_fmu_error_while_stepping_ends_the_c_program_with_its_message(
     assert from_python.returncode == 2, from_python.stderr[-3000:]
     message = failure[0].split(": Simulation error: ", 1)[1].rsplit(" (libcosim error code", 1)[0]
     assert message in from_python.stderr, (message, from_python.stderr[-3000:])
-    _assert_same_as_libcosimpy(times, ours, read_csv(tmp_path / "libcosimpy" / "result.csv"))
-
-
-@pytest.mark.skipif(FMUS_FIND_THEIR_PYTHON, reason="every test here runs scrubbed")
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="today the FMU binary needs libpython preloaded (undefined symbol "
-                          "_Py_NoneStruct) — issue 11; when this passes, set "
-                          "FMUS_FIND_THEIR_PYTHON = True")
-def test_libcosim_from_c_in_a_scrubbed_environment(libcosim_host: Path,
-                                                   built_fmus: dict[str, Path],
-                                                   tmp_path: Path) -> None:
-    system = _system("upcc")
-    config = _export(system, "ssp", tmp_path, built_fmus)
-    completed = _run_host(libcosim_host, "ssp", config, system, tmp_path / "native.csv",
-                          host_environment(scrubbed=True))
-    assert completed.returncode == 0, completed.stdout[-3000:] + completed.stderr[-3000:]
-    times, ours = _read_host_csv(tmp_path / "native.csv")
-    from_python = run_libcosim(config, tmp_path / "libcosimpy", system)
-    assert from_python.returncode == 0, from_python.stderr[-3000:]
     _assert_same_as_libcosimpy(times, ours, read_csv(tmp_path / "libcosimpy" / "result.csv"))
