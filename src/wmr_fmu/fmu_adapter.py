@@ -11,9 +11,9 @@ A slave script subclasses :class:`WmrSlave`, declares its ports in :meth:`WmrSla
 
 Everything else lives here, once:
 
-- **Errors never escape into pythonfmu** (which would turn them into fmi2Fatal and destroy the
-  Python instance). Every FMI entry point catches its exceptions and logs an ``fmi2Error``
-  message; the FMU binary (the wmr-fmu status shim, see ``fmi_shim/wmr_fmi_shim.c``) returns
+- **Errors never escape the slave** (the FMU binary would report an escaped exception as
+  fmi2Fatal and refuse the instance from then on). Every FMI entry point catches its exceptions and logs an ``fmi2Error``
+  message; the FMU binary (the wmr-fmu runtime, see ``fmi_runtime/wmr_fmi_runtime.c``) returns
   the worst status logged during a call, so the host gets fmi2Error with that message.
 - **Input and output checks**: a NaN/inf Real input makes ``fmi2DoStep`` fail naming the port;
   a non-finite output is never published (the step fails naming the output and the previous
