@@ -207,17 +207,18 @@ class CallCounter:
         return counted
 
 
-def empty_call_us(number: int = 20000, repeat: int = 7) -> float:
-    """µs of the cheapest FMI call on one of our FMUs: ``fmi2GetReal`` of no variable, through
-    ctypes (FMPy), the status shim, pythonfmu's C++ layer and our ``get_real`` (min of
-    ``repeat``). The floor of every FMI call, whatever the FMU computes."""
+def empty_call_us(number: int = 20000, repeat: int = 7, fmu_path: Path | None = None) -> float:
+    """µs of the cheapest FMI call on one of our FMUs (``fmu_path``, default the current
+    ImageTrajectory build): ``fmi2GetReal`` of no variable, through ctypes (FMPy), the FMU's
+    binary and our ``get_real`` (min of ``repeat``). The floor of every FMI call, whatever the FMU
+    computes."""
     import ctypes
     import timeit
 
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    path = str(fmubuild.ensure_built("ImageTrajectory"))
+    path = str(fmu_path or fmubuild.ensure_built("ImageTrajectory"))
     md = read_model_description(path)
     directory = extract(path)
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=directory,

@@ -43,7 +43,8 @@ EXPECTED_MESSAGE = {"error": "injected fault 'error'", "discard": "injected faul
 
 def _run_case(fmus: dict[str, Path], root: Path, fmu: str, kind: str) -> tuple[Path, CliRun]:
     scenario_name, instance = HOST_SCENARIO[fmu]
-    scenario = scenario_on(scenario_name, fmus, root / "scenarios")
+    # one folder per case: cases run in parallel threads, and a shared file is rewritten by each
+    scenario = scenario_on(scenario_name, fmus, root / "scenarios" / f"{fmu}-{kind}")
     out = root / f"{fmu}-{kind}"
     args = ["run", str(scenario), "--out", str(out), "--stop-time", STOP_TIME, "--no-plots",
             "--no-progress", "--set", f'{instance}.fault_kind="{kind}"',

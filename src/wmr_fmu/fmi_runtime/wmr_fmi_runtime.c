@@ -660,6 +660,7 @@ static int query_interpreter(const char *python, int *major, int *minor, Candida
 }
 
 static void *python_library = NULL; /* the libpython this runtime loaded (never unloaded) */
+static int python_is_hosts = 0;     /* the interpreter belongs to the host process */
 
 /* Load ``c`` and start Python with its home; 1 on success, else 0 and the reason. */
 static int start_python(const Candidate *c, int major, int minor, int exact_minor, char *reason,
@@ -747,6 +748,7 @@ static int ensure_python(const Manifest *m, char *error, size_t error_size) {
                      "or newer", py.GetVersion(), major, minor);
             return 0;
         }
+        python_is_hosts = 1;
         py.ready = 1;
         return 1;
     }
@@ -949,14 +951,14 @@ static int take_exception(char *out, size_t size) {
 }
 
 /* A Python call of ``what`` failed: fmi2Fatal (an exception escaped the slave) or fmi2Error
-   (KeyboardInterrupt, which goes back to the host's Python). */
+   (KeyboardInterrupt, which goes back to the host's Python, if the interpreter is the host's). */
 static fmi2Status python_failure(Instance *s, const char *what) {
     char exception[2048], message[2400];
     int interrupt = take_exception(exception, sizeof exception);
     if (interrupt) {
         snprintf(message, sizeof message, "%s interrupted (%s)", what, exception);
         report(s, fmi2Error, message);
-        py.ErrSetInterrupt();
+        if (python_is_hosts) py.ErrSetInterrupt();
         return fmi2Error;
     }
     snprintf(message, sizeof message, "%s: unhandled Python exception in the slave: %s", what,

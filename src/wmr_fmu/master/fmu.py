@@ -1,8 +1,10 @@
 """Loading FMUs and driving one instance through :class:`fmpy.fmi2.FMU2Slave`.
 
 * :class:`LoadedFmu` — one ``.fmu`` file: model description read and checked once, extracted
-  once into a temporary directory whose path is safe for pythonfmu (ASCII letters, digits,
-  ``_ . / -`` only; ``%``, ``#``, ``+`` or non-ASCII characters crash its instantiate).
+  once into a temporary directory whose path is safe for pythonfmu's stock binary (ASCII
+  letters, digits, ``_ . / -`` only; ``%``, ``#``, ``+`` or non-ASCII characters crash its
+  instantiate). Our own FMUs' runtime takes any path; scenario script FMUs and pythonfmu FMUs
+  from elsewhere still carry the stock binary.
 * :class:`FmuInstance` — one instance with logging on; FMU messages go to the Python logger
   ``wmr_fmu.fmu.<instance>``. The instance remembers the last message with status Error/Fatal
   (reported in ``meta.json``) and once a call returned Error or Fatal it is never called again,
