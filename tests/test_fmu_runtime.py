@@ -278,7 +278,8 @@ DAMAGES = {
     "wrong GUID": ("wrong GUID",) * 2,
     "wrong modelIdentifier": ("wrong modelIdentifier",) * 2,
     # the C host finds no Python 3.99; the master's own Python is older than the FMU needs
-    "no Python found": ("no usable Python 3.99 found; tried:", "this FMU needs 3.99 or newer"),
+    "no Python found": ("no usable Python 3.99 found; tried: the build's Python",
+                        "this FMU needs 3.99 or newer"),
 }
 
 
@@ -294,6 +295,9 @@ def test_damaged_fmu_in_c_host(kind: str, c_host: Path, built_fmus: dict[str, Pa
     messages = [line for line in completed.stderr.splitlines() if "logStatusError" in line]
     assert len(messages) == 1, completed.stderr
     assert DAMAGES[kind][0] in messages[0]
+    if kind == "no Python found":  # every place searched is named
+        assert "no python3.99 in /usr/local/bin:/usr/bin:/bin;" in messages[0]
+        assert "no libpython3.99.so.1.0 in /usr/lib/" in messages[0]
     assert "fmi2Instantiate returned NULL" in completed.stderr
 
 

@@ -789,10 +789,12 @@ static int ensure_python(const Manifest *m, char *error, size_t error_size) {
     const char *search = getenv("PATH");
     if (search == NULL || search[0] == '\0') search = "/usr/local/bin:/usr/bin:/bin";
     char *dirs = copy_string(search);
+    int found = 0;
     for (char *dir = strtok(dirs, ":"); dir; dir = strtok(NULL, ":")) {
         char exe[JOIN_SIZE];
         snprintf(exe, sizeof exe, "%s/python%d.%d", dir[0] ? dir : ".", major, minor);
         if (access(exe, X_OK) != 0) continue;
+        found = 1;
         int got_major, got_minor;
         memset(&c, 0, sizeof c);
         if (query_interpreter(exe, &got_major, &got_minor, &c, reason, sizeof reason) &&
@@ -803,17 +805,26 @@ static int ensure_python(const Manifest *m, char *error, size_t error_size) {
         append(error, error_size, " %s (%s);", exe, reason);
     }
     free(dirs);
+    if (!found) append(error, error_size, " no python%d.%d in %s;", major, minor, search);
     /* 4. libpython3.X in the usual library folders */
+    found = 0;
     for (const char *const *dir = LIBRARY_DIRS; *dir; dir++) {
         memset(&c, 0, sizeof c);
         snprintf(c.libpython, sizeof c.libpython, "%s/libpython%d.%d%s.1.0", *dir, major, minor,
                  LIBRARY_SUFFIX);
         if (!readable_file(c.libpython)) continue;
+        found = 1;
         if (home_of_library(c.libpython, major, minor, c.home, sizeof c.home) &&
             start_python(&c, major, minor, 1, reason, sizeof reason))
             return 1;
         append(error, error_size, " %s (%s);", c.libpython,
                c.home[0] ? reason : "no standard library next to it");
+    }
+    if (!found) {
+        append(error, error_size, " no libpython%d.%d%s.1.0 in", major, minor, LIBRARY_SUFFIX);
+        for (const char *const *dir = LIBRARY_DIRS; *dir; dir++)
+            append(error, error_size, "%s%s", dir == LIBRARY_DIRS ? " " : ", ", *dir);
+        append(error, error_size, ";");
     }
     append(error, error_size, " set %s to a Python %d.%d executable or its libpython",
            OVERRIDE_VARIABLE, major, minor);
