@@ -2,7 +2,8 @@
 
 A sampled controller like the AVSKC FMU (command from the inputs at each communication point,
 direct feedthrough, held over the step; estimates φ̂_a, φ̂_b (projected) and φ̂_d (free, (48))
-advanced by ``fmi2DoStep``; last command held and adaptation frozen while ``visible`` is false).
+advanced by ``fmi2DoStep``; last command held and adaptation frozen while ``visible`` is false;
+``visible`` false when initialisation ends is fmi2Error: there is nothing to hold yet).
 
 **Image velocity ẏ.** The law needs ẏ, which no sensor gives. The controller estimates it only
 from what it receives (``wmr_fmu.model.avsdc.ImageVelocityEstimator``), selected by
@@ -33,6 +34,7 @@ from wmr_fmu.fmu_contract import (
     declare_estimate_parameters,
     declare_kinematic_inputs,
     declare_logging_outputs,
+    require_measurement_at_start,
     write_logging_outputs,
 )
 from wmr_fmu.model.avsdc import VELOCITY_ESTIMATORS, AvsdcGains
@@ -88,6 +90,7 @@ class AvsdcController(WmrSlave):
         self.output("image_velocity_v", 0.0, "estimated image velocity v̇ used by the law", "px/s")
 
     def setup(self) -> None:
+        require_measurement_at_start(self)  # fmi2Error: no measurement to start from
         p = self.values
         gains = AvsdcGains(p["gamma"], p["beta_tau"], p["beta_y"], p["adaptation_gain_a"],
                            p["adaptation_gain_b"], p["adaptation_gain_d"])

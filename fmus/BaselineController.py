@@ -9,6 +9,7 @@ the command τ_K = (v_cmd, omega_cmd) of (24) is computed from the inputs at tha
 feedthrough) and held until the next; ``fmi2DoStep`` then advances the estimates φ̂_a, φ̂_b over
 the step (explicit Euler of the projected laws). When ``visible`` is false the controller holds
 its last command and freezes adaptation: an image point that is not a measurement is never used.
+At the start there is nothing to hold: ``visible`` false when initialisation ends is fmi2Error.
 Ports follow the published kinematic controller contract (``wmr_fmu.fmu_contract``).
 """
 
@@ -19,6 +20,7 @@ from wmr_fmu.fmu_contract import (
     declare_estimate_parameters,
     declare_kinematic_inputs,
     declare_logging_outputs,
+    require_measurement_at_start,
     write_logging_outputs,
 )
 from wmr_fmu.model.avskc import AvskcController as AvskcLaw
@@ -54,6 +56,7 @@ class BaselineController(WmrSlave):
         declare_logging_outputs(self)
 
     def setup(self) -> None:
+        require_measurement_at_start(self)  # fmi2Error: no measurement to start from
         p = self.values
         gains = AvskcGains(p["alpha"], p["adaptation_gain_a"], p["adaptation_gain_b"])
         box_a = ParameterBox(tuple(self.vector("phi_a_lower_", 8)),

@@ -9,8 +9,11 @@ communication point (latency 0).
 
 ``visible`` is false when the point is behind the camera or outside the image rectangle
 [0, image_width] × [0, image_height]; then ``u``, ``v`` keep the last visible frame's values (never
-NaN) and a warning is logged when visibility is lost (an info message when it returns).
-``depth`` is the true depth, for logging only (a controller must not use it).
+NaN; 0 before the first visible frame: not a measurement) and a warning is logged when visibility
+is lost or the point is not visible from the start (an info message when it returns).
+``depth`` is the true depth, for logging only (a controller must not use it). Pose and intrinsic
+parameters set while ``preset`` is not ``custom`` are ignored, with a warning at the end of
+initialisation naming them.
 """
 
 import math
@@ -22,10 +25,12 @@ from pythonfmu import DefaultExperiment
 from wmr_fmu.fmu_adapter import WmrSlave
 from wmr_fmu.model.camera import (
     CAMERA_PRESETS,
+    CUSTOM_CAMERA_PARAMETERS,
     Camera,
     CameraPose,
     Intrinsics,
     camera_from_preset,
+    camera_parameters_ignored,
 )
 
 _PCC = CAMERA_PRESETS["pcc"]
@@ -40,7 +45,7 @@ class CameraSensor(WmrSlave):
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=0.01)
     direct_feedthrough = True
     state_attributes = (
-        "camera", "rng", "frame_noise", "history", "last_visible_uv", "was_visible",
+        "camera", "rng", "frame_noise", "history", "last_visible_uv", "was_visible", "seen",
     )
 
     def declare(self) -> None:
@@ -48,7 +53,7 @@ class CameraSensor(WmrSlave):
         self.parameter(
             "preset", "pcc",
             "camera of Table 1: pcc | upcc, or custom (then the explicit intrinsics and pose "
-            "below are used; with a preset they are ignored)",
+            "below are used; with a preset they are ignored, with a warning)",
         )
         self.parameter("focal_length", intr.focal_length, "focal length f (custom)", "m",
                        minimum=0.0)
@@ -80,8 +85,9 @@ class CameraSensor(WmrSlave):
                        kind="Integer", minimum=0)
         self.input("x_p", 0.4, "feature point on the floor, x", "m")
         self.input("y_p", 0.1, "feature point on the floor, y", "m")
-        self.output("u", 0.0, "image point u of the feature point", "px")
-        self.output("v", 0.0, "image point v of the feature point", "px")
+        held = " (held while visible is false; 0 before the first visible frame)"
+        self.output("u", 0.0, f"image point u of the feature point{held}", "px")
+        self.output("v", 0.0, f"image point v of the feature point{held}", "px")
         self.output("visible", False,
                     "feature point in front of the camera and inside the image", kind="Boolean")
         self.output("depth", 0.0, "true depth of the feature point (logging only)", "m")
@@ -115,7 +121,18 @@ class CameraSensor(WmrSlave):
         self.history: deque = deque(maxlen=int(p["latency_frames"]))
         self.last_visible_uv = (0.0, 0.0)
         self.was_visible = True
+        self.seen = False  # a visible frame has been output
         self.frame_noise = self._draw_noise()
+
+    def parameter_warnings(self) -> list[str]:
+        preset = str(self.values["preset"])
+        ignored = camera_parameters_ignored(
+            preset, self.changed_parameters(CUSTOM_CAMERA_PARAMETERS))
+        if not ignored:
+            return []
+        given = ", ".join(f"{n} = {self.values[n]!r}" for n in ignored)
+        return [f"parameters ignored with preset = {preset!r}: {given}; a preset fixes the pose "
+                "and intrinsics (set preset = 'custom' to use explicit ones)"]
 
     def _draw_noise(self) -> tuple[float, float]:
         std = self.values["noise_std"]
@@ -141,15 +158,22 @@ class CameraSensor(WmrSlave):
         out["u"], out["v"], out["visible"], out["depth"] = u, v, visible, depth
         if visible != self.was_visible:
             if visible:
-                self.log_info(f"t={self.time:.6g}: feature point visible again at ({u:.6g}, {v:.6g})")
+                again = " again" if self.seen else ""
+                self.log_info(f"t={self.time:.6g}: feature point visible{again} at ({u:.6g}, {v:.6g})")
             else:
+                p = self.values
+                why = self.camera.visibility_problem(p["x_p"], p["y_p"], self.frame_noise,
+                                                     p["quantization"])
+                held = ("u and v hold the last visible frame" if self.seen else
+                        "no visible frame yet: u and v are 0, not a measurement")
                 self.log_warning(
-                    f"t={self.time:.6g}: feature point (x_p={self.values['x_p']:.6g}, "
-                    f"y_p={self.values['y_p']:.6g}) is not visible (depth {depth:.6g} m; behind "
-                    "the camera or outside the image): visible=false, u and v hold the last "
-                    "visible frame"
+                    f"t={self.time:.6g}: feature point (x_p={p['x_p']:.6g}, y_p={p['y_p']:.6g}) "
+                    f"is not visible ({why or f'in the frame {latency} frames ago'}): "
+                    f"visible=false, {held}"
                 )
             self.was_visible = visible
+        if visible:
+            self.seen = True
 
     def advance(self, t: float, h: float) -> None:
         live = self._live_frame()

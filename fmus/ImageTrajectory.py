@@ -1,13 +1,20 @@
 """ImageTrajectory FMU: the desired image trajectory y_d(t) with ẏ_d and ÿ_d.
 
 Shapes: ``circle`` (56), ``line`` (57) and ``figure_eight`` (a Lissajous curve), from
-``wmr_fmu.model.trajectory``. Outputs are evaluated at the communication points.
+``wmr_fmu.model.trajectory``. Outputs are evaluated at the communication points. Parameters set
+to a value other than their default that the chosen shape does not use are ignored, with a
+warning at the end of initialisation naming them.
 """
 
 from pythonfmu import DefaultExperiment
 
 from wmr_fmu.fmu_adapter import WmrSlave
-from wmr_fmu.model.trajectory import TRAJECTORY_SHAPES, trajectory_from_shape
+from wmr_fmu.model.trajectory import (
+    ALL_TRAJECTORY_PARAMETERS,
+    TRAJECTORY_SHAPES,
+    trajectory_from_shape,
+    trajectory_parameters_ignored,
+)
 
 
 class ImageTrajectory(WmrSlave):
@@ -48,6 +55,15 @@ class ImageTrajectory(WmrSlave):
             velocity_u=p["velocity_u"],
             velocity_v=p["velocity_v"],
         )
+
+    def parameter_warnings(self) -> list[str]:
+        shape = str(self.values["shape"])
+        ignored = trajectory_parameters_ignored(
+            shape, self.changed_parameters(ALL_TRAJECTORY_PARAMETERS))
+        if not ignored:
+            return []
+        given = ", ".join(f"{n} = {self.values[n]!r}" for n in ignored)
+        return [f"parameters not used by shape = {shape!r}, ignored: {given}"]
 
     def update_outputs(self) -> None:
         (u, v), (du, dv), (ddu, ddv) = self.trajectory.evaluate(self.time)

@@ -137,6 +137,60 @@ def test_controller_holds_command_when_not_visible(built_fmus, fmu_instance, nam
     assert inst.step(0.001) == FMI_OK
 
 
+@pytest.mark.parametrize("name", ["AvskcController", "BaselineController", "AvsdcController"])
+def test_controller_refuses_to_start_without_a_measurement(built_fmus, fmu_instance,
+                                                           name: str) -> None:
+    """visible false when initialisation ends: fmi2Error (no command to hold, no image error to
+    report), never a zero command with an unmeasured image error of 0."""
+    inst = fmu_instance(built_fmus[name])
+    measurement = {"u": 290.0, "v": 330.0, "u_d": 310.0, "v_d": 340.0, "x_b": 0.1, "y_b": 0.1}
+    assert inst.initialize(visible=False, **measurement) == FMI_ERROR
+    assert any("no measurement at the start" in m and "'visible' is false" in m
+               for m in inst.errors()), inst.messages
+    assert inst.step(0.001) == FMI_ERROR  # refuses to step until reset
+    inst.status("Reset")
+    assert inst.initialize(**measurement) == FMI_OK  # visible (start value true): it starts
+    assert inst.step(0.001) == FMI_OK
+
+
+def test_camera_without_a_visible_frame_from_the_start(built_fmus, fmu_instance) -> None:
+    """Not visible at t = 0: Warning saying there is no frame yet (u = v = 0 are not a
+    measurement, visible false), then an info message when the point is first seen."""
+    inst = fmu_instance(built_fmus["CameraSensor"])
+    assert inst.initialize(x_p=30.0, y_p=0.1) == FMI_WARNING
+    warnings = [m for s, m in inst.messages if s == FMI_WARNING]
+    assert warnings and "no visible frame yet" in warnings[-1], inst.messages
+    assert "outside the 600 x 600 px image" in warnings[-1]
+    assert (inst.get("u"), inst.get("v"), inst.get("visible")) == (0.0, 0.0, False)
+    inst.set(x_p=0.4, y_p=0.1)
+    assert inst.step(0.01) == FMI_OK
+    assert inst.get("visible") is True and inst.get("u") > 0.0
+    behind = fmu_instance(built_fmus["CameraSensor"])  # looking up: the floor is behind it
+    assert behind.initialize(preset="custom", roll=0.0, x_p=0.4, y_p=0.1) == FMI_WARNING
+    assert any("behind the camera" in m for s, m in behind.messages if s == FMI_WARNING)
+
+
+@pytest.mark.parametrize(("name", "parameters", "ignored"), [
+    ("CameraSensor", {"preset": "upcc", "roll": 3.0, "focal_length": 0.02}, ("roll", "focal_length")),
+    ("CameraSensor", {"position_z": 5.0}, ("position_z",)),  # default preset pcc
+    ("ImageTrajectory", {"shape": "line", "amplitude_u": 20.0}, ("amplitude_u",)),
+    ("ImageTrajectory", {"velocity_v": -1.0}, ("velocity_v",)),  # default shape circle
+])
+def test_ignored_parameters_are_named_in_a_warning(built_fmus, fmu_instance, name: str,
+                                                   parameters: dict, ignored: tuple) -> None:
+    """A host that sets a parameter the configuration ignores gets fmi2Warning from
+    fmi2ExitInitializationMode naming it (the run goes on); the same parameters used are OK."""
+    inst = fmu_instance(built_fmus[name])
+    assert inst.initialize(**parameters) == FMI_WARNING, inst.messages
+    warnings = [m for s, m in inst.messages if s == FMI_WARNING]
+    assert len(warnings) == 1 and all(f"{p} = " in warnings[0] for p in ignored), warnings
+    assert "ignored" in warnings[0]
+    used = fmu_instance(built_fmus[name])
+    fix = {"preset": "custom"} if name == "CameraSensor" else {
+        "shape": "figure_eight" if "amplitude_u" in parameters else "line"}
+    assert used.initialize(**{**parameters, **fix}) == FMI_OK, used.messages
+
+
 @pytest.mark.parametrize("directory", ["with space", "per%cent", "hash#tag", "plus+sign", "ünï"])
 def test_unusual_unzip_paths(built_fmus, fmu_instance, tmp_path: Path, directory: str) -> None:
     unzip = Path(extract(str(built_fmus["ImageTrajectory"]), str(tmp_path / directory)))

@@ -18,7 +18,7 @@ from wmr_fmu.model.robot import (
     SinusoidalDisturbance,
 )
 from wmr_fmu.model.settings import estimates_with_factors
-from wmr_fmu.model.trajectory import trajectory_from_shape
+from wmr_fmu.model.trajectory import TRAJECTORY_PARAMETERS, trajectory_from_shape
 
 TRAJECTORY_OUTPUTS = ("u_d", "v_d", "u_d_dot", "v_d_dot", "u_d_ddot", "v_d_ddot")
 
@@ -29,7 +29,8 @@ def test_trajectory_matches_model(built_fmus, fmu_instance, shape: str) -> None:
               "angular_rate": 0.7, "phase": 0.3, "velocity_u": -2.0, "velocity_v": 4.0}
     model = trajectory_from_shape(shape, **params)
     inst = fmu_instance(built_fmus["ImageTrajectory"])
-    assert inst.initialize(start_time=0.5, shape=shape, **params) == FMI_OK
+    used = {k: v for k, v in params.items() if k in TRAJECTORY_PARAMETERS[shape]}  # others warn
+    assert inst.initialize(start_time=0.5, shape=shape, **used) == FMI_OK
     for _ in range(6):
         (u, v), (du, dv), (ddu, ddv) = model.evaluate(inst.time)  # the communication point
         assert tuple(inst.get(n) for n in TRAJECTORY_OUTPUTS) == (u, v, du, dv, ddu, ddv)

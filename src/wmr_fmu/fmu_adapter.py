@@ -9,6 +9,8 @@ A slave script subclasses :class:`WmrSlave`, declares its ports in :meth:`WmrSla
   initialisation, so every output is valid before the first step);
 - :meth:`WmrSlave.advance` — advance the model over one communication step.
 
+and optionally :meth:`WmrSlave.parameter_warnings` (warnings logged when initialisation ends).
+
 Everything else lives here, once:
 
 - **Errors never escape into pythonfmu** (which would turn them into fmi2Fatal and destroy the
@@ -234,6 +236,11 @@ class WmrSlave(Fmi2Slave):
     def update_outputs(self) -> None:
         """Compute the outputs at ``self.time`` from the current state and inputs."""
 
+    def parameter_warnings(self) -> list[str]:
+        """Messages logged as warnings at ``fmi2ExitInitializationMode`` (after :meth:`setup`),
+        e.g. parameters set by the host that this configuration ignores."""
+        return []
+
     def advance(self, t: float, h: float) -> None:  # pragma: no cover - overridden
         raise NotImplementedError
 
@@ -268,6 +275,11 @@ class WmrSlave(Fmi2Slave):
         values = self.values
         for name, value in zip(self._outputs, previous, strict=True):
             values[name] = value
+
+    def changed_parameters(self, names: Iterable[str]) -> list[str]:
+        """The parameters among ``names`` whose value differs from their declared start."""
+        ports, values = self.ports, self.values
+        return [n for n in names if values[n] != _coerce(ports[n].type, ports[n].start)]
 
     def vector(self, prefix: str, count: int) -> list[float]:
         """Values of the ports ``prefix1`` … ``prefix<count>`` (e.g. ``phi_a_initial_``)."""
@@ -316,6 +328,8 @@ class WmrSlave(Fmi2Slave):
         def initialize() -> None:
             self._check_finite("parameter", "parameter")
             self.setup()
+            for message in self.parameter_warnings():
+                self.log_warning(message)
             self._check_finite("input", "input")
             previous = self._output_snapshot()
             try:

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import math
 
-from .fmu_adapter import WmrSlave
+from .fmu_adapter import StepError, WmrSlave
 from .model.camera import camera_from_preset
+from .model.measurement import NoMeasurementError, require_initial_measurement
 from .model.robot import RobotParameters
 from .model.settings import estimates_with_factors
 
@@ -50,16 +51,18 @@ def declare_kinematic_inputs(slave: WmrSlave) -> None:
     for name, unit, description in KINEMATIC_INPUTS[:2]:
         slave.input(name, 0.0, description, unit)
     slave.input("visible", True,
-                "the image point is valid; when false the controller holds its last command",
+                "the image point is valid; when false the controller holds its last command and "
+                "freezes adaptation; false when initialisation ends is an error (nothing to hold)",
                 kind="Boolean")
     for name, unit, description in KINEMATIC_INPUTS[2:]:
         slave.input(name, 0.0, description, unit)
 
 
 def declare_logging_outputs(slave: WmrSlave) -> None:
-    slave.output("image_error_u", 0.0, "image error Δu = u − u_d", "px")
-    slave.output("image_error_v", 0.0, "image error Δv = v − v_d", "px")
-    slave.output("image_error_norm", 0.0, "|Δy|", "px", minimum=0.0)
+    last = " (of the last sample with visible true)"
+    slave.output("image_error_u", 0.0, f"image error Δu = u − u_d{last}", "px")
+    slave.output("image_error_v", 0.0, f"image error Δv = v − v_d{last}", "px")
+    slave.output("image_error_norm", 0.0, f"|Δy|{last}", "px", minimum=0.0)
     slave.output("depth_estimate", 0.0, "estimated depth ẑ of the feature point", "m")
     for i, unit in enumerate(PHI_A_UNITS, 1):
         slave.output(f"phi_a_{i}", 0.0, f"estimate of φ_a element {i}", unit)
@@ -85,6 +88,16 @@ def declare_estimate_parameters(slave: WmrSlave) -> None:
         for i, unit in enumerate(units, 1):
             slave.parameter(f"{vector}_upper_{i}", box.upper[i - 1],
                             f"upper bound of {vector} element {i} (projection)", unit)
+
+
+def require_measurement_at_start(slave: WmrSlave) -> None:
+    """fmi2Error at the end of initialisation when ``visible`` is false: a controller has no
+    command to hold and no image error to report before its first measurement
+    (:mod:`wmr_fmu.model.measurement`)."""
+    try:
+        require_initial_measurement(bool(slave.values["visible"]), slave.time)
+    except NoMeasurementError as exc:
+        raise StepError(str(exc)) from None
 
 
 def write_logging_outputs(

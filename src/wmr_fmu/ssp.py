@@ -59,6 +59,7 @@ from .archive_safety import check_archive_members
 from .errors import WmrFmuError
 from .master.fmu import LoadedFmu, Variable, safe_temp_dir
 from .master.timebase import fraction_gcd
+from .parameter_use import check_parameter_use
 from .scenario import ParameterValue, Scenario, parse_scenario
 
 log = logging.getLogger(__name__)
@@ -247,6 +248,13 @@ def _checked_connections(
             )
         checked.append((conn.source.instance, ends[0], conn.target.instance, ends[1]))
     return checked
+
+
+def _check_parameter_use(scenario: Scenario, fmus: dict[str, ResolvedFmu]) -> None:
+    """Parameters our FMUs would ignore are an error, default estimates a logged warning
+    (:mod:`wmr_fmu.parameter_use`), as for ``wmr-fmu run``."""
+    for warning in check_parameter_use(scenario, {n: f.loaded for n, f in fmus.items()}):
+        log.warning("%s", warning)
 
 
 def base_step(scenario: Scenario) -> Fraction:
@@ -443,6 +451,7 @@ def export_ssp(
         raise WmrFmuError(f"{out}: an SSP archive must end in .ssp")
     fmus = resolve_fmus(scenario, resolve_fmu)
     bound = _bound_parameters(scenario, fmus)
+    _check_parameter_use(scenario, fmus)
     sources = {name: f"resources/{name}.ssv" for name, values in bound.items() if values}
     ssd = system_structure_xml(scenario, fmus, parameter_sources=sources)
 
@@ -501,6 +510,7 @@ def export_osp(
     out_dir = Path(out_dir)
     fmus = resolve_fmus(scenario, resolve_fmu)
     xml = osp_system_structure_xml(scenario, fmus)
+    _check_parameter_use(scenario, fmus)
     out_dir.mkdir(parents=True, exist_ok=True)
     copied: set[str] = set()
     for fmu in fmus.values():

@@ -47,6 +47,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import WmrFmuError
+from ..parameter_use import check_parameter_use
 from .fmu import FATAL, WARNING, FmuInstance, LoadedFmu, Variable, status_name
 from .graph import Edge, find_algebraic_loop, gauss_seidel_order, initialization_groups
 from .recorder import CsvRecorder, write_json_atomic
@@ -116,6 +117,8 @@ class LoadedSystem:
     #: derived Gauss–Seidel: state-only instances publish their new outputs only after every
     #: instance due at the point has taken its inputs (no look-ahead)
     defer_state_outputs: bool = False
+    #: one-line warnings about the scenario (e.g. a controller left on its default estimates)
+    warnings: list[str] = field(default_factory=list)
 
     def cleanup(self) -> None:
         for f in self.fmus.values():
@@ -243,6 +246,10 @@ def load_system(scenario: Scenario, resolve_fmu: FmuResolver | None = None,
                 )
             values.append((var, _check_parameter_value(scenario.where(item), var, value)))
         parameters[name] = values
+    # parameters one of our FMUs would ignore (error) or default silently (warning)
+    warnings = check_parameter_use(scenario, instance_fmu)
+    for warning in warnings:
+        log.warning("%s", warning)
 
     recorded: list[_Port] = []
     if scenario.record is None:
@@ -281,7 +288,7 @@ def load_system(scenario: Scenario, resolve_fmu: FmuResolver | None = None,
         defer = True
     groups = initialization_groups(names, edges, feedthrough)
     return LoadedSystem(scenario, fmus, instance_fmu, edges, parameters, recorded, order, groups,
-                        defer)
+                        defer, warnings)
 
 
 # ------------------------------------------------------------------------------------------
@@ -911,6 +918,7 @@ class Master:
                 for name, spec in sc.instances.items()
             },
             "connections": [str(c) for c in sc.connections],
+            "warnings": list(self.system.warnings),
             "rows": recorder.rows if recorder is not None else 0,
             "columns": len(getattr(self, "columns", [])) + 1,
             "wall_time_s": wall,

@@ -13,7 +13,8 @@ embedded interpreter is gone), and a non-Python host then needs nothing but a Py
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Iterable
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING
 
 from ._checks import require_finite, require_positive
@@ -228,6 +229,20 @@ class Camera:
             v = round(v / quantization) * quantization
         return u, v, z, self.in_image(u, v)
 
+    def visibility_problem(
+        self, xp: float, yp: float, noise: tuple[float, float] = (0.0, 0.0),
+        quantization: float = 0.0,
+    ) -> str | None:
+        """Why the frame of the floor point (xp, yp) is not visible (``None`` when it is), for
+        messages: behind the camera, or where it falls outside the image."""
+        u, v, z, visible = self.observe(xp, yp, noise, quantization)
+        if visible:
+            return None
+        if not z > 0.0:
+            return f"behind the camera (depth {z:.6g} m)"
+        return (f"outside the {self.image_width:g} x {self.image_height:g} px image, at "
+                f"({u:.6g}, {v:.6g}) px")
+
     def in_image(self, u: float, v: float) -> bool:
         """True when (u, v) lies inside the image rectangle [0, width] × [0, height]."""
         return 0.0 <= u <= self.image_width and 0.0 <= v <= self.image_height
@@ -262,6 +277,25 @@ CAMERA_PRESETS: dict[str, Camera] = {
     "pcc": Camera(Intrinsics(), CameraPose(position=(1.0, 1.0, 3.0), roll=math.pi)),
     "upcc": Camera(Intrinsics(), CameraPose(position=(1.0, 1.0, 3.0), roll=math.pi - math.pi / 10)),
 }
+
+
+#: CameraSensor parameters that describe the camera itself: used only with ``preset = "custom"``
+#: (a named preset fixes every one of them; image size, noise, quantisation and latency apply to
+#: every preset).
+CUSTOM_CAMERA_PARAMETERS: tuple[str, ...] = (
+    *(f.name for f in fields(Intrinsics)),
+    "position_x", "position_y", "position_z",
+    *(f.name for f in fields(CameraPose) if f.name != "position"),
+)
+
+
+def camera_parameters_ignored(preset: str, given: Iterable[str]) -> tuple[str, ...]:
+    """The parameters among ``given`` that a camera with this ``preset`` ignores: the
+    :data:`CUSTOM_CAMERA_PARAMETERS` unless the preset is ``custom`` (none for an unknown preset,
+    which is an error of its own)."""
+    if preset.lower() not in CAMERA_PRESETS:
+        return ()
+    return tuple(name for name in given if name in CUSTOM_CAMERA_PARAMETERS)
 
 
 def camera_from_preset(name: str) -> Camera:

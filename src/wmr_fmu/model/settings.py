@@ -32,6 +32,18 @@ class EstimateSettings:
     phi_d_initial: tuple[float, ...] = ()
 
 
+def estimate_parameter_names(dynamic: bool = False) -> tuple[str, ...]:
+    """Names of a controller's estimate parameters (the controller contract): initial values and
+    bounds of φ̂_a (8) and φ̂_b (5), plus the initial φ̂_d (5) of the dynamic controller."""
+    names = [f"{vector}_{kind}_{i}"
+             for vector, count in (("phi_a", 8), ("phi_b", 5))
+             for kind in ("initial", "lower", "upper")
+             for i in range(1, count + 1)]
+    if dynamic:
+        names += [f"phi_d_initial_{i}" for i in range(1, 6)]
+    return tuple(names)
+
+
 def nominal_phi_values(
     camera: Camera, feature_offset: float
 ) -> tuple[tuple[float, ...], tuple[float, ...]]:

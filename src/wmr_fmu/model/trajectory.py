@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, fields
 
 from ._checks import require_finite
@@ -93,8 +94,28 @@ class FigureEight:
 
 Trajectory = Circle | Line | FigureEight
 
+_SHAPES: dict[str, type[Circle] | type[Line] | type[FigureEight]] = {
+    "circle": Circle, "line": Line, "figure_eight": FigureEight,
+}
 #: Shape names accepted by :func:`trajectory_from_shape` (and the trajectory FMU's ``shape``).
-TRAJECTORY_SHAPES: tuple[str, ...] = ("circle", "line", "figure_eight")
+TRAJECTORY_SHAPES: tuple[str, ...] = tuple(_SHAPES)
+#: The parameters each shape uses (its fields); :func:`trajectory_from_shape` takes them all.
+TRAJECTORY_PARAMETERS: dict[str, tuple[str, ...]] = {
+    shape: tuple(f.name for f in fields(cls)) for shape, cls in _SHAPES.items()
+}
+#: Every shape's parameters (the trajectory FMU declares them all).
+ALL_TRAJECTORY_PARAMETERS: tuple[str, ...] = tuple(
+    dict.fromkeys(name for names in TRAJECTORY_PARAMETERS.values() for name in names)
+)
+
+
+def trajectory_parameters_ignored(shape: str, given: Iterable[str]) -> tuple[str, ...]:
+    """The trajectory parameters among ``given`` that ``shape`` does not use (none for an unknown
+    shape, which is an error of its own)."""
+    used = TRAJECTORY_PARAMETERS.get(shape)
+    if used is None:
+        return ()
+    return tuple(name for name in given if name in ALL_TRAJECTORY_PARAMETERS and name not in used)
 
 
 def trajectory_from_shape(

@@ -1,0 +1,90 @@
+"""Scenario parameters that one of our FMUs would ignore, or silently default (issue 12).
+
+Checked by ``wmr-fmu run`` (:func:`wmr_fmu.master.load_system`) and ``wmr-fmu export-ssp`` /
+``export-osp`` before anything runs or is written. The rules come from the model
+(:mod:`wmr_fmu.model.camera`, :mod:`wmr_fmu.model.trajectory`, :mod:`wmr_fmu.model.settings`) and
+apply to the FMUs of those model names:
+
+- **error** — a ``CameraSensor`` pose or intrinsic parameter while ``preset`` is not ``custom``, an
+  ``ImageTrajectory`` parameter that the chosen ``shape`` does not use: the FMU ignores the value,
+  so the run would not be the one the file describes;
+- **warning** — a controller (``AvskcController``, ``BaselineController``, ``AvsdcController``)
+  not given all its estimate parameters: the FMU does use its documented defaults (the paper's
+  PCC settings), which may be what the user wants, but they do not depend on the scenario's camera.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
+from .errors import WmrFmuError
+from .model.camera import camera_parameters_ignored
+from .model.settings import estimate_parameter_names
+from .model.trajectory import TRAJECTORY_PARAMETERS, trajectory_parameters_ignored
+
+if TYPE_CHECKING:
+    from .master.fmu import LoadedFmu
+    from .scenario import Scenario
+
+#: Our controllers and whether they are the dynamic one (with φ̂_d).
+CONTROLLERS: dict[str, bool] = {
+    "AvskcController": False,
+    "BaselineController": False,
+    "AvsdcController": True,
+}
+
+
+def _selector(parameters: Mapping[str, object], fmu: LoadedFmu, name: str) -> str | None:
+    """The value of a String parameter such as ``preset``: given, else the FMU's start value."""
+    if name in parameters:
+        value = parameters[name]
+        return value if isinstance(value, str) else None
+    var = fmu.variables.get(name)
+    return var.start if var is not None and var.causality == "parameter" else None
+
+
+def _also(names: tuple[str, ...]) -> str:
+    return f" (so are {', '.join(names[1:])})" if len(names) > 1 else ""
+
+
+def check_parameter_use(scenario: Scenario, fmus: Mapping[str, LoadedFmu]) -> list[str]:
+    """Raise :class:`WmrFmuError` for a parameter the FMU would ignore; the warnings (one line
+    each, naming file and instance) for controllers left on their default estimates."""
+    warnings: list[str] = []
+    for name, spec in scenario.instances.items():
+        fmu = fmus[name]
+        model, params = fmu.model_name, spec.parameters
+        if model == "CameraSensor":
+            preset = _selector(params, fmu, "preset")
+            ignored = camera_parameters_ignored(preset, params) if preset is not None else ()
+            if ignored:
+                raise WmrFmuError(
+                    f"{scenario.where(f'instances.{name}.parameters.{ignored[0]}')}: ignored by "
+                    f"{model} with preset = {preset!r}{_also(ignored)}: a preset fixes the pose "
+                    "and intrinsics; set preset = \"custom\" to use explicit ones, or remove them"
+                )
+        elif model == "ImageTrajectory":
+            shape = _selector(params, fmu, "shape")
+            ignored = trajectory_parameters_ignored(shape, params) if shape is not None else ()
+            if ignored:
+                raise WmrFmuError(
+                    f"{scenario.where(f'instances.{name}.parameters.{ignored[0]}')}: not used by "
+                    f"shape = {shape!r}{_also(ignored)}: {model} uses only "
+                    f"{', '.join(TRAJECTORY_PARAMETERS[shape])} for it; remove it or choose the "
+                    "shape it belongs to"
+                )
+        elif model in CONTROLLERS:
+            names = [n for n in estimate_parameter_names(CONTROLLERS[model]) if n in fmu.variables]
+            missing = [n for n in names if n not in params]
+            if missing:
+                what = ("no estimate parameters given" if len(missing) == len(names) else
+                        f"{len(missing)} of its {len(names)} estimate parameters not given "
+                        f"({', '.join(missing[:3])}{', ...' if len(missing) > 3 else ''})")
+                warnings.append(
+                    f"{scenario.where(f'instances.{name}.parameters')}: {what}: {model} starts "
+                    "from its defaults, the paper's settings for the PCC camera (initial 0.8 phi, "
+                    "bounds [0.6 phi, 1.3 phi], d = 0.3 m), whatever this scenario's camera; set "
+                    "them (wmr_fmu.model.settings.estimates_with_factors computes them for a camera)"
+                )
+    return warnings
