@@ -24,7 +24,8 @@ A scenario is a TOML file read with :mod:`tomllib` (no code execution). Layout::
 Parsing is strict: an unknown key, a value of the wrong type, a step ≤ 0 or stop ≤ start, a
 malformed or duplicate connection is a :class:`~wmr_fmu.errors.WmrFmuError` whose one-line
 message names the file, the item and what is wrong. Checks that need the FMUs (variables exist,
-causality, types, units) are done by :mod:`wmr_fmu.master` before any FMU runs.
+causality, types, units; parameters one of our FMUs would ignore, :mod:`wmr_fmu.parameter_use`) are
+done by :mod:`wmr_fmu.master` before any FMU runs.
 """
 
 from __future__ import annotations
