@@ -15,6 +15,7 @@ apply to the FMUs of those model names:
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
@@ -26,6 +27,9 @@ from .model.trajectory import TRAJECTORY_PARAMETERS, trajectory_parameters_ignor
 if TYPE_CHECKING:
     from .master.fmu import LoadedFmu
     from .scenario import Scenario
+
+#: The warnings' logger (a sweep worker silences it: the same warning for every run).
+log = logging.getLogger(__name__)
 
 #: Our controllers and whether they are the dynamic one (with φ̂_d).
 CONTROLLERS: dict[str, bool] = {
@@ -50,7 +54,8 @@ def _also(names: tuple[str, ...]) -> str:
 
 def check_parameter_use(scenario: Scenario, fmus: Mapping[str, LoadedFmu]) -> list[str]:
     """Raise :class:`WmrFmuError` for a parameter the FMU would ignore; the warnings (one line
-    each, naming file and instance) for controllers left on their default estimates."""
+    each, naming file and instance) for controllers left on their default estimates, also logged
+    (logger ``wmr_fmu.parameter_use``)."""
     warnings: list[str] = []
     for name, spec in scenario.instances.items():
         fmu = fmus[name]
@@ -87,4 +92,6 @@ def check_parameter_use(scenario: Scenario, fmus: Mapping[str, LoadedFmu]) -> li
                     "bounds [0.6 phi, 1.3 phi], d = 0.3 m), whatever this scenario's camera; set "
                     "them (wmr_fmu.model.settings.estimates_with_factors computes them for a camera)"
                 )
+    for warning in warnings:
+        log.warning("%s", warning)
     return warnings

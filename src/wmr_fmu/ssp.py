@@ -253,8 +253,7 @@ def _checked_connections(
 def _check_parameter_use(scenario: Scenario, fmus: dict[str, ResolvedFmu]) -> None:
     """Parameters our FMUs would ignore are an error, default estimates a logged warning
     (:mod:`wmr_fmu.parameter_use`), as for ``wmr-fmu run``."""
-    for warning in check_parameter_use(scenario, {n: f.loaded for n, f in fmus.items()}):
-        log.warning("%s", warning)
+    check_parameter_use(scenario, {n: f.loaded for n, f in fmus.items()})  # warnings logged
 
 
 def base_step(scenario: Scenario) -> Fraction:

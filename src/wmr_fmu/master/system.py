@@ -248,8 +248,6 @@ def load_system(scenario: Scenario, resolve_fmu: FmuResolver | None = None,
         parameters[name] = values
     # parameters one of our FMUs would ignore (error) or default silently (warning)
     warnings = check_parameter_use(scenario, instance_fmu)
-    for warning in warnings:
-        log.warning("%s", warning)
 
     recorded: list[_Port] = []
     if scenario.record is None:

@@ -385,6 +385,7 @@ def run_one(run: RunSpec, limits: RunLimits, key: str, keep_series: bool) -> Run
     # FMU warnings (e.g. the feature point leaving the image) would flood the worker's stderr
     # over hundreds of runs; errors still show, and the last error message is kept regardless
     logging.getLogger("wmr_fmu.fmu").setLevel(logging.ERROR)
+    logging.getLogger("wmr_fmu.parameter_use").setLevel(logging.ERROR)  # same for every run
     announce_start(key, run.index)
     bundle = _bundle()
     return execute_run(run, limits, bundle, bundle.scratch, keep_series)
