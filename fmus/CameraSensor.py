@@ -156,7 +156,7 @@ class CameraSensor(WmrSlave):
         u, v, visible, depth = frames[max(0, len(frames) - 1 - latency)]
         out = self.values
         out["u"], out["v"], out["visible"], out["depth"] = u, v, visible, depth
-        if visible != self.was_visible:
+        if visible != self.was_visible and not self.in_initialization:  # once, at its end
             if visible:
                 again = " again" if self.seen else ""
                 self.log_info(f"t={self.time:.6g}: feature point visible{again} at ({u:.6g}, {v:.6g})")
