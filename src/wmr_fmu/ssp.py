@@ -55,9 +55,9 @@ from typing import Any
 
 from lxml import etree
 
-from .archive_safety import check_archive_members
+from .archive_safety import CheckedArchive, extraction_dir, open_archive
 from .errors import WmrFmuError
-from .master.fmu import LoadedFmu, Variable, safe_temp_dir
+from .master.fmu import LoadedFmu, Variable
 from .master.timebase import fraction_gcd
 from .scenario import ParameterValue, Scenario, parse_scenario
 
@@ -515,37 +515,12 @@ def export_osp(
 
 
 # --------------------------------------------------------------------------- archive safety
-def check_member_names(names: Iterable[str], archive: Path | str) -> None:
-    """Reject archive member names that could escape the extraction folder."""
-    for name in names:
-        posix = name.replace("\\", "/")
-        parts = PurePosixPath(posix).parts
-        if (
-            posix.startswith("/")
-            or re.match(r"^[A-Za-z]:", posix)
-            or ".." in parts
-            or "\x00" in posix
-        ):
-            raise WmrFmuError(
-                f"{archive}: unsafe archive member '{name}' (absolute path or '..'); "
-                "nothing was extracted"
-            )
-
-
-def _open_archive(path: Path) -> zipfile.ZipFile:
+def _open_archive(path: Path) -> CheckedArchive:
+    """The archive, opened through the checked reader (member names, sizes, ratio: see
+    :mod:`wmr_fmu.archive_safety`)."""
     if not path.is_file():
         raise WmrFmuError(f"{path}: SSP file not found")
-    try:
-        zf = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise WmrFmuError(f"{path}: not a readable SSP archive (zip): {exc}") from None
-    try:
-        check_member_names(zf.namelist(), path)
-        check_archive_members(zf.infolist(), path)  # also symlinks
-    except WmrFmuError:
-        zf.close()
-        raise
-    return zf
+    return open_archive(path, kind="SSP archive")
 
 
 # --------------------------------------------------------------------------- SSD reading
@@ -699,7 +674,7 @@ def _read_parameter_set(
 
 
 def _read_bindings(
-    element: etree._Element, zf: zipfile.ZipFile, ssp: Path, where: str
+    element: etree._Element, zf: CheckedArchive, ssp: Path, where: str
 ) -> list[tuple[str, ParameterValue, str | None]]:
     """All parameter values bound to an element (component or system)."""
     values: list[tuple[str, ParameterValue, str | None]] = []
@@ -847,8 +822,11 @@ def load_ssp(path: Path | str, *, extract_dir: Path | None = None) -> Scenario:
             if comp.fmu_member in fmu_paths:
                 continue
             target = fmu_dir / f"{len(fmu_paths):02d}_{PurePosixPath(comp.fmu_member).name}"
-            with zf.open(comp.fmu_member) as src, open(target, "wb") as dst:
-                shutil.copyfileobj(src, dst)
+            try:
+                zf.copy_to(comp.fmu_member, target)  # streamed, bounded (archive_safety)
+            except OSError as exc:
+                raise WmrFmuError(f"{ssp}: cannot extract {comp.fmu_member} into {fmu_dir} "
+                                  f"({exc.strerror or exc})") from None
             fmu_paths[comp.fmu_member] = target.resolve()
 
     _check_against_fmus(components, fmu_paths, where)
@@ -896,10 +874,10 @@ _VARIABLE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\[\]]*$")
 
 
 def _read_components(
-    system: etree._Element, zf: zipfile.ZipFile, ssp: Path, where: str
+    system: etree._Element, zf: CheckedArchive, ssp: Path, where: str
 ) -> dict[str, _Component]:
     components: dict[str, _Component] = {}
-    members = set(zf.namelist())
+    members = set(zf.names())
     elements = system.find(_q(SSD_NS, "Elements"))
     if elements is None or len(elements) == 0:
         raise WmrFmuError(f"{where}: the system has no components")
@@ -1034,10 +1012,7 @@ _EXTRACT_DIRS: list[Path] = []
 def _session_extract_dir() -> Path:
     """A temporary folder for FMUs taken out of SSP archives, removed at interpreter exit."""
     if not _EXTRACT_DIRS:
-        import atexit
-
-        _EXTRACT_DIRS.append(safe_temp_dir("wmr_fmu_ssp_"))
-        atexit.register(lambda: [shutil.rmtree(d, ignore_errors=True) for d in _EXTRACT_DIRS])
+        _EXTRACT_DIRS.append(extraction_dir("ssp"))  # removed at exit (archive_safety)
     d = _EXTRACT_DIRS[0] / f"ssp{len(list(_EXTRACT_DIRS[0].iterdir()))}"
     return d
 

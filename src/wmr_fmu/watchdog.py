@@ -185,6 +185,9 @@ class StepWatchdog:
             file=sys.stderr, flush=True,
         )
         sys.stdout.flush()
+        from .archive_safety import remove_all_extractions
+
+        remove_all_extractions()  # os._exit skips atexit: no extraction folder left behind
         self._exit(EXIT_TIMEOUT)
 
 

@@ -74,11 +74,47 @@ def child_env() -> dict[str, str]:
     return env
 
 
-def run_cli(*args: str, timeout: float = 120.0, cwd: Path | None = None) -> CliRun:
-    """``python -m wmr_fmu.cli ARGS`` in a fresh process."""
+def run_cli(*args: str, timeout: float = 120.0, cwd: Path | None = None,
+            env: dict[str, str] | None = None) -> CliRun:
+    """``python -m wmr_fmu.cli ARGS`` in a fresh process (``env``: extra variables)."""
     proc = subprocess.run([sys.executable, "-m", "wmr_fmu.cli", *args], capture_output=True,
-                          text=True, timeout=timeout, cwd=cwd, env=child_env(), check=False)
+                          text=True, timeout=timeout, cwd=cwd, env={**child_env(), **(env or {})},
+                          check=False)
     return CliRun(proc.returncode, proc.stdout, proc.stderr)
+
+
+def run_cli_measured(*args: str, timeout: float = 120.0, cwd: Path | None = None,
+                     env: dict[str, str] | None = None) -> tuple[CliRun, int]:
+    """:func:`run_cli`, and the child's peak resident memory in kB (``wait4``'s ``ru_maxrss``)."""
+    import tempfile
+
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "wmr_fmu.cli", *args], stdout=out,
+                                stderr=err, text=True, cwd=cwd,
+                                env={**child_env(), **(env or {})})
+        try:
+            _, status, usage = _wait4(proc.pid, timeout)
+        except BaseException:
+            proc.kill()
+            proc.wait()
+            raise
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        return CliRun(proc.returncode, out.read(), err.read()), int(usage.ru_maxrss)
+
+
+def _wait4(pid: int, timeout: float) -> tuple[int, int, object]:
+    import time
+
+    deadline = time.monotonic() + timeout
+    while True:
+        wpid, status, usage = os.wait4(pid, os.WNOHANG)
+        if wpid == pid:
+            return wpid, status, usage
+        if time.monotonic() > deadline:
+            raise subprocess.TimeoutExpired(str(pid), timeout)
+        time.sleep(0.02)
 
 
 def signal_name(returncode: int) -> str:

@@ -5,9 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fmpy import read_model_description
-
 from .. import fmubuild
+from ..archive_safety import read_model_description
 from .validate import resolve_fmu
 
 _CAUSALITY_ORDER = {"parameter": 0, "calculatedParameter": 1, "input": 2, "output": 3, "local": 4}
@@ -20,7 +19,7 @@ def _start(var) -> str:
 
 
 def port_rows(path: Path) -> tuple[object, list[tuple[str, ...]]]:
-    md = read_model_description(str(path))
+    md = read_model_description(path, validate=True)  # the checked reader (archive_safety)
     variables = sorted(md.modelVariables, key=lambda v: _CAUSALITY_ORDER.get(v.causality, 9))
     rows = [
         (v.name, v.type, v.causality, v.variability,

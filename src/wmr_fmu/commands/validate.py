@@ -9,6 +9,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from .. import fmubuild
+from ..archive_safety import read_model_description as checked_model_description
 from ..errors import WmrFmuError
 
 
@@ -44,6 +45,7 @@ def metadata_problems(path: Path) -> list[str]:
 
 
 def validate_one(path: Path) -> list[str]:
+    checked_model_description(path)  # hostile archives refused before fmpy opens it (bounded)
     problems = list(validate_fmu(str(path)))
     if not problems:  # the metadata checks need a readable model description
         problems += metadata_problems(path)

@@ -18,17 +18,13 @@ from __future__ import annotations
 
 import ctypes
 import logging
-import re
-import shutil
-import tempfile
 import weakref
-import zipfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fmpy import calloc, free, read_model_description
+from fmpy import calloc, free
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -37,7 +33,13 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
 )
 
-from ..archive_safety import check_archive_members
+from ..archive_safety import (
+    extraction_dir,
+    open_archive,
+    read_model_description,
+    remove_extraction,
+    safe_temp_dir,  # noqa: F401 - re-exported (sweep bundles)
+)
 from ..errors import WmrFmuError
 
 STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
@@ -55,28 +57,12 @@ UNLOAD_LIBRARIES = True
 #: Instances by name while they exist (for routing log messages).
 _LIVE_INSTANCES: dict[str, FmuInstance] = {}
 
-_SAFE_PATH = re.compile(r"^[A-Za-z0-9_./-]+$")
 _LOG_LEVELS = (logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.ERROR,
                logging.INFO)
 
 
 def status_name(status: int) -> str:
     return STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"status {status}"
-
-
-def safe_temp_dir(prefix: str) -> Path:
-    """A fresh temporary directory whose absolute path pythonfmu can handle."""
-    for base in (None, "/tmp", "/var/tmp"):
-        if base is not None and not Path(base).is_dir():
-            continue
-        d = Path(tempfile.mkdtemp(prefix=prefix, dir=base)).resolve()
-        if _SAFE_PATH.match(str(d)):
-            return d
-        shutil.rmtree(d, ignore_errors=True)
-    raise WmrFmuError(
-        "no temporary directory with a plain ASCII path to extract FMUs into; "
-        "set TMPDIR to one (letters, digits, _ . / - only)"
-    )
 
 
 @dataclass(frozen=True)
@@ -100,20 +86,9 @@ class LoadedFmu:
         self.where = where
         if not path.is_file():
             raise WmrFmuError(f"{where}: FMU file not found: {path}")
-        try:
-            with zipfile.ZipFile(path) as zf:
-                bad = zf.testzip()
-                if bad is not None:
-                    raise WmrFmuError(f"{where}: corrupt FMU {path} (member {bad})")
-                # absolute, '..', NUL or symlink members: refused before anything is extracted
-                check_archive_members(zf.infolist(), path, where)
-        except (zipfile.BadZipFile, OSError) as exc:
-            raise WmrFmuError(f"{where}: unreadable FMU {path} ({exc})") from None
-        try:
-            md = read_model_description(str(path), validate=False)
-        except Exception as exc:
-            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise WmrFmuError(f"{where}: unreadable FMU {path}: {first}") from None
+        # names, declared and actual sizes, ratio and CRC of every member (bounded memory and
+        # time whatever the archive), then the model description (modelIdentifier checked)
+        md = read_model_description(path, where, verify=True)
         if md.fmiVersion != "2.0":
             raise WmrFmuError(f"{where}: {path} is FMI {md.fmiVersion}, only FMI 2.0 is supported")
         if md.coSimulation is None:
@@ -153,19 +128,22 @@ class LoadedFmu:
     @property
     def unzip_dir(self) -> Path:
         if self._unzip_dir is None:
-            d = safe_temp_dir("wmr_fmu_")
+            d = extraction_dir("fmu")
             try:
-                with zipfile.ZipFile(self.path) as zf:
-                    zf.extractall(d)
-            except (zipfile.BadZipFile, OSError) as exc:
-                shutil.rmtree(d, ignore_errors=True)
+                with open_archive(self.path, kind="FMU", where=self.where) as archive:
+                    archive.extract_all(d)
+            except WmrFmuError:
+                remove_extraction(d)
+                raise
+            except OSError as exc:
+                remove_extraction(d)
                 raise WmrFmuError(f"{self.where}: cannot extract FMU {self.path} ({exc})") from None
             self._unzip_dir = d
         return self._unzip_dir
 
     def cleanup(self) -> None:
         if self._unzip_dir is not None:
-            shutil.rmtree(self._unzip_dir, ignore_errors=True)
+            remove_extraction(self._unzip_dir)
             self._unzip_dir = None
 
     def outputs(self) -> list[Variable]:

@@ -20,6 +20,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from ..archive_safety import open_archive
 from ..errors import WmrFmuError
 
 
@@ -38,8 +39,8 @@ def _literal(tree: ast.Module, name: str) -> dict:
 def postprocess_model_description(fmu: Path, units: dict[str, str],
                                   dependencies: dict[str, list[str]]) -> None:
     """Add units (with ``UnitDefinitions``) and output dependencies to an FMU's XML, in place."""
-    with zipfile.ZipFile(fmu) as zf:
-        members = {n: zf.read(n) for n in zf.namelist()}
+    with open_archive(fmu, kind="FMU") as archive:  # the checked reader, as for any FMU
+        members = {n: b"".join(archive.stream(n)) for n in archive.names()}
     root = ET.fromstring(members["modelDescription.xml"])
     variables = root.find("ModelVariables")
     if variables is None:

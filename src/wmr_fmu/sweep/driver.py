@@ -71,6 +71,7 @@ def columns_of(sweep: Sweep) -> list[str]:
 def _collect_fmus(sweep: Sweep, runs: list[RunSpec]) -> tuple[dict[str, bytes], dict[str, str]]:
     """FMU bytes by bundle key, and instance-fmu text -> key, for every FMU the runs use."""
     from .. import fmubuild
+    from ..archive_safety import read_model_description
 
     by_text: dict[str, str] = {}
     bundle: dict[str, bytes] = {}
@@ -88,6 +89,8 @@ def _collect_fmus(sweep: Sweep, runs: list[RunSpec]) -> tuple[dict[str, bytes], 
             else:
                 raise WmrFmuError(f"{where}: unknown FMU name '{spec.fmu}' (ours: "
                                   f"{', '.join(fmubuild.FMU_NAMES)}; or give a path ending in .fmu)")
+            # the checked reader first: the bundle holds the archive in memory (bounded size)
+            read_model_description(path, where, verify=True)
             try:
                 data = path.read_bytes()
             except OSError as exc:

@@ -149,9 +149,9 @@ class FmuBundle(WorkerPlugin):
         """Output names of a bundled FMU (model description read once per worker)."""
         cached = self._outputs.get(name)
         if cached is None:
-            from fmpy import read_model_description
+            from ..archive_safety import read_model_description
 
-            md = read_model_description(str(self.resolve(name)), validate=False)
+            md = read_model_description(self.resolve(name), f"FMU '{name}'")
             cached = frozenset(v.name for v in md.modelVariables if v.causality == "output")
             self._outputs[name] = cached
         return cached
