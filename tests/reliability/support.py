@@ -86,35 +86,46 @@ def run_cli(*args: str, timeout: float = 120.0, cwd: Path | None = None,
 def run_cli_measured(*args: str, timeout: float = 120.0, cwd: Path | None = None,
                      env: dict[str, str] | None = None) -> tuple[CliRun, int]:
     """:func:`run_cli`, and the child's peak resident memory in kB (``wait4``'s ``ru_maxrss``)."""
+    return _spawn_measured([sys.executable, "-m", "wmr_fmu.cli", *args], timeout, cwd, env)
+
+
+def _spawn_measured(cmd: list[str], timeout: float, cwd: Path | None,
+                    env: dict[str, str] | None) -> tuple[CliRun, int]:
     import tempfile
+    import time
 
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "wmr_fmu.cli", *args], stdout=out,
-                                stderr=err, text=True, cwd=cwd,
+        proc = subprocess.Popen(cmd, stdout=out, stderr=err, text=True, cwd=cwd,
                                 env={**child_env(), **(env or {})})
-        try:
-            _, status, usage = _wait4(proc.pid, timeout)
-        except BaseException:
-            proc.kill()
-            proc.wait()
-            raise
+        deadline = time.monotonic() + timeout
+        while True:
+            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+            if pid == proc.pid:
+                break
+            if time.monotonic() > deadline:
+                proc.kill()
+                _, status, usage = os.wait4(proc.pid, 0)
+                break
+            time.sleep(0.02)
         proc.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0)
         err.seek(0)
         return CliRun(proc.returncode, out.read(), err.read()), int(usage.ru_maxrss)
 
 
-def _wait4(pid: int, timeout: float) -> tuple[int, int, object]:
-    import time
+def run_batch(argvs: list[list[str]], spec: Path, *, timeout: float = 400.0,
+              env: dict[str, str] | None = None) -> tuple[list[dict], int, CliRun]:
+    """Many ``wmr-fmu`` command lines in one subprocess (``cli_batch.py``).
 
-    deadline = time.monotonic() + timeout
-    while True:
-        wpid, status, usage = os.wait4(pid, os.WNOHANG)
-        if wpid == pid:
-            return wpid, status, usage
-        if time.monotonic() > deadline:
-            raise subprocess.TimeoutExpired(str(pid), timeout)
-        time.sleep(0.02)
+    Returns one record per command line (rc, stderr, traceback, wall_s), the batch process's
+    peak resident memory in kB and the batch process's own outcome."""
+    import json
+
+    spec.write_text(json.dumps(argvs), encoding="utf-8")
+    batch = Path(__file__).with_name("cli_batch.py")
+    run, peak = _spawn_measured([sys.executable, str(batch), str(spec)], timeout, None, env)
+    records = [json.loads(line) for line in run.stdout.splitlines() if line.startswith("{")]
+    return records, peak, run
 
 
 def signal_name(returncode: int) -> str:

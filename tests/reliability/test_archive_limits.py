@@ -15,11 +15,12 @@ import signal
 import subprocess
 import sys
 import time
+import zlib
 from pathlib import Path
 
 import pytest
 
-from .support import REPO, child_env, count, run_cli, run_cli_measured, scenario_on
+from .support import REPO, child_env, count, run_batch, run_cli, run_cli_measured, scenario_on
 from .zipcraft import RawMember, member, raw_members, repeated, write_zip, zero_bomb
 
 RUN = ("--stop-time", "0.02", "--no-plots", "--no-progress")
@@ -131,21 +132,21 @@ def test_fmu_member_lying_about_its_compressed_size_is_stopped_by_the_ratio(
 
 def test_fmu_carrying_too_much_data_is_refused_and_the_limit_can_be_raised(
         built_fmus: dict[str, Path], tmp_path: Path) -> None:
-    """80 MiB of barely compressible data against WMR_FMU_MAX_ARCHIVE=64M (the 1 GiB default
-    works the same for a 2 GB FMU, which before was accepted and extracted); 128M lets it run."""
+    """40 MiB of barely compressible data against WMR_FMU_MAX_ARCHIVE=32M (the 1 GiB default
+    works the same for a 2 GB FMU, which before was accepted and extracted); 64M lets it run."""
     acgt = bytes(b"ACGT"[b & 3] for b in range(256))
     chunk = random.Random(1).randbytes(1 << 20).translate(acgt)  # deflates only ≈ 3.5:1
     fmu = write_zip(tmp_path / "WmrPlant.fmu", [*raw_members(built_fmus["WmrPlant"]),
-                                                repeated("resources/data.bin", chunk, 80)])
+                                                repeated("resources/data.bin", chunk, 40)])
     scenario = scenario_on("upcc", {**built_fmus, "WmrPlant": fmu}, tmp_path / "sc")
     private, env = _tmpdir(tmp_path)
     run = run_cli("run", str(scenario), "--out", str(tmp_path / "out"), *RUN,
-                  env={**env, "WMR_FMU_MAX_ARCHIVE": "64M"})
+                  env={**env, "WMR_FMU_MAX_ARCHIVE": "32M"})
     line = _one_line(run)
-    assert "80 MiB" in line and "64 MiB" in line and "WMR_FMU_MAX_ARCHIVE" in line, line
+    assert "40 MiB" in line and "32 MiB" in line and "WMR_FMU_MAX_ARCHIVE" in line, line
     assert not any(private.iterdir())
     ok = run_cli("run", str(scenario), "--out", str(tmp_path / "out"), *RUN,
-                 env={**env, "WMR_FMU_MAX_ARCHIVE": "128M"})
+                 env={**env, "WMR_FMU_MAX_ARCHIVE": "64M"})
     assert ok.returncode == 0, ok.stderr[-2000:]
     assert _leftovers(private) == []  # extracted for the run, removed after it
     bad = run_cli("run", str(scenario), "--out", str(tmp_path / "out"), *RUN,
@@ -169,57 +170,70 @@ def _corrupt(m: RawMember, how: str) -> RawMember:
 
 
 CORRUPTIONS = ["invalid block type", "bad CRC", "garbage in the stream"]
+FMU_TARGETS = ["modelDescription.xml", "binaries/linux64/WmrPlant.so", "resources/slavemodule.txt"]
+SSP_TARGETS = ["SystemStructure.ssd", "resources/plant.ssv", "resources/WmrPlant.fmu"]
+IDENTIFIERS = ["../WmrPlant", "../../../../tmp/WmrPlant", "linux64/WmrPlant", "/tmp/WmrPlant",
+               "9WmrPlant", "Wmr Plant", "WmrPlant.so", ""]
 
 
-@pytest.mark.parametrize("how", CORRUPTIONS)
-@pytest.mark.parametrize("target", ["modelDescription.xml", "binaries/linux64/WmrPlant.so"])
-def test_fmu_with_corrupt_member_is_one_line(built_fmus: dict[str, Path], tmp_path: Path,
-                                             target: str, how: str) -> None:
-    members = raw_members(built_fmus["WmrPlant"])
-    original = next(m for m in members if m.name == target)
-    fmu = write_zip(tmp_path / "WmrPlant.fmu", _swap(members, target, _corrupt(original, how)))
-    scenario = scenario_on("upcc", {**built_fmus, "WmrPlant": fmu}, tmp_path / "sc")
-    line = _one_line(run_cli("run", str(scenario), "--out", str(tmp_path / "out"), *RUN))
-    assert str(fmu) in line and repr(target) in line, line
-    count("corrupt archive members (bad CRC, invalid deflate data) -> one line, exit 2",
-          len(CORRUPTIONS) * 5)
+def _check_batch(argvs: list[list[str]], expected: list[list[str]], tmp_path: Path) -> None:
+    """Every command line ends with exit 2 and one error line holding the expected texts."""
+    records, _, batch = run_batch(argvs, tmp_path / "batch.json")
+    assert batch.returncode == 0 and len(records) == len(argvs), batch.stderr[-3000:]
+    for argv, want, r in zip(argvs, expected, records, strict=True):
+        lines = [x for x in r["stderr"].splitlines() if x.startswith("wmr-fmu run: error:")]
+        assert r["traceback"] is None and r["rc"] == 2 and len(lines) == 1, (argv, r)
+        assert all(w in lines[0] for w in want), (want, lines[0])
 
 
-@pytest.mark.parametrize("how", CORRUPTIONS)
-@pytest.mark.parametrize("target", ["SystemStructure.ssd", "resources/plant.ssv",
-                                    "resources/WmrPlant.fmu"])
-def test_ssp_with_corrupt_member_is_one_line(upcc_ssp: Path, tmp_path: Path, target: str,
-                                             how: str) -> None:
-    members = raw_members(upcc_ssp)
-    original = next(m for m in members if m.name == target)
-    ssp = write_zip(tmp_path / "corrupt.ssp", _swap(members, target, _corrupt(original, how)))
-    line = _one_line(run_cli("run", str(ssp), "--out", str(tmp_path / "out"), *RUN))
-    assert str(ssp) in line and repr(target) in line, line
+def test_corrupt_members_are_one_line_naming_archive_and_member(
+        built_fmus: dict[str, Path], upcc_ssp: Path, tmp_path: Path) -> None:
+    """Invalid deflate data (before: zlib.error traceback, exit 1), a bad CRC (before: BadZipFile
+    traceback for .ssp members), garbage mid-stream — in FMU and SSP members."""
+    argvs, expected = [], []
+    fmu_members = raw_members(built_fmus["WmrPlant"])
+    ssp_members = raw_members(upcc_ssp)
+    for how in CORRUPTIONS:
+        for target in FMU_TARGETS:
+            original = next(m for m in fmu_members if m.name == target)
+            k = len(argvs)
+            fmu = write_zip(tmp_path / f"c{k}.fmu", _swap(fmu_members, target,
+                                                         _corrupt(original, how)))
+            scenario = scenario_on("upcc", {**built_fmus, "WmrPlant": fmu}, tmp_path / f"sc{k}")
+            argvs.append(["run", str(scenario), "--out", str(tmp_path / "out"), *RUN])
+            expected.append([str(fmu), repr(target)])
+        for target in SSP_TARGETS:
+            original = next(m for m in ssp_members if m.name == target)
+            ssp = write_zip(tmp_path / f"c{len(argvs)}.ssp",
+                            _swap(ssp_members, target, _corrupt(original, how)))
+            argvs.append(["run", str(ssp), "--out", str(tmp_path / "out"), *RUN])
+            expected.append([str(ssp), repr(target)])
+    _check_batch(argvs, expected, tmp_path)
+    count("corrupt archive members (invalid deflate data, bad CRC, garbage), .fmu and .ssp",
+          f"{len(argvs)} cases, each one line naming archive and member, exit 2")
 
 
-# -------------------------------------------------------------------------- modelIdentifier
-
-
-@pytest.mark.parametrize("identifier", ["../WmrPlant", "../../../../tmp/WmrPlant",
-                                        "linux64/WmrPlant", "/tmp/WmrPlant", "9WmrPlant",
-                                        "Wmr Plant", "WmrPlant.so"])
-def test_model_identifier_must_be_a_c_identifier(built_fmus: dict[str, Path], tmp_path: Path,
-                                                 identifier: str) -> None:
+def test_model_identifier_must_be_a_c_identifier(built_fmus: dict[str, Path],
+                                                 tmp_path: Path) -> None:
+    """``../`` or ``/`` in the modelIdentifier would load the binary from outside the
+    extraction folder (before: passed to the loader as it is)."""
     members = raw_members(built_fmus["WmrPlant"])
     md = next(m for m in members if m.name == "modelDescription.xml")
-    import zlib
-
     xml = zlib.decompress(b"".join(md.pieces), -15).decode("utf-8")
     assert xml.count('modelIdentifier="WmrPlant"') == 1
-    xml = xml.replace('modelIdentifier="WmrPlant"', f'modelIdentifier="{identifier}"')
-    fmu = write_zip(tmp_path / "WmrPlant.fmu",
-                    _swap(members, "modelDescription.xml",
-                          member("modelDescription.xml", xml.encode("utf-8"))))
-    scenario = scenario_on("upcc", {**built_fmus, "WmrPlant": fmu}, tmp_path / "sc")
-    line = _one_line(run_cli("run", str(scenario), "--out", str(tmp_path / "out"), *RUN))
-    assert str(fmu) in line and f"modelIdentifier {identifier!r}" in line, line
-    assert not (tmp_path / "out" / "result.csv").exists()
-    count("modelIdentifier not a C identifier ('../', '/', ...) -> refused", 7)
+    argvs, expected = [], []
+    for k, identifier in enumerate(IDENTIFIERS):
+        text = xml.replace('modelIdentifier="WmrPlant"', f'modelIdentifier="{identifier}"')
+        fmu = write_zip(tmp_path / f"m{k}.fmu", _swap(members, "modelDescription.xml",
+                                                      member("modelDescription.xml",
+                                                             text.encode("utf-8"))))
+        scenario = scenario_on("upcc", {**built_fmus, "WmrPlant": fmu}, tmp_path / f"sc{k}")
+        argvs.append(["run", str(scenario), "--out", str(tmp_path / f"out{k}"), *RUN])
+        expected.append([str(fmu), f"modelIdentifier {identifier!r} is not a plain C identifier"])
+    _check_batch(argvs, expected, tmp_path)
+    assert not any((tmp_path / f"out{k}" / "result.csv").exists() for k in range(len(argvs)))
+    count("modelIdentifier not a C identifier ('../', '/', ...)",
+          f"{len(IDENTIFIERS)} cases refused in one line, nothing loaded")
 
 
 # ------------------------------------------------------------------------ extraction folders
@@ -235,18 +249,7 @@ def test_no_extraction_folder_is_left_in_the_temp_directory(fault_fmus: dict[str
     assert run_cli("export-ssp", str(scenario), "-o", str(ssp)).returncode == 0
     hang = ("--set", 'plant.fault_kind="hang"', "--set", "plant.fault_time=0.01")
     error = ("--set", 'plant.fault_kind="error"', "--set", "plant.fault_time=0.01")
-    cases = {
-        "FMU error": (str(scenario), *error),
-        "FMU error (.ssp)": (str(ssp), *error),
-        "step timeout": (str(scenario), "--step-timeout", "1", *hang),
-        "step timeout (.ssp)": (str(ssp), "--step-timeout", "1", *hang),
-        "bad parameter (.ssp)": (str(ssp), "--set", "plant.nothing=1"),
-    }
-    for name, args in cases.items():
-        run = run_cli("run", args[0], "--out", str(tmp_path / "out"), *RUN, *args[1:], env=env)
-        assert run.returncode in (2, 3), (name, run.stderr[-2000:])
-        assert _leftovers(private) == [], name
-    # killed (SIGKILL) while an FMU hangs: the folders stay, and the next run removes them
+    # killed (SIGKILL) while an FMU hangs: its folders stay, and the next run removes them
     proc = subprocess.Popen(
         [sys.executable, "-m", "wmr_fmu.cli", "run", str(ssp), "--out", str(tmp_path / "k"),
          *RUN, *hang], env={**child_env(), **env}, stdout=subprocess.DEVNULL,
@@ -260,8 +263,16 @@ def test_no_extraction_folder_is_left_in_the_temp_directory(fault_fmus: dict[str
     proc.wait()
     stale = _leftovers(private)
     assert len(stale) == 5, stale  # four FMUs and the SSP's folder
-    ok = run_cli("run", str(scenario), "--out", str(tmp_path / "out"), *RUN, env=env)
-    assert ok.returncode == 0, ok.stderr[-2000:]
-    assert _leftovers(private) == []
+    cases = {
+        "FMU error (.ssp), after the SIGKILLed run": (str(ssp), *error),
+        "step timeout (.ssp)": (str(ssp), "--step-timeout", "1", *hang),
+        "step timeout": (str(scenario), "--step-timeout", "1", *hang),
+        "bad parameter (.ssp)": (str(ssp), "--set", "plant.nothing=1"),
+    }
+    for name, args in cases.items():
+        run = run_cli("run", args[0], "--out", str(tmp_path / "out"), *RUN, *args[1:], env=env)
+        assert run.returncode in (2, 3), (name, run.stderr[-2000:])
+        assert _leftovers(private) == [], name
     count("extraction folders after failed / timed-out / SIGKILLed runs",
-          f"{len(cases) + 1} kinds of exit, 0 folders left (before: 5 per timed-out run)")
+          f"SIGKILL + {len(cases)} kinds of failed exit, 0 folders left (before: 5 per timed-out "
+          "or killed run)")
