@@ -4,10 +4,11 @@ Every member the project reads or extracts from an archive goes through :class:`
 (:func:`open_archive`). Opening an archive checks, before anything is read:
 
 * the number of members and the size of the central directory (both held in memory);
-* every member name: refused when it is absolute (``/x``, ``C:x``, ``\\\\server\\x``), has a
-  ``..`` component, contains a NUL character, is a symbolic link (Unix mode ``S_IFLNK`` in the
-  member's external attributes) or appears twice — extracting any of these could write outside
-  the extraction folder, follow a link out of it, or make it ambiguous which member is used;
+* every member name: refused when it is empty or absolute (``/x``, ``C:x``, ``\\\\server\\x``),
+  has a ``..`` component, contains a NUL character, is a symbolic link (Unix mode ``S_IFLNK`` in
+  the member's external attributes) or names the same path as another member (``a``, ``./a``) —
+  extracting any of these could write outside the extraction folder, follow a link out of it,
+  or make it ambiguous which member is used;
 * the *declared* sizes: no member and not the whole archive larger than the size limit, no member
   inflating more than the ratio limit relative to its compressed size, no encrypted member.
 
@@ -117,6 +118,8 @@ def unsafe_reason(info: zipfile.ZipInfo) -> str | None:
         return "absolute path"
     if ".." in PurePosixPath(name).parts:
         return "'..' in its path"
+    if not PurePosixPath(name).parts:
+        return "empty name"
     mode = info.external_attr >> 16
     if stat.S_ISLNK(mode):
         return "symbolic link"
@@ -130,14 +133,16 @@ def check_archive_members(members: Iterable[zipfile.ZipInfo], archive: Path | st
     seen: set[str] = set()
     for info in members:
         reason = unsafe_reason(info)
-        if reason is None and info.filename in seen:
-            reason = "the name appears twice"
+        # the path it would be extracted to ('./a', 'a' and 'a\\' are one file)
+        key = "/".join(PurePosixPath(info.filename.replace("\\", "/")).parts)
+        if reason is None and key in seen:
+            reason = "a second member with that path"
         if reason is not None:
             raise WmrFmuError(
                 f"{prefix}{archive}: unsafe archive member {info.filename!r} ({reason}); "
                 "nothing was extracted"
             )
-        seen.add(info.filename)
+        seen.add(key)
 
 
 def _entries_in_directory(path: Path) -> tuple[int, int] | None:
@@ -270,12 +275,19 @@ class CheckedArchive:
                     yield out, read
             return
         # other methods (bzip2, lzma): zipfile's own reader; ratio against the declared size
-        with self._zf.open(info) as src:
-            while True:
-                piece = src.read(CHUNK)
-                if not piece:
-                    return
-                yield piece, info.compress_size
+        try:
+            with self._zf.open(info) as src:
+                while True:
+                    piece = src.read(CHUNK)
+                    if not piece:
+                        return
+                    yield piece, info.compress_size
+        except WmrFmuError:
+            raise
+        except Exception as exc:  # each decompressor has its own errors (LZMAError, OSError, ...)
+            raise self._member_error(
+                info, f"corrupt or unsupported compressed data (method {info.compress_type}: "
+                f"{_one_line(exc)})") from None
 
     def stream(self, name: str, cap: int | None = None, cap_hint: str = "") -> Iterator[bytes]:
         """The inflated bytes of one member, checked while they stream (see the module)."""
@@ -391,8 +403,8 @@ def open_archive(path: Path | str, *, kind: str = "archive", where: str | None =
 
 
 def _one_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
+    text = " ".join(str(exc).split())
+    return text if text else type(exc).__name__
 
 
 # --------------------------------------------------------------------------- model descriptions

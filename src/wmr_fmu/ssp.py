@@ -614,7 +614,8 @@ def _parse_xml(data: bytes, where: str) -> etree._Element:
     try:
         return etree.fromstring(data, parser)
     except etree.XMLSyntaxError as exc:
-        raise WmrFmuError(f"{where}: not well-formed XML: {exc}") from None
+        # lxml's message may hold a newline (e.g. for a NUL character): keep the error one line
+        raise WmrFmuError(f"{where}: not well-formed XML: {' '.join(str(exc).split())}") from None
 
 
 def _archive_member(path: str, base: str, where: str, what: str) -> str:

@@ -243,7 +243,8 @@ class FmuInstance:
         try:
             self.slave.instantiate(callbacks=cb, loggingOn=True)
         except Exception:
-            msg = self.last_error_message or "fmi2Instantiate returned NULL"
+            # one line: a damaged FMU's message may carry a whole Python traceback
+            msg = " ".join((self.last_error_message or "fmi2Instantiate returned NULL").split())
             self.dead = True
             raise WmrFmuError(f"{self.fmu.where}: cannot instantiate '{self.name}': {msg}") from None
         self.component = self.slave.component
