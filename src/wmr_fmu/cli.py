@@ -3,7 +3,13 @@
 Every sub-command lives in its own module under :mod:`wmr_fmu.commands`; each module exposes
 ``register(subparsers)`` which adds its parser and sets ``func`` (called with the parsed args,
 returning an exit code). User mistakes raise :class:`wmr_fmu.errors.WmrFmuError` and are printed
-as one line on stderr with exit code 2.
+as one line on stderr with exit code 2 (control characters in the message escaped).
+
+A closed stdout (``wmr-fmu info X | head -1``, the reader gone) ends any command silently with
+exit code 141 — what a shell reports for a tool stopped by SIGPIPE (128 + 13), so
+``set -o pipefail`` sees it as usual — without a traceback and without a signal: Python ignores
+SIGPIPE, the write fails with EPIPE, and stdout is pointed at /dev/null so that the interpreter's
+final flush cannot fail again. Whatever the command had written to files by then is complete.
 """
 
 from __future__ import annotations
@@ -11,10 +17,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 from collections.abc import Sequence
 
-from .errors import WmrFmuError
+from .errors import WmrFmuError, one_line
 
 #: Sub-command modules, in the order ``wmr-fmu --help`` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -43,17 +50,55 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Exit code when stdout is a pipe whose reader is gone (128 + SIGPIPE, as a shell reports it).
+EXIT_BROKEN_PIPE = 141
+
+
+def _stdout_closed() -> bool:
+    """Whether stdout is a pipe with no reader left (POLLERR on its write end)."""
+    try:
+        import select
+
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(ev & select.POLLERR for _, ev in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - no poll() (Windows)
+        return True
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except BrokenPipeError:
+        if not _stdout_closed():
+            print("wmr-fmu: error: broken pipe (a connection closed while writing to it)",
+                  file=sys.stderr)
+            return 2
+        # the reader of stdout went away: stop quietly; point stdout at /dev/null so that the
+        # interpreter's flush at exit does not fail again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_BROKEN_PIPE
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, or a usage error: flush here, where a pipe error is caught
+        sys.stdout.flush()
+        raise exc
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(levelname)s %(name)s: %(message)s",
     )
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()
+        return code
     except WmrFmuError as exc:
-        print(f"wmr-fmu {args.command}: error: {exc}", file=sys.stderr)
+        print(f"wmr-fmu {args.command}: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"wmr-fmu {args.command}: interrupted", file=sys.stderr)

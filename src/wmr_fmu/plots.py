@@ -14,6 +14,8 @@ Signals are found by variable name whatever the instance is called (``camera.u``
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -22,6 +24,7 @@ import numpy as np
 
 from .errors import WmrFmuError
 from .master.recorder import read_result_csv
+from .outdir import output_error
 
 
 class RunData:
@@ -44,6 +47,8 @@ class RunData:
                 self.meta = json.loads(meta_path.read_text(encoding="utf-8"))
             except (ValueError, OSError):
                 self.meta = {}
+        if isinstance(self.meta, dict) and "result_csv" in self.meta:
+            check_pair(csv_path, meta_path, self.meta)
         self.time = self.data[:, 0]
         self._by_var: dict[str, int] = {}
         for i, n in enumerate(self.names[1:], start=1):
@@ -82,13 +87,49 @@ class RunData:
         return f"{name}" + (f" ({status})" if status and status != "ok" else "")
 
 
+def file_identity(path: Path) -> dict[str, object]:
+    """``{"sha256": …, "bytes": …}`` of a file, as ``meta.json`` records its ``result.csv``."""
+    h = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            h.update(block)
+            size += len(block)
+    return {"sha256": h.hexdigest(), "bytes": size}
+
+
+def check_pair(csv_path: Path, meta_path: Path, meta: dict) -> None:
+    """Refuse a ``result.csv`` that is not the one the ``meta.json`` beside it describes (a run
+    that failed into a folder holding an older result, or a file copied or edited since)."""
+    expected = meta.get("result_csv")
+    status = meta.get("status", "?")
+    if expected is None:
+        raise WmrFmuError(
+            f"{csv_path}: not from the run in {meta_path} (status {status}; that run wrote no "
+            "result.csv): an older run's result; run the scenario again")
+    try:
+        actual = file_identity(csv_path)
+    except OSError as exc:
+        raise WmrFmuError(f"{csv_path}: unreadable ({exc.strerror})") from None
+    if not isinstance(expected, dict) or actual != {k: expected.get(k) for k in actual}:
+        raise WmrFmuError(
+            f"{csv_path}: does not belong to {meta_path} (status {status}): its SHA-256 or size "
+            "differs from the one that run wrote — another run's result, or edited since")
+
+
 def _save(fig: object, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=110)  # type: ignore[attr-defined]
-    plt.close(fig)  # type: ignore[arg-type]
-    os.replace(tmp, path)
+    try:
+        fig.savefig(tmp, dpi=110)  # type: ignore[attr-defined]
+        os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise output_error(path, exc) from None
+    finally:
+        plt.close(fig)  # type: ignore[arg-type]
     return path
 
 
@@ -133,7 +174,10 @@ def make_plots(run_dir: str | Path, out_dir: str | Path | None = None) -> list[P
     run = Path(run_dir)
     d = RunData(run)
     dest = Path(out_dir) if out_dir is not None else run
-    dest.mkdir(parents=True, exist_ok=True)
+    try:
+        dest.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise output_error(dest, exc, "cannot create the folder for the plots") from None
     t = d.time
     written: list[Path] = []
     title = d.title

@@ -30,13 +30,14 @@ causality, types, units) are done by :mod:`wmr_fmu.master` before any FMU runs.
 from __future__ import annotations
 
 import re
+import sys
 import tomllib
 from dataclasses import dataclass, field, replace
 from fractions import Fraction
 from pathlib import Path
 from typing import Any, Literal
 
-from .errors import WmrFmuError
+from .errors import WmrFmuError, one_line
 from .master.timebase import TimeBase, TimeBaseError, build_time_base, exact_seconds
 
 ParameterValue = bool | int | float | str
@@ -132,14 +133,6 @@ class Scenario:
 def is_fmu_path(text: str) -> bool:
     """Whether an instance's ``fmu`` value is a file path rather than the name of one of ours."""
     return text.endswith((".fmu", ".py")) or "/" in text or "\\" in text
-
-
-def one_line(text: str) -> str:
-    """``text`` with control characters (newlines, ...) escaped: messages stay one line even when
-    a key or name in the file contains them."""
-    if text.isprintable():
-        return text
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def _fail(path: Path, item: str, what: str) -> WmrFmuError:
@@ -353,6 +346,17 @@ def read_toml(path: str | Path, what: str = "scenario") -> dict[str, Any]:
         raise WmrFmuError(f"{p}: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
         raise WmrFmuError(f"{p}: invalid TOML: {exc}") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise WmrFmuError(f"{p}: invalid TOML: {_TOO_DEEP}") from None
+    except ValueError as exc:  # an integer beyond Python's limit for reading digits
+        what = (f"an integer of more than {sys.get_int_max_str_digits()} digits"
+                if "integer string conversion" in str(exc) else str(exc))
+        raise WmrFmuError(one_line(f"{p}: invalid TOML: {what}")) from None
+
+
+#: Why a document that makes :mod:`tomllib` recurse too deeply is refused.
+_TOO_DEEP = ("arrays or inline tables nested too deeply (more than a few hundred levels; "
+             "Python's recursion limit)")
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -360,12 +364,14 @@ def load_scenario(path: str | Path) -> Scenario:
     return parse_scenario(read_toml(path, "scenario"), Path(path))
 
 
-def parse_override_value(text: str) -> ParameterValue:
+def parse_override_value(text: str, where: str = "--set") -> ParameterValue:
     """A ``--set`` value: a TOML scalar (``3``, ``1e8``, ``true``, ``"x"``) or a bare string."""
     try:
         value = tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, ValueError):
         return text
+    except RecursionError:
+        raise WmrFmuError(f"{where}: value: {_TOO_DEEP}") from None
     if not isinstance(value, bool | int | float | str):
         raise WmrFmuError(f"--set: value {text!r} must be a number, boolean or string")
     return value
@@ -392,7 +398,7 @@ def with_overrides(
             )
         spec = instances[ref.instance]
         params = dict(spec.parameters)
-        params[ref.variable] = parse_override_value(rhs.strip())
+        params[ref.variable] = parse_override_value(rhs.strip(), f"--set {one_line(lhs)}")
         instances[ref.instance] = replace(spec, parameters=params)
     stop = scenario.stop_time
     if stop_time is not None:

@@ -162,26 +162,34 @@ class StepWatchdog:
 
     def _fire(self, stuck: float) -> None:
         from .master.recorder import write_json_atomic
+        from .outdir import OutputError
 
         self.fired = True
         master = self.master
         failure = self.describe(stuck)
         out = "?"
+        lost = ""
         if master is not None:
             master.failure = failure
             recorder = master.recorder
             if recorder is not None:
-                recorder.finish()
+                try:
+                    recorder.finish()
+                except OutputError as exc:  # a full disk: the temporary file is removed
+                    lost += f"; {exc}"
             meta = master._meta(False, time.perf_counter() - self._wall0, recorder, None)
             meta["status"] = "timeout"
             meta["failure"] = failure
-            write_json_atomic(master.out_dir / "meta.json", meta)
+            try:
+                write_json_atomic(master.out_dir / "meta.json", meta)
+            except OutputError as exc:
+                lost += f"; {exc}"
             out = str(master.out_dir)
         t = failure["time"]
         print(
             f"wmr-fmu run: error: instance '{failure['instance']}' did not return from "
             f"{failure['function']} at t = {t:g} s within the step timeout of {self.timeout:g} s "
-            f"(results up to the last recorded row in {out}); process ended",
+            f"(results up to the last recorded row in {out}{lost}); process ended",
             file=sys.stderr, flush=True,
         )
         sys.stdout.flush()

@@ -74,9 +74,11 @@ def run(args: argparse.Namespace) -> int:
     meta = result.meta
     plots = []
     if not args.no_plots:
+        from ..outdir import run_folder
         from ..plots import make_plots
 
-        plots = make_plots(out)
+        with run_folder(out):  # a run started into the folder meanwhile: refused, not mixed
+            plots = make_plots(out)
     rtf = meta["real_time_factor"]
     print(
         f"run {scenario.name}: {meta['status']}, {meta['rows']} rows to t = "

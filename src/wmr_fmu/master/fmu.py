@@ -38,7 +38,7 @@ from fmpy.fmi2 import (
 )
 
 from ..archive_safety import check_archive_members
-from ..errors import WmrFmuError
+from ..errors import WmrFmuError, indented_lines
 
 STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
@@ -215,7 +215,10 @@ class FmuInstance:
         level = _LOG_LEVELS[status] if 0 <= status < len(_LOG_LEVELS) else logging.ERROR
         if status >= DISCARD:  # Discard too: meta.json reports why an FMU discarded a step
             target.last_error_message = text
-        target.logger.log(level, "[%s%s] %s", status_name(status), f" {cat}" if cat else "", text)
+        # continuation lines indented, control characters escaped: no line of an FMU's message
+        # can pass for (or overwrite) the one-line error
+        target.logger.log(level, "[%s%s] %s", status_name(status), f" {cat}" if cat else "",
+                          indented_lines(text))
 
     # -- life cycle --------------------------------------------------------------------------
 
@@ -250,7 +253,8 @@ class FmuInstance:
                     text = message.decode("utf-8", "replace") if message else ""
                     level = _LOG_LEVELS[status] if 0 <= status < len(_LOG_LEVELS) else logging.ERROR
                     logging.getLogger(f"wmr_fmu.fmu.{name}").log(level, "[%s] %s",
-                                                                 status_name(status), text)
+                                                                 status_name(status),
+                                                                 indented_lines(text))
                     return
             me._log(env, instance, status, category, message)
 

@@ -4,10 +4,19 @@ Rows are collected in a fixed-size numpy chunk; a full chunk is appended to a te
 next to the destination, so memory stays bounded for long runs. :meth:`CsvRecorder.finish`
 flushes the last rows and renames the temporary file to ``result.csv`` (also after a failed
 run: the rows up to the last good communication point are kept).
+
+A write that fails (no space left, quota, file too large, I/O error) raises
+:class:`~wmr_fmu.outdir.OutputError` naming ``result.csv``; the recorder then takes no more rows,
+and :meth:`CsvRecorder.finish` removes the temporary file (a full disk is not kept full by it)
+and raises the error again. :meth:`CsvRecorder.identity` — the SHA-256 and size of the file that
+was moved into place — goes into ``meta.json``, so a ``result.csv`` and a ``meta.json`` of
+different runs are recognised as such (``wmr-fmu plot`` refuses them).
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import os
 from collections.abc import Sequence
@@ -15,6 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ..outdir import OutputError, output_error
 
 DEFAULT_CHUNK_ROWS = 8192
 
@@ -46,12 +57,32 @@ class CsvRecorder:
         self.chunk = np.empty((chunk_rows, self.width), dtype=np.float64)
         self.rows_in_chunk = 0
         self.rows_written = 0
-        path.parent.mkdir(parents=True, exist_ok=True)
         self.tmp_path = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        self._file = open(self.tmp_path, "w", encoding="utf-8", newline="\n")  # noqa: SIM115
-        self._file.write(csv_header(self.columns) + "\n")
+        self._sha256 = hashlib.sha256()
+        self._bytes = 0
+        #: the first write error: no more rows are taken, finish() drops the temporary file
+        self.error: OutputError | None = None
+        self._identity: dict[str, Any] | None = None
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.tmp_path, "wb")  # noqa: SIM115
+        except OSError as exc:
+            raise output_error(path, exc) from None
         self._integer = np.array([i + 1 for i in integer_columns], dtype=np.intp)
         self.last_row: np.ndarray | None = None
+        self._write(csv_header(self.columns) + "\n")
+
+    def _write(self, text: str) -> None:
+        if self.error is not None:
+            raise self.error
+        data = text.encode("utf-8")
+        try:
+            self._file.write(data)
+        except OSError as exc:
+            self.error = output_error(self.path, exc)
+            raise self.error from None
+        self._sha256.update(data)
+        self._bytes += len(data)
 
     def row(self) -> np.ndarray:
         """The next row to fill (time at index 0); call :meth:`commit` after filling it."""
@@ -64,7 +95,7 @@ class CsvRecorder:
 
     def flush(self) -> None:
         if self.rows_in_chunk:
-            self._file.write(format_rows(self.chunk[: self.rows_in_chunk], self._integer))
+            self._write(format_rows(self.chunk[: self.rows_in_chunk], self._integer))
             self.last_row = self.chunk[self.rows_in_chunk - 1].copy()
             self.rows_written += self.rows_in_chunk
             self.rows_in_chunk = 0
@@ -73,24 +104,59 @@ class CsvRecorder:
     def rows(self) -> int:
         return self.rows_written + self.rows_in_chunk
 
+    @property
+    def rows_kept(self) -> int:
+        """Rows in the ``result.csv`` this recorder wrote (0 when it could not be written)."""
+        return self.rows if self._identity is not None else 0
+
+    def identity(self) -> dict[str, Any] | None:
+        """``{"sha256": …, "bytes": …}`` of the ``result.csv`` moved into place, else None."""
+        return self._identity
+
     def finish(self) -> None:
-        """Write the remaining rows and move the file into place."""
-        self.flush()
-        self._file.close()
-        os.replace(self.tmp_path, self.path)
+        """Write the remaining rows and move the file into place.
+
+        After a write error (now or earlier) the temporary file is removed and the
+        :class:`~wmr_fmu.outdir.OutputError` raised.
+        """
+        if self._identity is not None:
+            return
+        if self.error is None:
+            try:
+                self.flush()
+                self._file.close()
+                os.replace(self.tmp_path, self.path)
+            except OutputError:
+                pass
+            except OSError as exc:
+                self.error = output_error(self.path, exc)
+            else:
+                self._identity = {"sha256": self._sha256.hexdigest(), "bytes": self._bytes}
+                return
+        self.abort()
+        raise self.error
 
     def abort(self) -> None:
-        """Drop the temporary file (nothing was run)."""
+        """Drop the temporary file (nothing was run, or it could not be written). Never raises."""
         if not self._file.closed:
-            self._file.close()
-        self.tmp_path.unlink(missing_ok=True)
+            with contextlib.suppress(OSError):  # a flush failing again still closes the file
+                self._file.close()
+        with contextlib.suppress(OSError):
+            self.tmp_path.unlink(missing_ok=True)
 
 
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write ``path`` through a temporary file; on an ``OSError`` the temporary file is removed
+    and :class:`~wmr_fmu.outdir.OutputError` names ``path``."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise output_error(path, exc) from None
 
 
 def read_result_csv(path: Path) -> tuple[list[str], np.ndarray]:

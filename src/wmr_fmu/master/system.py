@@ -38,7 +38,7 @@ import platform
 import sys
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -46,7 +46,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .. import __version__
-from ..errors import WmrFmuError
+from ..errors import WmrFmuError, one_line
+from ..outdir import OutputError, run_folder
 from .fmu import FATAL, WARNING, FmuInstance, LoadedFmu, Variable, status_name
 from .graph import Edge, find_algebraic_loop, gauss_seidel_order, initialization_groups
 from .recorder import CsvRecorder, write_json_atomic
@@ -818,10 +819,20 @@ class Master:
     # -- the whole run --------------------------------------------------------------------------
 
     def run(self) -> RunResult:
+        # the output folder is checked (a folder, writable) and locked for the whole run
+        # (wmr_fmu.outdir): a second run into it is refused instead of silently overwriting
+        with ExitStack() as stack:
+            try:
+                stack.enter_context(run_folder(self.out_dir))
+            except BaseException:
+                self.system.cleanup()
+                raise
+            return self._run()
+
+    def _run(self) -> RunResult:
         sc = self.scenario
         tb = self.tb
         out = self.out_dir
-        out.mkdir(parents=True, exist_ok=True)
         csv_path, meta_path = out / "result.csv", out / "meta.json"
         wall0 = time.perf_counter()
         recorder: CsvRecorder | None = None
@@ -853,20 +864,38 @@ class Master:
                     release_errors.append(f"{inst.name}: {exc}")
             wall = time.perf_counter() - wall0
             if recorder is not None:
-                recorder.finish()
+                try:
+                    recorder.finish()
+                except OutputError as exc:  # temporary file removed; reported below
+                    error = exc if error is None else error
+                    ok = False
             self.system.cleanup()
         meta = self._meta(ok, wall, recorder, error)
-        write_json_atomic(meta_path, meta)
+        meta_error: OutputError | None = None
+        try:
+            write_json_atomic(meta_path, meta)
+        except OutputError as exc:  # its temporary file is removed too
+            if error is None and ok:
+                raise
+            meta_error = exc
+        meta_note = (f"{meta_path.name} written" if meta_error is None
+                     else f"not written either: {meta_error}")
+        if isinstance(error, OutputError):
+            raise OutputError(
+                f"{error} (the run got to t = {tb.seconds(self.last_good_ticks):g} s; no rows "
+                f"kept, the temporary file removed; {meta_note})") from None
         if error is not None:
             raise error
         result = RunResult(out, csv_path, meta_path, meta, getattr(self, "columns", []))
         if not ok:
             f = self.failure or {}
             raise SimulationFailedError(
-                f"{sc.path}: instance '{f.get('instance')}' returned {f.get('status')} from "
-                f"{f.get('function')} at t = {f.get('time'):g} s"
-                + (f": {f['message'].splitlines()[-1]}" if f.get("message") else "")
-                + f" (results up to t = {tb.seconds(self.last_good_ticks):g} s in {out})",
+                one_line(f"{sc.path}: instance '{f.get('instance')}' returned {f.get('status')} "
+                         f"from {f.get('function')} at t = {f.get('time'):g} s"
+                         + (f": {_message_line(f['message'])}" if f.get("message") else "")
+                         + f" (results up to t = {tb.seconds(self.last_good_ticks):g} s in {out}"
+                         + ("" if meta_error is None else f"; {meta_note}")
+                         + ")"),
                 meta,
             )
         return result
@@ -911,7 +940,10 @@ class Master:
                 for name, spec in sc.instances.items()
             },
             "connections": [str(c) for c in sc.connections],
-            "rows": recorder.rows if recorder is not None else 0,
+            "rows": recorder.rows_kept if recorder is not None else 0,
+            # the result.csv of this run (SHA-256, size), None when it wrote none: a pair of
+            # files from different runs is recognised (wmr-fmu plot refuses it)
+            "result_csv": recorder.identity() if recorder is not None else None,
             "columns": len(getattr(self, "columns", [])) + 1,
             "wall_time_s": wall,
             "stepping_wall_time_s": step_wall,
@@ -922,6 +954,15 @@ class Master:
             meta["failure"] = {"error": str(error).splitlines()[0] if str(error) else
                                type(error).__name__, "phase": self.phase}
         return meta
+
+
+def _message_line(message: str) -> str:
+    """An FMU's message for the one-line error: a Python traceback by its last line (the
+    exception), any other text whole (newlines are escaped by the caller)."""
+    text = message.strip()
+    if text.startswith("Traceback (most recent call last)"):
+        return text.splitlines()[-1]
+    return text
 
 
 def run_scenario(scenario: Scenario, out_dir: Path | str, *, resolve_fmu: FmuResolver | None = None,

@@ -15,6 +15,7 @@ points; both are reported as errors before anything runs.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
@@ -39,19 +40,41 @@ def exact_seconds(value: float | int | str | Fraction) -> Fraction:
     if isinstance(value, bool):
         raise TypeError("a time must be a number, not a boolean")
     if isinstance(value, Fraction):
-        return value
+        return _in_range(value, value)
     if isinstance(value, int):
-        return Fraction(value)
+        return _in_range(Fraction(value), value)
     if isinstance(value, float):
         if not math.isfinite(value):
             raise ValueError(f"a time must be finite, got {value!r}")
         return Fraction(repr(value))
     if isinstance(value, str):
+        exponent = _EXPONENT.search(value)
+        if exponent is not None and abs(int(exponent.group(1))) > MAX_EXPONENT:
+            # Fraction("1e-99999999") would compute 10**99999999 (seconds of CPU) first
+            raise ValueError(f"out of range: {value!r} (exponent beyond ±{MAX_EXPONENT}; a time is a "
+                             "double, |t| ≤ 1.8e308 s, and ticks are ≥ 1 ns)")
         try:
-            return Fraction(value.strip())
+            return _in_range(Fraction(value.strip()), value)
         except (ValueError, ZeroDivisionError) as exc:
+            if str(exc).startswith("out of range"):
+                raise
             raise ValueError(f"not a number of seconds: {value!r}") from exc
     raise TypeError(f"a time must be a number, got {type(value).__name__}")
+
+
+#: Largest decimal exponent accepted in a time written as text (doubles end at 1.8e308).
+MAX_EXPONENT = 400
+_EXPONENT = re.compile(r"[eE]\s*([+-]?\d+)\s*$")
+
+
+def _in_range(t: Fraction, written: object) -> Fraction:
+    """``t`` if it is a finite double (every time is handed to the FMUs as one)."""
+    try:
+        float(t)
+    except OverflowError:
+        what = f"an integer of {len(str(written))} digits" if isinstance(written, int) else repr(written)
+        raise ValueError(f"out of range: {what} (a time is a double: |t| ≤ 1.8e308 s)") from None
+    return t
 
 
 def fraction_gcd(values: Sequence[Fraction]) -> Fraction:

@@ -385,7 +385,12 @@ def _number(path: Path, item: str, value: Any, *, positive: bool = False,
     kinds = (int,) if integer else (int, float)
     if isinstance(value, bool) or not isinstance(value, kinds):
         raise _fail(path, item, f"expected {'an integer' if integer else 'a number'}, got {value!r}")
-    if not math.isfinite(value):
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:  # an integer beyond a double
+        raise _fail(path, item, f"out of range: an integer of {len(str(value))} digits does not "
+                    "fit a double") from None
+    if not finite:
         raise _fail(path, item, f"must be finite, got {value!r}")
     if positive and value <= 0:
         raise _fail(path, item, f"must be > 0, got {value!r}")

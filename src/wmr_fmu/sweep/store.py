@@ -7,20 +7,28 @@ counted as done, so a kill leaves at most one torn last line, which the next ``-
 (rewriting the file atomically) and reruns. Parquet files are immutable: the same guarantee would
 need one part file per run plus a compaction step, for tables of at most a few thousand rows that
 any tool reads as CSV in milliseconds. Floats are written with ``repr`` (exact round trip).
+
+The folder is held with :func:`wmr_fmu.outdir.run_folder` while the sweep runs (checked, writable,
+locked against a second sweep into it). A write that fails (no space left, quota, I/O error) is a
+one-line :class:`~wmr_fmu.outdir.OutputError` naming the file; its temporary file is removed, and
+a row that could not be appended whole is cut off again, so ``runs.csv`` stays complete rows.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import math
 import os
 from collections.abc import Iterable
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
 from ..errors import WmrFmuError
+from ..outdir import output_error, run_folder
 
 RUNS_FILE = "runs.csv"
 META_FILE = "sweep.json"
@@ -58,12 +66,17 @@ def parse_value(text: str) -> Any:
 
 def write_text_atomic(path: Path, text: str | bytes) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    mode = "wb" if isinstance(text, bytes) else "w"
-    with open(tmp, mode, **({} if isinstance(text, bytes) else {"encoding": "utf-8"})) as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    data = text if isinstance(text, bytes) else text.encode("utf-8")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise output_error(path, exc) from None
 
 
 def _line(values: Iterable[Any]) -> str:
@@ -81,7 +94,17 @@ class RunStore:
         self.columns = columns
         self.path = directory / RUNS_FILE
         self.meta_path = directory / META_FILE
-        directory.mkdir(parents=True, exist_ok=True)
+        self._folder = ExitStack()
+        self._folder.enter_context(run_folder(directory, (RUNS_FILE, META_FILE), what="sweep"))
+        try:
+            self._open(meta, resume)
+        except BaseException:
+            self._folder.close()
+            raise
+
+    def _open(self, meta: dict[str, Any], resume: bool) -> None:
+        directory = self.directory
+        columns = self.columns
         self.done: dict[int, dict[str, str]] = {}
         if self.path.exists() or self.meta_path.exists():
             if not resume:
@@ -92,7 +115,10 @@ class RunStore:
         else:
             write_text_atomic(self.meta_path, json.dumps(meta, indent=2) + "\n")
             write_text_atomic(self.path, _line(columns))
-        self._file = open(self.path, "a", encoding="utf-8", newline="")  # noqa: SIM115
+        try:
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        except OSError as exc:
+            raise output_error(self.path, exc, "cannot open") from None
 
     def _check_meta(self, meta: dict[str, Any]) -> None:
         try:
@@ -135,21 +161,36 @@ class RunStore:
 
     def append(self, record: dict[str, Any]) -> None:
         """Write one finished run durably."""
-        line = _line(record.get(c) for c in self.columns)
-        self._file.write(line)
-        self._file.flush()
-        os.fsync(self._file.fileno())
+        data = _line(record.get(c) for c in self.columns).encode("utf-8")
+        size = os.fstat(self._fd).st_size
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(self._fd, view):]
+            os.fsync(self._fd)
+        except OSError as exc:
+            with contextlib.suppress(OSError):  # no torn last row
+                os.ftruncate(self._fd, size)
+            raise output_error(self.path, exc) from None
         self.done[int(record["index"])] = {c: format_value(record.get(c)) for c in self.columns}
 
     def write_series(self, index: int, csv_bytes: bytes) -> Path:
         d = self.directory / SERIES_DIR
-        d.mkdir(exist_ok=True)
+        try:
+            d.mkdir(exist_ok=True)
+        except OSError as exc:
+            raise output_error(d, exc, "cannot create") from None
         path = d / f"run-{index:06d}.csv"
         write_text_atomic(path, csv_bytes)
         return path
 
     def close(self) -> None:
-        self._file.close()
+        try:
+            if getattr(self, "_fd", -1) >= 0:
+                os.close(self._fd)
+                self._fd = -1
+        finally:
+            self._folder.close()  # the folder's lock
 
 
 def read_runs(directory: Path) -> tuple[list[str], list[dict[str, Any]]]:
