@@ -166,13 +166,13 @@ def make_plots(run_dir: str | Path, out_dir: str | Path | None = None) -> list[P
 
     Returns the files written (empty when none of the plotted signals was recorded).
     """
+    run = Path(run_dir)
+    d = RunData(run)  # refused (a missing or mismatched result.csv) before matplotlib is loaded
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    run = Path(run_dir)
-    d = RunData(run)
     dest = Path(out_dir) if out_dir is not None else run
     try:
         dest.mkdir(parents=True, exist_ok=True)

@@ -226,8 +226,6 @@ def test_failed_run_beside_an_older_result_cannot_be_plotted(built_fmus: dict[st
     out = tmp_path / "out"
     first = _run_upcc(out, stop="2")
     assert first.returncode == 0, first.stderr
-    plot = run_cli("plot", str(out), "--out", str(tmp_path / "png-ok"))
-    assert plot.returncode == 0, plot.stderr  # a consistent pair plots
     broken = {**built_fmus, "CameraSensor": _without_binary(built_fmus["CameraSensor"],
                                                             tmp_path / "CameraSensor.fmu")}
     scenario = scenario_on("upcc", broken, tmp_path / "sc")
@@ -245,9 +243,11 @@ def test_failed_run_beside_an_older_result_cannot_be_plotted(built_fmus: dict[st
 
 def test_result_csv_of_another_run_is_refused_by_plot(tmp_path: Path) -> None:
     a, b = tmp_path / "a", tmp_path / "b"
-    for out, stop in ((a, "1"), (b, "2")):
+    for out, stop in ((a, "0.1"), (b, "0.2")):
         run = _run_upcc(out, stop=stop)
         assert run.returncode == 0, run.stderr
+    plot = run_cli("plot", str(a))
+    assert plot.returncode == 0, plot.stderr  # a consistent pair plots
     shutil.copy(a / "result.csv", b / "result.csv")
     line = assert_one_line(run_cli("plot", str(b)), "plot")
     assert "does not belong" in line

@@ -74,11 +74,15 @@ def run(args: argparse.Namespace) -> int:
     meta = result.meta
     plots = []
     if not args.no_plots:
-        from ..outdir import run_folder
+        from ..outdir import OutputError, run_folder
         from ..plots import make_plots
 
-        with run_folder(out):  # a run started into the folder meanwhile: refused, not mixed
-            plots = make_plots(out)
+        try:
+            with run_folder(out):  # a run started into the folder meanwhile: refused, not mixed
+                plots = make_plots(out)
+        except OutputError as exc:
+            raise OutputError(f"{exc} (the run itself: {meta['status']}, {meta['rows']} rows in "
+                              f"{result.csv_path}; plots not all written)") from None
     rtf = meta["real_time_factor"]
     print(
         f"run {scenario.name}: {meta['status']}, {meta['rows']} rows to t = "
