@@ -143,7 +143,7 @@ def test_read_only_out_folder_is_one_line(tmp_path: Path) -> None:
                          ids=["last-write", "mid-run-chunk"])
 def test_full_disk_removes_temp_files_and_keeps_meta(tmp_path: Path, interval: str,
                                                      stop: str) -> None:
-    """20 s of upcc (1.3 MB, written at the end) and 9 s at 1 ms output (the first 8192-row chunk,
+    """20 s of upcc (1.2 MB, written at the end) and 9 s at 1 ms output (the first 8192-row chunk,
     5 MB, is written at t = 8.19 s, during the run) onto a 200 kB disk: one line naming
     result.csv, no temporary file left, meta.json written with status error and no rows."""
     text = UPCC.read_text(encoding="utf-8").replace("output_interval = 0.01",
@@ -164,6 +164,23 @@ def test_full_disk_removes_temp_files_and_keeps_meta(tmp_path: Path, interval: s
     assert "result.csv" in meta["failure"]["error"]
     count(f"full disk ({interval} s output)", f"exit 2, no temp file left, meta.json written, "
           f"phase {meta['failure']['phase']}" + (f", {free // 1024} kB free after" if free else ""))
+
+
+def test_full_disk_without_room_for_meta_json(tmp_path: Path) -> None:
+    """A disk full before the run starts: neither result.csv nor meta.json fits; the line says
+    so for both and no temporary file is left."""
+    disk = tmp_path / "disk"
+    with small_disk(disk) as fallback:
+        if fallback is not None:
+            pytest.skip("needs a real small file system (RLIMIT_FSIZE would stop the FMUs' "
+                        "extraction first)")
+        with open(disk / "filler", "wb") as f, contextlib.suppress(OSError):
+            f.write(b"\0" * (FULL_DISK * 2))
+        out = disk / "out"
+        out.mkdir()
+        line = assert_one_line(_run_upcc(out, stop="1"))
+        assert str(out / "result.csv") in line and str(out / "meta.json") in line
+        assert list(out.iterdir()) == []
 
 
 def _tiny_sweep(tmp_path: Path) -> Path:

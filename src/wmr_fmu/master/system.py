@@ -878,8 +878,7 @@ class Master:
             if error is None and ok:
                 raise
             meta_error = exc
-        meta_note = (f"{meta_path.name} written" if meta_error is None
-                     else f"not written either: {meta_error}")
+        meta_note = f"{meta_path.name} written" if meta_error is None else f"and {meta_error}"
         if isinstance(error, OutputError):
             raise OutputError(
                 f"{error} (the run got to t = {tb.seconds(self.last_good_ticks):g} s; no rows "
