@@ -1,0 +1,42 @@
+"""Every shipped scenario's ``result.csv`` is bit for bit what it was: refactors must not move a
+single digit (the brief's rule; an issue that changes a result on purpose updates
+``tests/data/shipped_results.json`` in the same commit and says why).
+
+The reference hashes were recorded from the CLI (``wmr-fmu run scenarios/X.toml --no-plots``,
+for tlc and tcc with ``--stop-time 2``: their 5 kHz controllers take ≈ 10 s per 20 s) on the
+commit before the native FMU runtime, the first refactor they guard. Each entry holds the stop
+time, the number of rows, the size and the SHA-256 of the file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import pytest
+from interop_support import SCENARIOS, resolver
+
+from wmr_fmu.master import run_scenario
+from wmr_fmu.scenario import load_scenario, with_overrides
+
+REFERENCE = Path(__file__).parent / "data" / "shipped_results.json"
+RECORDED = json.loads(REFERENCE.read_text(encoding="utf-8"))
+
+
+def test_every_shipped_scenario_is_recorded() -> None:
+    assert sorted(RECORDED) == sorted(p.stem for p in SCENARIOS.glob("*.toml"))
+
+
+@pytest.mark.parametrize("name", sorted(RECORDED))
+def test_result_csv_is_unchanged(name: str, built_fmus: dict[str, Path], tmp_path: Path) -> None:
+    expected = RECORDED[name]
+    scenario = load_scenario(SCENARIOS / f"{name}.toml")
+    if float(scenario.stop_time) != expected["stop_time"]:
+        scenario = with_overrides(scenario, stop_time=repr(expected["stop_time"]))
+    result = run_scenario(scenario, tmp_path, resolve_fmu=resolver(built_fmus), progress=False)
+    assert result.meta["status"] == "ok", result.meta
+    data = result.csv_path.read_bytes()
+    assert data.count(b"\n") - 1 == expected["rows"]
+    assert len(data) == expected["bytes"]
+    assert hashlib.sha256(data).hexdigest() == expected["sha256"]
