@@ -15,6 +15,7 @@ import sys
 from collections.abc import Sequence
 
 from .errors import WmrFmuError
+from .stop import Interrupted
 
 #: Sub-command modules, in the order ``wmr-fmu --help`` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -55,6 +56,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except WmrFmuError as exc:
         print(f"wmr-fmu {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except Interrupted as exc:  # SIGINT/SIGTERM in run and sweep (wmr_fmu.stop): 128 + signal
+        print(f"wmr-fmu {args.command}: {exc.line()}", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
         print(f"wmr-fmu {args.command}: interrupted", file=sys.stderr)
         return 130

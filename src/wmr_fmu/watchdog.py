@@ -45,6 +45,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from .master.system import Master, RunResult
     from .scenario import Scenario
+    from .stop import StopRequest
 
 #: Exit status of a process ended by the watchdog (``wmr-fmu`` uses 2 for errors).
 EXIT_TIMEOUT = 3
@@ -189,14 +190,15 @@ class StepWatchdog:
 
 
 def run_with_watchdog(scenario: Scenario, out_dir: Path | str, timeout: float, *,
-                      progress: bool = True, resolve_fmu: Any = None) -> RunResult:
+                      progress: bool = True, resolve_fmu: Any = None,
+                      stop: StopRequest | None = None) -> RunResult:
     """:func:`wmr_fmu.master.run_scenario` with a per-call timeout (see the module)."""
     from .master import Master, load_system
 
     system = load_system(scenario, resolve_fmu)
     watchdog = StepWatchdog(timeout)
     try:
-        master = Master(system, Path(out_dir), progress=progress, timer=watchdog)
+        master = Master(system, Path(out_dir), progress=progress, timer=watchdog, stop=stop)
     except BaseException:
         system.cleanup()
         raise

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import WmrFmuError
+
+if TYPE_CHECKING:
+    from ..stop import StopRequest
 
 #: The shipped scenarios (``wmr-fmu run upcc`` finds ``scenarios/upcc.toml``).
 SCENARIO_DIR = Path(__file__).resolve().parents[3] / "scenarios"
@@ -52,9 +56,20 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..stop import StopRequest, handle_signals
+
+    # Ctrl-C and SIGTERM request a stop that the master sees between communication points
+    # (never raised inside an FMU call; see wmr_fmu.stop)
+    stop = StopRequest()
+    with handle_signals(stop):
+        return _run(args, stop)
+
+
+def _run(args: argparse.Namespace, stop: StopRequest) -> int:
     from ..master import run_scenario
     from ..scenario import load_scenario, with_overrides
     from ..ssp import is_ssp_path, load_ssp  # SSP archives (wmr_fmu.ssp, issue 5)
+    from ..stop import Interrupted
 
     if is_ssp_path(args.scenario):
         scenario = load_ssp(args.scenario)
@@ -68,10 +83,14 @@ def run(args: argparse.Namespace) -> int:
 
         if not args.step_timeout > 0:
             raise WmrFmuError(f"--step-timeout must be > 0 s, got {args.step_timeout!r}")
-        result = run_with_watchdog(scenario, out, args.step_timeout, progress=not args.no_progress)
+        result = run_with_watchdog(scenario, out, args.step_timeout, progress=not args.no_progress,
+                                   stop=stop)
     else:
-        result = run_scenario(scenario, out, progress=not args.no_progress)
+        result = run_scenario(scenario, out, progress=not args.no_progress, stop=stop)
     meta = result.meta
+    if stop.requested:  # the signal came after the last communication point: nothing is missing
+        raise Interrupted(stop.signum, f"after the run had completed (status {meta['status']}, "
+                          f"{meta['rows']} rows in {result.csv_path}); no plots written")
     plots = []
     if not args.no_plots:
         from ..plots import make_plots

@@ -33,16 +33,28 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..stop import Interrupted, StopRequest, handle_signals
     from ..sweep import load_sweep, run_sweep
 
     if not getattr(args, "verbose", False):
         for name in ("distributed", "bokeh", "tornado"):
             logging.getLogger(name).setLevel(logging.WARNING)
-    sweep = load_sweep(args.sweep)
-    out = args.out if args.out is not None else Path("results") / "sweeps" / sweep.name
-    summary = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
-                        resume=args.resume, series=True if args.series else None,
-                        progress=not args.no_progress)
+    # Ctrl-C and SIGTERM stop the sweep between runs: finished rows kept, cluster shut down
+    stop = StopRequest()
+    with handle_signals(stop):
+        sweep = load_sweep(args.sweep)
+        out = args.out if args.out is not None else Path("results") / "sweeps" / sweep.name
+        summary = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
+                            resume=args.resume, series=True if args.series else None,
+                            progress=not args.no_progress, stop=stop)
+    if stop.requested:
+        done = summary.already_done + summary.ran
+        raise Interrupted(stop.signum, (
+            f"{done} of {summary.total} runs in {out / 'runs.csv'} ({summary.ran} this time"
+            + (f", {summary.cancelled} in flight cancelled" if summary.cancelled else "")
+            + (f"); rerun with --resume for the other {summary.total - done}"
+               if done < summary.total else "); none missing")
+        ))
     statuses = ", ".join(f"{n} {s}" for s, n in sorted(summary.statuses.items())) or "nothing"
     rate = summary.ran / summary.wall_time_s if summary.wall_time_s > 0 else 0.0
     print(f"sweep {sweep.name}: {summary.total} runs, {summary.already_done} already done, ran "

@@ -28,6 +28,11 @@ On any status other than OK/Warning the run stops at once: the instance is never
 the last good communication point are written, every healthy instance is terminated and freed,
 ``meta.json`` says what happened, and
 :class:`SimulationFailedError` (a :class:`~wmr_fmu.errors.WmrFmuError`) is raised.
+
+A :class:`~wmr_fmu.stop.StopRequest` (``stop=``; Ctrl-C and SIGTERM in ``wmr-fmu run``) is polled
+after every communication point: once set, the run stops there the same way (rows up to that
+point, every instance terminated and freed, ``meta.json`` with status ``interrupted``) and
+:class:`~wmr_fmu.stop.Interrupted` is raised.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import WmrFmuError
+from ..stop import Interrupted, StopRequest
 from .fmu import FATAL, WARNING, FmuInstance, LoadedFmu, Variable, status_name
 from .graph import Edge, find_algebraic_loop, gauss_seidel_order, initialization_groups
 from .recorder import CsvRecorder, write_json_atomic
@@ -374,8 +380,10 @@ class Master:
 
     def __init__(self, system: LoadedSystem, out_dir: Path, progress: bool = True,
                  timer: Callable[[Callable[..., int]], Callable[..., int]] | None = None,
-                 chunk_rows: int | None = None) -> None:
+                 chunk_rows: int | None = None, stop: StopRequest | None = None) -> None:
         self.system = system
+        #: polled after every communication point (see :mod:`wmr_fmu.stop`)
+        self.stop = stop if stop is not None else StopRequest()
         self.scenario = system.scenario
         self.out_dir = out_dir
         self.progress = progress
@@ -726,6 +734,7 @@ class Master:
         next_progress = start + progress_every
         self.phase = "step"
         base = start
+        stop_request = self.stop
 
         def keep(i: int) -> None:
             rs, ints, held_ints = holds[i]
@@ -810,6 +819,8 @@ class Master:
                     if ticks >= next_progress:
                         progress(ticks - start)
                         next_progress = ticks + progress_every
+                    if stop_request.requested:  # point t done, its row written: stop here
+                        return False
                 base += length
         finally:
             for s, n in zip(slots, counts, strict=True):
@@ -827,11 +838,17 @@ class Master:
         recorder: CsvRecorder | None = None
         ok = False
         error: BaseException | None = None
+        stop = self.stop
+        polling = stop.polling()
+        polling.__enter__()  # FMU code may run from here on: a signal only requests a stop
         try:
-            ok = self._instantiate_and_initialize()
-            recorder = CsvRecorder(csv_path, self.columns, integer_columns=self.integer_columns,
-                                   **({"chunk_rows": self.chunk_rows} if self.chunk_rows else {}))
-            self.recorder = recorder
+            if not stop.requested:  # (requested before the run started: nothing to do)
+                ok = self._instantiate_and_initialize()
+                recorder = CsvRecorder(csv_path, self.columns,
+                                       integer_columns=self.integer_columns,
+                                       **({"chunk_rows": self.chunk_rows} if self.chunk_rows else {}))
+                self.recorder = recorder
+            ok = ok and not stop.requested  # requested while initialising: no step is taken
             if ok:
                 step_wall0 = time.perf_counter()
                 with _progress(tb.stop_ticks - tb.start_ticks,
@@ -844,19 +861,26 @@ class Master:
             error = exc
             ok = False
         finally:
-            self.phase = "terminate" if ok else self.phase
-            release_errors = []
-            for inst in self.instances.values():
-                try:
-                    inst.release()
-                except Exception as exc:  # pragma: no cover - best effort
-                    release_errors.append(f"{inst.name}: {exc}")
-            wall = time.perf_counter() - wall0
-            if recorder is not None:
-                recorder.finish()
-            self.system.cleanup()
-        meta = self._meta(ok, wall, recorder, error)
-        write_json_atomic(meta_path, meta)
+            with stop.shielded():  # nothing interrupts the clean-up
+                polling.__exit__(None, None, None)
+                self.phase = "terminate" if ok else self.phase
+                release_errors = []
+                for inst in self.instances.values():
+                    try:
+                        inst.release()
+                    except Exception as exc:  # pragma: no cover - best effort
+                        release_errors.append(f"{inst.name}: {exc}")
+                wall = time.perf_counter() - wall0
+                if recorder is not None:
+                    recorder.finish()
+                self.system.cleanup()
+                # a stop request ends the run as interrupted whatever it broke on the way (a
+                # forced one lands inside an FMU call, which then returns Fatal or raises)
+                interrupted = stop.requested and not ok
+                meta = self._meta(ok, wall, recorder, error, interrupted)
+                write_json_atomic(meta_path, meta)
+        if interrupted:
+            raise Interrupted(stop.signum, self._interrupted_detail(meta), meta) from None
         if error is not None:
             raise error
         result = RunResult(out, csv_path, meta_path, meta, getattr(self, "columns", []))
@@ -871,11 +895,28 @@ class Master:
             )
         return result
 
+    def _interrupted_detail(self, meta: dict[str, Any]) -> str:
+        """What an interrupted run kept, for the one line the command prints."""
+        interrupt = meta["interrupt"]
+        text = (f"at t = {meta['simulated_until']:g} s ({self.phase}): {meta['rows']} rows kept in "
+                f"{self.out_dir / 'result.csv'}, meta.json written")
+        if interrupt["forced"]:
+            text += f"; forced by signal {interrupt['signals']}"
+        f = self.failure
+        if f:  # a forced stop landed in an FMU call
+            text += f" inside {f['instance']}.{f['function']}, which returned {f['status']}"
+        not_freed = [n for n, i in meta["instances"].items() if not i["freed"]]
+        if not_freed:
+            text += f"; not freed: {', '.join(not_freed)}"
+        return text
+
     def _meta(self, ok: bool, wall: float, recorder: CsvRecorder | None,
-              error: BaseException | None) -> dict[str, Any]:
+              error: BaseException | None, interrupted: bool = False) -> dict[str, Any]:
         sc, tb = self.scenario, self.tb
         sim_time = tb.seconds(self.last_good_ticks) - tb.seconds(tb.start_ticks)
-        if error is not None:
+        if interrupted:
+            status = "interrupted"
+        elif error is not None:
             status = "interrupted" if isinstance(error, KeyboardInterrupt) else "error"
         else:
             status = "ok" if ok else "failed"
@@ -921,19 +962,22 @@ class Master:
         if error is not None and not isinstance(error, KeyboardInterrupt):
             meta["failure"] = {"error": str(error).splitlines()[0] if str(error) else
                                type(error).__name__, "phase": self.phase}
+        if interrupted:
+            meta["interrupt"] = self.stop.describe()
         return meta
 
 
 def run_scenario(scenario: Scenario, out_dir: Path | str, *, resolve_fmu: FmuResolver | None = None,
-                 progress: bool = True) -> RunResult:
+                 progress: bool = True, stop: StopRequest | None = None) -> RunResult:
     """Load, check, initialise, run and record a scenario; write ``result.csv`` and ``meta.json``.
 
-    Raises :class:`~wmr_fmu.errors.WmrFmuError` for bad input (nothing is run) and
-    :class:`SimulationFailedError` when an FMU fails (partial results and meta are written).
+    Raises :class:`~wmr_fmu.errors.WmrFmuError` for bad input (nothing is run),
+    :class:`SimulationFailedError` when an FMU fails and :class:`~wmr_fmu.stop.Interrupted` when
+    ``stop`` was requested (partial results and meta are written in both cases).
     """
     system = load_system(scenario, resolve_fmu)
     try:
-        master = Master(system, Path(out_dir), progress=progress)
+        master = Master(system, Path(out_dir), progress=progress, stop=stop)
     except BaseException:
         system.cleanup()
         raise

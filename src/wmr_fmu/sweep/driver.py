@@ -16,6 +16,12 @@
   After a run whose FMU returned Error/Fatal (status ``failed``) its worker is restarted too:
   measured here, the next run in a process where a slave raised can segfault. A run killed by
   such a restart we asked for is requeued without counting an attempt.
+* A :class:`~wmr_fmu.stop.StopRequest` (Ctrl-C and SIGTERM in ``wmr-fmu sweep``) is polled
+  between waits (≤ 0.5 s): nothing more is submitted, runs in flight are cancelled (not recorded:
+  ``--resume`` reruns them), runs that finished meanwhile are recorded, the cluster is shut down
+  and the summary says ``interrupted``. While the sweep runs no signal raises in the client
+  (``polling(force=False)``); the workers of a local cluster ignore SIGINT (Ctrl-C in a terminal
+  signals the whole process group; the client shuts them down).
 """
 
 from __future__ import annotations
@@ -36,10 +42,19 @@ from typing import Any
 
 from ..errors import WmrFmuError
 from ..scenario import Scenario
+from ..stop import StopRequest
 from .metrics import METRIC_COLUMNS
 from .spec import RunSpec, Sweep
 from .store import LEADING_COLUMNS, RunStore
-from .worker import PLUGIN_NAME, START_TOPIC, FmuBundle, RunOutcome, fmu_key, run_one
+from .worker import (
+    LOCAL_WORKER_PRELOAD,
+    PLUGIN_NAME,
+    START_TOPIC,
+    FmuBundle,
+    RunOutcome,
+    fmu_key,
+    run_one,
+)
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +73,9 @@ class SweepSummary:
     wall_time_s: float = 0.0
     run_wall_time_s: float = 0.0  # sum of the runs' own wall times
     workers: int = 0
+    #: stopped early by a stop request: ``cancelled`` runs in flight were not recorded
+    interrupted: bool = False
+    cancelled: int = 0
 
     @property
     def failed(self) -> int:
@@ -138,6 +156,7 @@ def _open_client(stack: ExitStack, workers: int | None, scheduler: str | None) -
     cluster = stack.enter_context(LocalCluster(
         n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
         host="127.0.0.1", silence_logs=logging.ERROR,
+        preload=[LOCAL_WORKER_PRELOAD],  # the workers ignore SIGINT (see .worker.dask_setup)
     ))
     return stack.enter_context(Client(cluster))
 
@@ -158,8 +177,18 @@ def _threads(client: Any) -> int:
 
 def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
               scheduler: str | None = None, resume: bool = False, series: bool | None = None,
-              progress: bool = True) -> SweepSummary:
-    """Run every missing run of a sweep and append it to ``out_dir/runs.csv``."""
+              progress: bool = True, stop: StopRequest | None = None) -> SweepSummary:
+    """Run every missing run of a sweep and append it to ``out_dir/runs.csv``.
+
+    ``stop``, once requested, ends the sweep early and cleanly (``summary.interrupted``).
+    """
+    stop = stop if stop is not None else StopRequest()
+    with stop.polling(force=False):  # a signal only requests the stop, it never raises here
+        return _run_sweep(sweep, Path(out_dir), workers, scheduler, resume, series, progress, stop)
+
+
+def _run_sweep(sweep: Sweep, out: Path, workers: int | None, scheduler: str | None, resume: bool,
+               series: bool | None, progress: bool, stop: StopRequest) -> SweepSummary:
     from distributed import wait
     from distributed.scheduler import KilledWorker
 
@@ -167,7 +196,6 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
         raise WmrFmuError(f"--workers {workers}: must be ≥ 1")
     if workers is not None and scheduler is not None:
         raise WmrFmuError("--workers and --scheduler exclude each other (the cluster has its own)")
-    out = Path(out_dir)
     keep_series = sweep.limits.series if series is None else series
     columns = columns_of(sweep)
     meta = {
@@ -217,7 +245,7 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
                                        dict.fromkeys(METRIC_COLUMNS, math.nan), 0.0, ""), 0)
             else:
                 queue.append((replace(run, scenario=_with_bundle_names(run.scenario, by_text)), 1))
-        if not queue:
+        if not queue or stop.requested:
             return summary
         with ExitStack() as stack:
             client = _open_client(stack, workers, scheduler)
@@ -251,11 +279,11 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
                 bar.set_postfix_str(f"done {summary.ran}, failed {summary.failed}")
 
             threads, threads_checked = _threads(client), time.monotonic()
-            while queue or inflight:
+            while (queue or inflight) and not stop.requested:
                 if time.monotonic() - threads_checked > 2.0:  # workers may join or leave
                     threads, threads_checked = _threads(client), time.monotonic()
                 summary.workers = max(summary.workers, threads)
-                while queue and len(inflight) < max(2 * threads, 1):
+                while queue and len(inflight) < max(2 * threads, 1) and not stop.requested:
                     run, attempt = queue.popleft()
                     key = f"wmr-run-{token}-{run.index}-a{attempt}"
                     fut = client.submit(run_one, run, limits, key, keep_series, key=key,
@@ -270,14 +298,20 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
                     if fut.status == "finished":
                         outcome = fut.result()
                         fut.release()  # a result left on a worker that dies would be recomputed
+                        if outcome.status == "cancelled":  # stopped by our own cancel: rerun later
+                            summary.cancelled += 1
+                            continue
                         finish(run, outcome, attempt)
-                        if outcome.status == "failed" and outcome.worker:
+                        if outcome.status == "failed" and outcome.worker and not stop.requested:
                             # an FMU that returned Error/Fatal (a Python exception in a slave) can
                             # leave its process unsafe: the next run there may segfault
                             restart(outcome.worker, key)
                         continue
                     exc = fut.exception() if fut.status == "error" else None
                     fut.release()
+                    if stop.requested:  # a worker killed by the same signal: not the run's fault
+                        summary.cancelled += 1
+                        continue
                     died = fut.status == "cancelled" or isinstance(exc, KilledWorker)
                     if isinstance(exc, KilledWorker):
                         last = getattr(exc.last_worker, "address", exc.last_worker)
@@ -302,7 +336,7 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
                             run.index, "error", f"{type(exc).__name__}: {text}",
                             dict.fromkeys(METRIC_COLUMNS, math.nan), math.nan, ""), attempt)
                 now = time.monotonic()
-                for fut, (run, attempt, key) in list(inflight.items()):
+                for fut, (run, attempt, key) in list(inflight.items()) if not stop.requested else ():
                     start = starts.get(key)
                     if start is None or now - start[0] <= hard_limit:
                         continue
@@ -318,8 +352,12 @@ def run_sweep(sweep: Sweep, out_dir: Path | str, *, workers: int | None = None,
                         f"{limits.timeout:g} s + grace {limits.kill_grace:g} s): stuck in an FMU "
                         "call; worker restarted",
                         dict.fromkeys(METRIC_COLUMNS, math.nan), now - start[0], addr), attempt)
+            if inflight:  # stopped: what is still running is dropped, --resume reruns it
+                summary.cancelled += len(inflight)
+                client.cancel(list(inflight))
             client.unsubscribe_topic(START_TOPIC)
     finally:
+        summary.interrupted = stop.requested and summary.already_done + summary.ran < summary.total
         store.close()
         summary.wall_time_s = time.perf_counter() - wall0
     return summary

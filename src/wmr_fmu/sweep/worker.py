@@ -25,10 +25,13 @@ import logging
 import math
 import os
 import shutil
+import signal
 import tempfile
+import threading
 import time
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -40,6 +43,7 @@ from ..errors import WmrFmuError
 from ..master import Master, SimulationFailedError, load_system
 from ..master.fmu import ERROR, LoadedFmu, safe_temp_dir
 from ..scenario import PortRef, Scenario
+from ..stop import Interrupted, StopRequest
 from .metrics import METRIC_COLUMNS, bounds_hit, run_metrics
 from .spec import RunLimits, RunSpec
 
@@ -47,6 +51,23 @@ log = logging.getLogger(__name__)
 
 PLUGIN_NAME = "wmr-fmu-sweep-fmus"
 START_TOPIC = "wmr-fmu-sweep-start"
+#: Preloaded by the workers of the local cluster the driver starts (calls :func:`dask_setup`).
+LOCAL_WORKER_PRELOAD = __name__
+
+
+def dask_setup(worker: Any) -> None:
+    """Dask preload hook of the local cluster's worker processes: ignore SIGINT and SIGTERM.
+
+    Ctrl-C in a terminal signals the whole process group, and so does a service manager's
+    SIGTERM (systemd's default). The client then stops the sweep and shuts its cluster down (the
+    nanny stops each worker through its queue, SIGKILL after a timeout); a signal in a worker would
+    only kill it mid-run, with tracebacks on the terminal and a nanny restarting it. A worker
+    still exits when the client process is gone (the nanny's parent pipe closes). Workers of a
+    cluster of your own (``dask worker``) do not preload this and keep their handlers.
+    """
+    if threading.current_thread() is threading.main_thread():
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
 
 
 def fmu_key(name: str, data: bytes) -> str:
@@ -91,7 +112,10 @@ class FmuBundle(WorkerPlugin):
     """Worker plugin holding the FMUs of a sweep; writes them once per worker process.
 
     ``setup`` runs when the plugin is registered and on every worker that joins or is restarted
-    later; ``teardown`` (worker shutdown) deletes the extractions.
+    later; ``teardown`` (unregistered, worker shutdown) deletes the extractions — once no run is
+    executing in this process any more: a run cancelled by a stopped sweep, or stuck, still runs
+    its FMUs from them (deleting them under it crashed the worker). The last such run to finish
+    deletes them; if the process is killed first, the next sweep's ``setup`` does (stale bundles).
     """
 
     name = PLUGIN_NAME
@@ -103,6 +127,9 @@ class FmuBundle(WorkerPlugin):
         self.loaded: dict[Path, LoadedFmu] = {}
         self._extracted: set[Path] = set()
         self._outputs: dict[str, frozenset[str]] = {}
+        self._lock = threading.Lock()
+        self._active = 0  # runs executing in this process
+        self._torn_down = False
 
     def __getstate__(self) -> dict[str, Any]:
         return {"fmus": self.fmus}
@@ -119,6 +146,27 @@ class FmuBundle(WorkerPlugin):
             self.paths[key] = path
 
     def teardown(self, worker: Any = None) -> None:
+        with self._lock:
+            self._torn_down = True
+            if self._active:
+                return  # deleted by the last run to finish (see the class)
+        self._remove()
+
+    @contextmanager
+    def running(self) -> Iterator[None]:
+        """Around one run: the extractions stay until it is over."""
+        with self._lock:
+            self._active += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._active -= 1
+                last = self._active == 0 and self._torn_down
+            if last:
+                self._remove()
+
+    def _remove(self) -> None:
         for fmu in self.loaded.values():
             fmu.cleanup()
         self.loaded.clear()
@@ -175,10 +223,21 @@ class FmuBundle(WorkerPlugin):
 
 
 class RunGuard:
-    """Wraps the FMI functions of one run (the master's ``timer`` hook): timeout and divergence."""
+    """Wraps the FMI functions of one run (the master's ``timer`` hook): timeout and divergence.
 
-    def __init__(self, deadline: float, controller: str, bound: float) -> None:
+    ``cancelled`` (polled before a ``fmi2DoStep`` at most every :attr:`POLL_S` of wall clock)
+    says the client no longer wants the run (a stopped sweep cancels what is in flight): the
+    guard then requests :attr:`stop`, and the master stops at the end of that point and frees
+    everything, so the worker is idle again at once instead of finishing a run nobody records.
+    """
+
+    POLL_S = 0.1
+
+    def __init__(self, deadline: float, controller: str, bound: float,
+                 cancelled: Callable[[], bool] | None = None) -> None:
         self.deadline = deadline
+        self.cancelled = cancelled
+        self.stop = StopRequest()
         self.controller = controller
         self.bound = bound
         self.master: Master | None = None
@@ -199,11 +258,18 @@ class RunGuard:
 
     def _do_step(self, fn: Callable[..., int]) -> Callable[..., int]:
         clock, deadline = time.perf_counter, self.deadline
+        cancelled, stop, poll = self.cancelled, self.stop, self.POLL_S
+        next_poll = [clock() + poll]
 
         def do_step(component: Any, t: float, h: float, flag: int) -> int:
-            if clock() > deadline:
+            now = clock()
+            if now > deadline:
                 self.timed_out = True
                 return ERROR
+            if cancelled is not None and now > next_poll[0]:
+                next_poll[0] = now + poll
+                if cancelled():
+                    stop.request()
             self._sim_time = t
             return fn(component, t, h, flag)
 
@@ -249,7 +315,7 @@ class RunOutcome:
     """What a worker sends back for one run (plain data, small)."""
 
     index: int
-    status: str  # ok | diverged | failed | timeout | invalid | error
+    status: str  # ok | diverged | failed | timeout | invalid | error | cancelled (not recorded)
     message: str
     metrics: dict[str, Any]
     wall_time_s: float
@@ -317,22 +383,27 @@ def announce_start(key: str, index: int) -> None:
 
 
 def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, scratch: Path,
-                keep_series: bool) -> RunOutcome:
-    """One co-simulation with metrics; never raises for a failed run."""
+                keep_series: bool, cancelled: Callable[[], bool] | None = None) -> RunOutcome:
+    """One co-simulation with metrics; never raises for a failed run.
+
+    ``cancelled`` is polled during the run (see :class:`RunGuard`); a cancelled run stops early
+    with status ``cancelled`` (the client does not record it).
+    """
     wall0 = time.perf_counter()
     worker = _worker_address()
     nan_metrics: dict[str, Any] = dict.fromkeys(METRIC_COLUMNS, math.nan)
     if run.scenario is None:
         return RunOutcome(run.index, "invalid", run.error, nan_metrics, 0.0, worker)
     out_dir = scratch / f"run-{run.index}"
-    guard = RunGuard(wall0 + limits.timeout, limits.controller, limits.divergence_bound)
+    guard = RunGuard(wall0 + limits.timeout, limits.controller, limits.divergence_bound,
+                     cancelled)
     status, message = "ok", ""
     simulated_until = math.nan
     try:
         scenario = run.scenario if keep_series else _metrics_only(run.scenario, limits, bundle)
         system = load_system(scenario, bundle.resolve, bundle.loaded)
         bundle.share_extractions(system)
-        master = Master(system, out_dir, progress=False, timer=guard)
+        master = Master(system, out_dir, progress=False, timer=guard, stop=guard.stop)
         guard.master = master
         result = master.run()
         csv_path = result.csv_path
@@ -356,6 +427,10 @@ def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, scratch: Pat
     except WmrFmuError as exc:
         shutil.rmtree(out_dir, ignore_errors=True)
         return RunOutcome(run.index, "invalid", str(exc).splitlines()[0], nan_metrics,
+                          time.perf_counter() - wall0, worker)
+    except Interrupted as exc:  # cancelled by the client: stopped and freed, nobody records it
+        shutil.rmtree(out_dir, ignore_errors=True)
+        return RunOutcome(run.index, "cancelled", exc.line(), nan_metrics,
                           time.perf_counter() - wall0, worker)
     metrics = nan_metrics
     series_bytes = None
@@ -387,4 +462,21 @@ def run_one(run: RunSpec, limits: RunLimits, key: str, keep_series: bool) -> Run
     logging.getLogger("wmr_fmu.fmu").setLevel(logging.ERROR)
     announce_start(key, run.index)
     bundle = _bundle()
-    return execute_run(run, limits, bundle, bundle.scratch, keep_series)
+    with bundle.running():
+        return execute_run(run, limits, bundle, bundle.scratch, keep_series, _task_cancelled(key))
+
+
+def _task_cancelled(key: str) -> Callable[[], bool] | None:
+    """Whether the client cancelled this task (the worker's own view of it, no round trip)."""
+    try:
+        from distributed import get_worker
+
+        state = get_worker().state
+    except (ImportError, ValueError, AttributeError):
+        return None
+
+    def cancelled() -> bool:
+        ts = state.tasks.get(key)
+        return ts is None or ts.state in ("cancelled", "released", "forgotten")
+
+    return cancelled
