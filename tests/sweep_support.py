@@ -1,11 +1,17 @@
-"""Helpers for the sweep tests: a short UPCC base scenario on the session-built FMUs, and a small
-real FMU that misbehaves on request (raise, hang, kill its process once) — no mocks."""
+"""Helpers for the sweep tests: a short UPCC base scenario on the session-built FMUs, a small
+real FMU that misbehaves on request (raise, hang, kill its process once) — no mocks —, a small
+sweep file and the comparison of two sweeps' rows."""
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from pathlib import Path
 
+import pytest
 from pythonfmu.builder import FmuBuilder
+
+from wmr_fmu.sweep.metrics import METRIC_COLUMNS
 
 FAULTS_SCRIPT = '''\
 """Sweep test FMU: y = t; in the step that starts at or after ``at`` it does what ``mode`` says:
@@ -89,3 +95,56 @@ step = 0.001
 adaptation_gain_b = 1e8
 {extra}
 '''
+
+
+#: Columns that legitimately differ between two executions of the same run.
+RUN_DEPENDENT = {"wall_time_s", "stepping_wall_time_s", "worker", "attempts"}
+
+SWEEP_BODY = '''
+name = "cluster-test"
+base = "base.toml"
+samples = 3
+seed = 424242
+[grid]
+"controller.fmu" = ["{avskc}", "{baseline}"]
+[random]
+"estimates.factors_a" = {{ distribution = "uniform", low = 0.7, high = 1.25, size = 8 }}
+"estimates.factors_b" = {{ distribution = "uniform", low = 0.7, high = 1.25, size = 5 }}
+"camera.noise_seed" = {{ distribution = "integer", low = 0, high = 100000 }}
+[run]
+timeout = 60.0
+'''
+
+
+def comparable(rows: list[dict]) -> list[dict]:
+    """Rows without the run-dependent columns, NaN as a string (NaN != NaN)."""
+    return [{k: ("nan" if isinstance(v, float) and v != v else v) for k, v in r.items()
+             if k not in RUN_DEPENDENT} for r in rows]
+
+
+def assert_same_rows(rows: list[dict], expected: list[dict]) -> None:
+    """Same parameters and status exactly; metrics equal to 1e-4 relative.
+
+    Two full runs of the shipped sweeps (880 runs) gave bit-identical rows, but once in about ten
+    test sessions a 1 s run differed at 1e-5 relative (final error, peak v) between two worker
+    processes; not explained (floating-point paths that depend on the process, amplified by the
+    closed loop), so metrics get a tolerance far below anything a sweep reports.
+    """
+    assert len(rows) == len(expected)
+    for got, want in zip(comparable(rows), comparable(expected), strict=True):
+        assert got.keys() == want.keys()
+        for k in want:
+            if k in METRIC_COLUMNS and isinstance(want[k], float):
+                assert got[k] == pytest.approx(want[k], rel=1e-4, abs=1e-9), (k, got, want)
+            else:
+                assert got[k] == want[k], (k, got["index"])
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float, what: str) -> None:
+    """Poll ``predicate`` every 0.2 s until it holds (AssertionError after ``timeout`` s)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}")

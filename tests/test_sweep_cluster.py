@@ -13,53 +13,17 @@ import time
 from pathlib import Path
 
 import pytest
-from sweep_support import build_faults_fmu, upcc_scenario_text
+from sweep_support import (
+    SWEEP_BODY,
+    assert_same_rows,
+    build_faults_fmu,
+    upcc_scenario_text,
+    wait_for,
+)
 
 from wmr_fmu.sweep import load_sweep, read_runs, run_sweep
-from wmr_fmu.sweep.metrics import METRIC_COLUMNS
 
 VENV_BIN = Path(sys.executable).parent
-#: Columns that legitimately differ between two executions of the same run.
-RUN_DEPENDENT = {"wall_time_s", "stepping_wall_time_s", "worker", "attempts"}
-
-SWEEP_BODY = '''
-name = "cluster-test"
-base = "base.toml"
-samples = 3
-seed = 424242
-[grid]
-"controller.fmu" = ["{avskc}", "{baseline}"]
-[random]
-"estimates.factors_a" = {{ distribution = "uniform", low = 0.7, high = 1.25, size = 8 }}
-"estimates.factors_b" = {{ distribution = "uniform", low = 0.7, high = 1.25, size = 5 }}
-"camera.noise_seed" = {{ distribution = "integer", low = 0, high = 100000 }}
-[run]
-timeout = 60.0
-'''
-
-
-def comparable(rows: list[dict]) -> list[dict]:
-    """Rows without the run-dependent columns, NaN as a string (NaN != NaN)."""
-    return [{k: ("nan" if isinstance(v, float) and v != v else v) for k, v in r.items()
-             if k not in RUN_DEPENDENT} for r in rows]
-
-
-def assert_same_rows(rows: list[dict], expected: list[dict]) -> None:
-    """Same parameters and status exactly; metrics equal to 1e-4 relative.
-
-    Two full runs of the shipped sweeps (880 runs) gave bit-identical rows, but once in about ten
-    test sessions a 1 s run differed at 1e-5 relative (final error, peak v) between two worker
-    processes; not explained (floating-point paths that depend on the process, amplified by the
-    closed loop), so metrics get a tolerance far below anything a sweep reports.
-    """
-    assert len(rows) == len(expected)
-    for got, want in zip(comparable(rows), comparable(expected), strict=True):
-        assert got.keys() == want.keys()
-        for k in want:
-            if k in METRIC_COLUMNS and isinstance(want[k], float):
-                assert got[k] == pytest.approx(want[k], rel=1e-4, abs=1e-9), (k, got, want)
-            else:
-                assert got[k] == want[k], (k, got["index"])
 
 
 @pytest.fixture(scope="module")
@@ -120,15 +84,6 @@ def test_sweep_report_writes_plots_and_tables(local_result) -> None:
     assert worst.count("| ok |") == 6
 
 
-def _wait_for(predicate, timeout: float, what: str) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.2)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 def test_scheduler_and_worker_processes_on_loopback_same_rows(tmp_path: Path, local_result
                                                                ) -> None:
     """`dask scheduler` + `dask worker` as separate processes; the same sweep gives the same rows
@@ -142,7 +97,7 @@ def test_scheduler_and_worker_processes_on_loopback_same_rows(tmp_path: Path, lo
             [str(VENV_BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
              "--no-dashboard", "--scheduler-file", str(sched_file)],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        _wait_for(sched_file.exists, 30, "the scheduler file")
+        wait_for(sched_file.exists, 30, "the scheduler file")
         address = json.loads(sched_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         procs.append(subprocess.Popen(
@@ -188,7 +143,7 @@ def test_resume_after_a_kill_loses_nothing_and_repeats_nothing(tmp_path: Path,
          "--no-progress"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        _wait_for(lambda: rows_written() >= 3, 90, "3 finished runs")
+        wait_for(lambda: rows_written() >= 3, 90, "3 finished runs")
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the client and its cluster, mid-sweep
         proc.wait()

@@ -133,7 +133,12 @@ class StopRequest:
 @contextmanager
 def handle_signals(stop: StopRequest,
                    signals: tuple[signal.Signals, ...] = STOP_SIGNALS) -> Iterator[StopRequest]:
-    """Route ``signals`` to ``stop`` (main thread only; elsewhere nothing is installed)."""
+    """Route ``signals`` to ``stop`` (main thread only; elsewhere nothing is installed).
+
+    On the way out the previous handlers come back — unless a stop was requested: then the
+    process is ending, and the signals stay ignored, so that pressing Ctrl-C again while it
+    exits cannot turn the clean end into a KeyboardInterrupt traceback or a death by signal.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield stop
         return
@@ -142,4 +147,4 @@ def handle_signals(stop: StopRequest,
         yield stop
     finally:
         for s, handler in previous.items():
-            signal.signal(s, handler)
+            signal.signal(s, signal.SIG_IGN if stop.requested else handler)
