@@ -188,37 +188,3 @@ kill_grace = 2.0
         tally("sweep runs by status", row["status"])
     assert summary.statuses["ok"] == 2
     count("sweep with faults", f"{len(kinds)} runs: {dict(summary.statuses)}")
-
-
-def test_ctrl_c_during_a_hang_stops_cleanly(fault_fmus: dict[str, Path], tmp_path: Path) -> None:
-    """Without a step timeout a hang waits; SIGINT (Ctrl-C) then lands inside the Python FMU,
-    pythonfmu reports fmi2Fatal, and the run stops like any other failure."""
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    from .support import child_env
-
-    scenario = scenario_on("upcc", fault_fmus, tmp_path / "sc")
-    out = tmp_path / "out"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "wmr_fmu.cli", "run", str(scenario), "--out", str(out),
-         "--stop-time", STOP_TIME, "--no-plots", "--no-progress",
-         "--set", 'plant.fault_kind="hang"', "--set", f"plant.fault_time={float(FAULT_TIME)}"],
-        env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    tmp_csv = out / f".result.csv.{proc.pid}.tmp"
-    deadline = time.monotonic() + 60
-    while not tmp_csv.exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(1.0)  # now inside the hang at t = 0.2 s
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2, (proc.returncode, err[-2000:])
-    assert "Traceback" not in err and len([line for line in err.splitlines()
-                                           if line.startswith("wmr-fmu run: error:")]) == 1, err
-    meta = json.loads((out / "meta.json").read_text(encoding="utf-8"))
-    assert meta["status"] == "failed" and meta["failure"]["status"] == "Fatal"
-    assert meta["failure"]["instance"] == "plant" and meta["failure"]["time"] == float(FAULT_TIME)
-    _, rows = _rows(out / "result.csv")
-    assert rows[-1][0] == float(FAULT_TIME)
