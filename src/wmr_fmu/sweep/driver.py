@@ -20,8 +20,10 @@
   between waits (≤ 0.5 s): nothing more is submitted, runs in flight are cancelled (not recorded:
   ``--resume`` reruns them), runs that finished meanwhile are recorded, the cluster is shut down
   and the summary says ``interrupted``. While the sweep runs no signal raises in the client
-  (``polling(force=False)``); the workers of a local cluster ignore SIGINT (Ctrl-C in a terminal
-  signals the whole process group; the client shuts them down).
+  (``polling(force=False)``). Each run in flight stops at its next communication point once its
+  worker sees the cancellation (:class:`.worker.RunGuard`). The workers of a local cluster ignore
+  SIGINT and SIGTERM (Ctrl-C in a terminal signals the whole process group; the client shuts
+  them down).
 """
 
 from __future__ import annotations
@@ -156,7 +158,7 @@ def _open_client(stack: ExitStack, workers: int | None, scheduler: str | None) -
     cluster = stack.enter_context(LocalCluster(
         n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
         host="127.0.0.1", silence_logs=logging.ERROR,
-        preload=[LOCAL_WORKER_PRELOAD],  # the workers ignore SIGINT (see .worker.dask_setup)
+        preload=[LOCAL_WORKER_PRELOAD],  # workers ignore SIGINT/SIGTERM (.worker.dask_setup)
     ))
     return stack.enter_context(Client(cluster))
 
