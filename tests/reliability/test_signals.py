@@ -21,6 +21,7 @@ import random
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -31,6 +32,7 @@ import pytest
 from sweep_support import SWEEP_BODY, assert_same_rows, upcc_scenario_text, wait_for
 
 from wmr_fmu.sweep.store import read_runs
+from wmr_fmu.sweep.worker import _BUNDLE_PREFIX
 
 from .support import child_env, count, run_cli, scenario_on, signal_name, tally
 
@@ -205,16 +207,26 @@ def sweep_files(tmp_path_factory: pytest.TempPathFactory, built_fmus: dict[str, 
     return d / "sweep.toml", rows
 
 
-def _live_in_session(sid: int) -> list[str]:
+def _live_in_session(sid: int) -> dict[int, str]:
     """Processes of a session that are still running (zombies are dead: ``init`` reaps them)."""
     ps = subprocess.run(["ps", "-e", "-o", "pid=,sess=,stat=,args="], capture_output=True,
                         text=True, check=True).stdout
-    live = []
+    live = {}
     for line in ps.splitlines():
         parts = line.split(None, 3)
         if len(parts) >= 3 and parts[1] == str(sid) and not parts[2].startswith("Z"):
-            live.append(line.strip())
+            live[int(parts[0])] = line.strip()
     return live
+
+
+def _bundles_of(pids: set[int]) -> list[Path]:
+    """FMU bundles (``wmr_fmu_sweep_<pid>_*`` in the temporary directory) of these processes."""
+    found = []
+    for d in Path(tempfile.gettempdir()).glob(f"{_BUNDLE_PREFIX}*_*"):
+        pid = d.name[len(_BUNDLE_PREFIX):].split("_", 1)[0]
+        if pid.isdigit() and int(pid) in pids:
+            found.append(d)
+    return found
 
 
 def _interrupt_sweep(sweep: Path, out: Path, name: str, target: str, wait_rows: int,
@@ -235,6 +247,7 @@ def _interrupt_sweep(sweep: Path, out: Path, name: str, target: str, wait_rows: 
     try:
         _wait_until(proc, lambda: rows_written() >= wait_rows, f"{wait_rows} finished runs")
         before = runs_csv.read_text(encoding="utf-8")
+        pids = set(_live_in_session(proc.pid))  # the client and its worker processes
         time.sleep(delay)
         (os.killpg if target == "group" else os.kill)(proc.pid, signum)
         _, err = proc.communicate(timeout=90)
@@ -248,6 +261,8 @@ def _interrupt_sweep(sweep: Path, out: Path, name: str, target: str, wait_rows: 
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith(f"wmr-fmu sweep: interrupted by {name}: "), what
     assert "--resume" in lines[0], what
+    # the workers deleted their FMU extractions, although runs were executing when it stopped
+    assert not _bundles_of(pids), (what, _bundles_of(pids))
     assert runs_csv.read_text(encoding="utf-8").startswith(before), what  # finished rows kept
     n = rows_written()
     assert wait_rows <= n < 12, what

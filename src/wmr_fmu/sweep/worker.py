@@ -20,6 +20,7 @@ freed by the master before the task returns, so a worker never exits holding an 
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import logging
 import math
@@ -30,7 +31,7 @@ import tempfile
 import threading
 import time
 import zlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Coroutine, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -114,9 +115,13 @@ class FmuBundle(WorkerPlugin):
     ``setup`` runs when the plugin is registered and on every worker that joins or is restarted
     later; ``teardown`` (unregistered, worker shutdown) deletes the extractions — once no run is
     executing in this process any more: a run cancelled by a stopped sweep, or stuck, still runs
-    its FMUs from them (deleting them under it crashed the worker). The last such run to finish
-    deletes them; if the process is killed first, the next sweep's ``setup`` does (stale bundles).
+    its FMUs from them (deleting them under it crashed the worker). Unregistered from a running
+    worker (the end of a stopped sweep), it waits up to :attr:`TEARDOWN_WAIT_S` for the cancelled
+    runs to stop; otherwise the last run to finish deletes them, and if the process is killed
+    first (a stuck run, a restart), the next sweep's ``setup`` does (stale bundles).
     """
+
+    TEARDOWN_WAIT_S = 3.0
 
     name = PLUGIN_NAME
 
@@ -130,6 +135,7 @@ class FmuBundle(WorkerPlugin):
         self._lock = threading.Lock()
         self._active = 0  # runs executing in this process
         self._torn_down = False
+        self._removed = False
 
     def __getstate__(self) -> dict[str, Any]:
         return {"fmus": self.fmus}
@@ -145,12 +151,30 @@ class FmuBundle(WorkerPlugin):
             path.write_bytes(data)
             self.paths[key] = path
 
-    def teardown(self, worker: Any = None) -> None:
+    def teardown(self, worker: Any = None) -> Coroutine[Any, Any, None] | None:
         with self._lock:
             self._torn_down = True
-            if self._active:
-                return  # deleted by the last run to finish (see the class)
-        self._remove()
+            active = self._active
+        if not active:
+            self._remove()
+            return None
+        from distributed.core import Status
+
+        if worker is not None and getattr(worker, "status", None) == Status.running:
+            return self._remove_when_idle()  # awaited by the worker: its event loop goes on
+        return None  # closing: deleted by the last run to finish, or stale (see the class)
+
+    async def _remove_when_idle(self) -> None:
+        end = time.monotonic() + self.TEARDOWN_WAIT_S
+        while time.monotonic() < end:
+            await asyncio.sleep(0.05)
+            with self._lock:
+                if not self._active:
+                    break
+        with self._lock:
+            idle = not self._active
+        if idle:
+            self._remove()
 
     @contextmanager
     def running(self) -> Iterator[None]:
@@ -167,6 +191,10 @@ class FmuBundle(WorkerPlugin):
                 self._remove()
 
     def _remove(self) -> None:
+        with self._lock:
+            if self._removed:
+                return
+            self._removed = True
         for fmu in self.loaded.values():
             fmu.cleanup()
         self.loaded.clear()
@@ -175,11 +203,18 @@ class FmuBundle(WorkerPlugin):
             _remove_bundle(self.directory)
             self.directory = None
 
+    def _lazy_setup(self) -> None:
+        """Set up on first use outside a worker; never again once torn down (a run that starts
+        while the plugin is being removed must not write a new bundle nobody deletes)."""
+        if self._torn_down:
+            raise WmrFmuError("the sweep's FMU bundle was removed from this worker")
+        self.setup()
+
     @property
     def scratch(self) -> Path:
         """Where this worker's runs write their (temporary) result files."""
         if self.directory is None:
-            self.setup()
+            self._lazy_setup()
         assert self.directory is not None
         d = self.directory / "runs"
         d.mkdir(exist_ok=True)
@@ -187,7 +222,7 @@ class FmuBundle(WorkerPlugin):
 
     def resolve(self, name: str) -> Path:
         if self.directory is None:
-            self.setup()
+            self._lazy_setup()
         try:
             return self.paths[name]
         except KeyError:
