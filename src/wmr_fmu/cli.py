@@ -22,6 +22,7 @@ import sys
 from collections.abc import Sequence
 
 from .errors import WmrFmuError, one_line
+from .stop import Interrupted
 
 #: Sub-command modules, in the order ``wmr-fmu --help`` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -100,6 +101,9 @@ def _main(argv: Sequence[str] | None) -> int:
     except WmrFmuError as exc:
         print(f"wmr-fmu {args.command}: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
+    except Interrupted as exc:  # SIGINT/SIGTERM in run and sweep (wmr_fmu.stop): 128 + signal
+        print(f"wmr-fmu {args.command}: {exc.line()}", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
         print(f"wmr-fmu {args.command}: interrupted", file=sys.stderr)
         return 130

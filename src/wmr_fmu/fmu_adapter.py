@@ -14,9 +14,10 @@ and optionally :meth:`WmrSlave.parameter_warnings` (warnings logged when initial
 Everything else lives here, once:
 
 - **Errors never escape the slave** (the FMU binary would report an escaped exception as
-  fmi2Fatal and refuse the instance from then on). Every FMI entry point catches its exceptions and logs an ``fmi2Error``
-  message; the FMU binary (the wmr-fmu runtime, see ``fmi_runtime/wmr_fmi_runtime.c``) returns
-  the worst status logged during a call, so the host gets fmi2Error with that message.
+  fmi2Fatal and refuse the instance from then on). Every FMI entry point catches its
+  exceptions and logs an ``fmi2Error`` message; the FMU binary (the wmr-fmu runtime, see
+  ``fmi_runtime/wmr_fmi_runtime.c``) returns the worst status logged during a call, so the host
+  gets fmi2Error with that message.
 - **Input and output checks**: a NaN/inf Real input makes ``fmi2DoStep`` fail naming the port;
   a non-finite output is never published (the step fails naming the output and the previous
   outputs stay).
