@@ -177,12 +177,16 @@ def test_a_second_sigint_during_a_hung_fmu_call_forces_the_stop(
     assert meta["interrupt"]["forced"] is True and meta["interrupt"]["signals"] >= 2, meta
     assert meta["failure"]["instance"] == "plant", meta["failure"]
     assert meta["failure"]["function"] == "fmi2DoStep", meta["failure"]
+    # the FMU's runtime reports the interrupted call as fmi2Error (the slave's state may be
+    # half-updated); the instance is still freed safely, like every other one
+    assert meta["failure"]["status"] == "Error", meta["failure"]
+    assert "fmi2DoStep interrupted (" in meta["failure"]["message"], meta
     freed = {n: i["freed"] for n, i in meta["instances"].items()}
-    assert freed == {n: n != "plant" for n in freed}, freed  # pythonfmu destroyed the Fatal one
+    assert all(freed.values()), freed
     rows = (out / "result.csv").read_text(encoding="utf-8").splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["0.0"], rows[:3]
     count("signals: hung FMU call", f"SIGINT × {meta['interrupt']['signals']} (one to request, "
-          "one to force): interrupted, the hung instance not freed, 3 freed")
+          "one to force): interrupted, the hung call returned fmi2Error, every instance freed")
 
 
 # -- sweeps ---------------------------------------------------------------------------------------

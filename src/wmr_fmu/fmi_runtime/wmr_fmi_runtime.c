@@ -17,8 +17,8 @@
  *  - Honest statuses: the slave logs through pythonfmu's log queue; a call returns the worst of
  *    its own status and the statuses logged during it (so a logged fmi2Error is fmi2Error). A
  *    Python exception that escapes the slave is fmi2Fatal with its message; the instance then
- *    refuses further calls, and fmi2FreeInstance still frees it safely. KeyboardInterrupt is
- *    fmi2Error and is handed back to the host's Python (PyErr_SetInterrupt).
+ *    refuses further calls, and fmi2FreeInstance still frees it safely. A KeyboardInterrupt
+ *    (the host's Ctrl-C landing inside the slave) is fmi2Error.
  *  - Log filtering: messages with status >= fmi2Error always reach the host logger; others only
  *    when the host enabled logging (with its category filter).
  *
@@ -136,7 +136,6 @@ static struct {
     void (*ErrNormalize)(PyObject **, PyObject **, PyObject **);
     void (*ErrClear)(void);
     int (*ErrGivenExceptionMatches)(PyObject *, PyObject *);
-    void (*ErrSetInterrupt)(void);
     void (*IncRef)(PyObject *);
     void (*DecRef)(PyObject *);
     PyObject *None;
@@ -204,7 +203,6 @@ static int resolve_python(void *handle, char *missing, size_t missing_size) {
     RESOLVE(ErrNormalize, "PyErr_NormalizeException");
     RESOLVE(ErrClear, "PyErr_Clear");
     RESOLVE(ErrGivenExceptionMatches, "PyErr_GivenExceptionMatches");
-    RESOLVE(ErrSetInterrupt, "PyErr_SetInterrupt");
     RESOLVE(IncRef, "Py_IncRef");
     RESOLVE(DecRef, "Py_DecRef");
     RESOLVE(None, "_Py_NoneStruct");
@@ -660,7 +658,6 @@ static int query_interpreter(const char *python, int *major, int *minor, Candida
 }
 
 static void *python_library = NULL; /* the libpython this runtime loaded (never unloaded) */
-static int python_is_hosts = 0;     /* the interpreter belongs to the host process */
 
 /* Load ``c`` and start Python with its home; 1 on success, else 0 and the reason. */
 static int start_python(const Candidate *c, int major, int minor, int exact_minor, char *reason,
@@ -748,7 +745,6 @@ static int ensure_python(const Manifest *m, char *error, size_t error_size) {
                      "or newer", py.GetVersion(), major, minor);
             return 0;
         }
-        python_is_hosts = 1;
         py.ready = 1;
         return 1;
     }
@@ -962,14 +958,14 @@ static int take_exception(char *out, size_t size) {
 }
 
 /* A Python call of ``what`` failed: fmi2Fatal (an exception escaped the slave) or fmi2Error
-   (KeyboardInterrupt, which goes back to the host's Python, if the interpreter is the host's). */
+   (KeyboardInterrupt: the host interrupted the slave, whose state may be half-updated; the host
+   sees the Error, the instance can still be reset or freed). */
 static fmi2Status python_failure(Instance *s, const char *what) {
     char exception[2048], message[2400];
     int interrupt = take_exception(exception, sizeof exception);
     if (interrupt) {
         snprintf(message, sizeof message, "%s interrupted (%s)", what, exception);
         report(s, fmi2Error, message);
-        if (python_is_hosts) py.ErrSetInterrupt();
         return fmi2Error;
     }
     snprintf(message, sizeof message, "%s: unhandled Python exception in the slave: %s", what,
