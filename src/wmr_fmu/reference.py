@@ -19,9 +19,9 @@ import os
 import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .errors import WmrFmuError
 from .model.avsdc import AvsdcGains, avsdc_terms
@@ -166,6 +166,14 @@ def _avsdc_rhs_factory(sc: ReferenceScenario, est: EstimateSettings):
     x0 = np.concatenate([[sc.x0, sc.y0, sc.theta0, 0.0, 0.0], est.phi_a_initial,
                          est.phi_b_initial, est.phi_d_initial])
     return rhs, x0
+
+
+def solve_ivp(*args: Any, **kwargs: Any) -> Any:
+    """``scipy.integrate.solve_ivp``, imported on first use: a co-simulation never needs scipy
+    (``wmr-fmu run`` imports this module only for the help of ``wmr-fmu reference``)."""
+    from scipy.integrate import solve_ivp as scipy_solve_ivp
+
+    return scipy_solve_ivp(*args, **kwargs)
 
 
 def simulate(
