@@ -77,7 +77,9 @@ SLAVE_DIR = (REPO_ROOT / "fmus" if (REPO_ROOT / "fmus").is_dir()
 _BUILD_RECORD = "resources/wmr_fmu_build.json"
 _GUID_NAMESPACE = uuid.UUID("6f1f6a52-8d0e-4f5e-9a57-2f0c4b8e0a11")
 
-#: Units used by the ports, with their SI base-unit exponents (px has no SI base).
+#: Units used by the ports, with their SI base-unit exponents. The px units have none (no
+#: ``BaseUnit``): px is not SI, and ``px/s`` given the base unit of ``1/s`` would connect to it
+#: (see :mod:`wmr_fmu.units`).
 UNIT_DEFINITIONS: dict[str, dict[str, str]] = {
     "1": {},
     "m": {"m": "1"},
@@ -96,10 +98,10 @@ UNIT_DEFINITIONS: dict[str, dict[str, str]] = {
     "N.s/m": {"kg": "1", "s": "-1"},
     "N.m.s": {"kg": "1", "m": "2", "s": "-1"},
     "px": {},
-    "px/s": {"s": "-1"},
-    "px/s2": {"s": "-2"},
-    "px.m": {"m": "1"},
-    "px/m": {"m": "-1"},
+    "px/s": {},
+    "px/s2": {},
+    "px.m": {},
+    "px/m": {},
     "1/m": {"m": "-1"},
 }
 

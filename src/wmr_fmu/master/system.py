@@ -49,6 +49,7 @@ from .. import __version__
 from ..errors import WmrFmuError, one_line
 from ..outdir import OutputError, run_folder
 from ..parameter_use import check_parameter_use
+from ..units import units_compatible
 from .fmu import FATAL, WARNING, FmuInstance, LoadedFmu, Variable, status_name
 from .graph import Edge, find_algebraic_loop, gauss_seidel_order, initialization_groups
 from .recorder import CsvRecorder, write_json_atomic
@@ -127,10 +128,8 @@ class LoadedSystem:
 
 
 def _unit_compatible(src_fmu: LoadedFmu, src: Variable, dst_fmu: LoadedFmu, dst: Variable) -> bool:
-    if src.unit is None or dst.unit is None or src.unit == dst.unit:
-        return True
-    a, b = src_fmu.base_unit(src.unit), dst_fmu.base_unit(dst.unit)
-    return a is not None and a == b
+    return units_compatible(src.unit, src_fmu.base_unit(src.unit), dst.unit,
+                            dst_fmu.base_unit(dst.unit))
 
 
 def _check_parameter_value(where: str, var: Variable, value: Any) -> Any:
