@@ -62,6 +62,10 @@ def _toml_value(value: object) -> str:
         return repr(value)
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
     raise TypeError(f"unsupported TOML value {value!r}")
 
 
@@ -103,6 +107,12 @@ def n_robot_toml(base: str, n: int, stop_time: float | None = None) -> str:
             if params:
                 lines.append(f"[instances.{inst}.parameters]")
                 lines += [f"{key} = {_toml_value(value)}" for key, value in params.items()]
+            estimates = dict(spec.get("estimates", {}))
+            if isinstance(estimates.get("camera"), str) and estimates["camera"] in data["instances"]:
+                estimates["camera"] = f"r{k}_{estimates['camera']}"  # a camera instance of group k
+            if estimates:
+                lines.append(f"[instances.{inst}.estimates]")
+                lines += [f"{key} = {_toml_value(value)}" for key, value in estimates.items()]
     return "\n".join(lines) + "\n"
 
 

@@ -146,7 +146,8 @@ def test_overrides(tmp_path: Path) -> None:
         with_overrides(sc, stop_time=0)
     with pytest.raises(WmrFmuError, match=r"--stop-time.*not a whole number"):
         with_overrides(sc, stop_time=0.123)
-    with pytest.raises(WmrFmuError, match="--set: value"):
+    with pytest.raises(WmrFmuError, match=r"--set src\.slope: .*instances\.src\.parameters\.slope: "
+                       "expected a number, boolean or string, got array"):
         with_overrides(sc, ["src.slope=[1, 2]"])
 
 

@@ -21,6 +21,20 @@ A scenario is a TOML file read with :mod:`tomllib` (no code execution). Layout::
     [instances.plant.parameters]
     mode = "kinematic"
 
+    [instances.controller.estimates]   # optional: initial estimates and boxes as a rule
+    camera = "upcc"                    # nominal camera: preset, instance name or a table
+    feature_offset = 0.3               # nominal d, m
+    factor = 0.8                       # φ̂(0) = factor·φ (or factors_a/_b/_d, per element)
+    low_factor = 0.6                   # boxes [low·φ, high·φ] (± margin)
+    high_factor = 1.3
+
+The full reference of the file (the estimate rule, ``rotation``/``position`` arrays of a camera,
+overrides) is ``docs/scenarios.md``. A parsed instance keeps the parameters as written
+(:attr:`InstanceSpec.given`) and its rule (:class:`EstimateSpec`); :attr:`InstanceSpec.parameters`
+is what the FMU gets: the rule's values, with every explicit literal winning over the rule for
+its element. Overrides (``--set``, sweeps) are typed :class:`Override` values applied by
+:func:`apply_overrides`, which re-derives the rule's values afterwards.
+
 Parsing is strict: an unknown key, a value of the wrong type, a step ≤ 0 or stop ≤ start, a
 malformed or duplicate connection is a :class:`~wmr_fmu.errors.WmrFmuError` whose one-line
 message names the file, the item and what is wrong. Checks that need the FMUs (variables exist,
@@ -30,9 +44,11 @@ done by :mod:`wmr_fmu.master` before any FMU runs.
 
 from __future__ import annotations
 
+import math
 import re
 import sys
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from fractions import Fraction
 from pathlib import Path
@@ -40,6 +56,9 @@ from typing import Any, Literal
 
 from .errors import WmrFmuError, one_line
 from .master.timebase import TimeBase, TimeBaseError, build_time_base, exact_seconds
+from .model.camera import CAMERA_PRESETS, angles_from_rotation, camera_from_parameters
+from .model.robot import RobotParameters
+from .model.settings import EstimateRule
 
 ParameterValue = bool | int | float | str
 Coupling = Literal["gauss-seidel", "jacobi"]
@@ -62,7 +81,19 @@ _TOP_KEYS = frozenset(
         "instances",
     }
 )
-_INSTANCE_KEYS = frozenset({"fmu", "step", "parameters", "description"})
+_INSTANCE_KEYS = frozenset({"fmu", "step", "parameters", "description", "estimates"})
+_ESTIMATE_KEYS = frozenset({"camera", "feature_offset", "factor", "factors_a", "factors_b",
+                            "factors_d", "low_factor", "high_factor", "margin", "robot"})
+#: Elements of φ_a, φ_b, φ_d (the sizes of ``factors_a``/``_b``/``_d``).
+_FACTOR_SIZES = {"factors_a": 8, "factors_b": 5, "factors_d": 5}
+#: Nominal robot parameters of a rule's ``robot`` table (φ_d of the dynamic controller).
+_ROBOT_KEYS = ("mass", "inertia", "com_offset", "friction_linear", "friction_angular")
+#: Our controllers that have φ̂_d (the dynamic one): the rule sets ``phi_d_initial_*`` for them.
+DYNAMIC_CONTROLLERS = frozenset({"AvsdcController"})
+#: Array-valued camera parameters, given to the FMU as scalars: ``rotation`` (3 x 3, R =
+#: Rz(yaw) Ry(pitch) Rx(roll)) → roll, pitch, yaw; ``position`` (3) → position_x/_y/_z.
+_POSE_ARRAYS = {"rotation": ("roll", "pitch", "yaw"),
+                "position": ("position_x", "position_y", "position_z")}
 
 
 @dataclass(frozen=True)
@@ -89,18 +120,47 @@ class Connection:
 
 
 @dataclass(frozen=True)
+class EstimateSpec:
+    """An instance's ``estimates`` table, checked but not yet resolved against the scenario (the
+    nominal camera may be another instance, d the plant's): see :func:`resolve_estimates`."""
+
+    table: dict[str, Any]  # as written (kept for overrides of single keys)
+    camera: str | dict[str, ParameterValue] | None  # preset or instance name, table, None = find
+    feature_offset: float | None  # None: the instance with a feature_offset parameter, else 0.3
+    factors_a: float | tuple[float, ...]
+    factors_b: float | tuple[float, ...]
+    factors_d: float | tuple[float, ...]
+    low_factor: float
+    high_factor: float
+    margin: float
+    robot: RobotParameters | None  # nominal robot for φ̂_d(0), when given
+
+
+@dataclass(frozen=True)
 class InstanceSpec:
-    """One FMU instance of a scenario."""
+    """One FMU instance of a scenario.
+
+    ``parameters`` is what the FMU gets; ``given`` the parameters as written (and overridden),
+    which differ only when ``estimates`` is a rule (its values fill the estimate parameters that
+    ``given`` leaves out).
+    """
 
     name: str
     fmu: str
     step: Fraction
     parameters: dict[str, ParameterValue] = field(default_factory=dict)
     description: str = ""
+    estimates: EstimateSpec | None = None
+    given: dict[str, ParameterValue] | None = None
 
     @property
     def fmu_is_path(self) -> bool:
         return is_fmu_path(self.fmu)
+
+    @property
+    def written(self) -> dict[str, ParameterValue]:
+        """The explicit parameters (``given``, or ``parameters`` when there is no rule)."""
+        return self.given if self.given is not None else self.parameters
 
 
 @dataclass(frozen=True)
@@ -208,11 +268,54 @@ def parse_connection(path: Path, item: str, text: object) -> Connection:
     return Connection(source, target, item)
 
 
+def _number(path: Path, item: str, value: object, *, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise _fail(path, item, f"expected a number, got {_type_name(value)} {value!r}")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise _fail(path, item, f"out of range for a double: {value!r}") from None
+    if not math.isfinite(number):
+        raise _fail(path, item, f"must be finite, got {value!r}")
+    if positive and not number > 0.0:
+        raise _fail(path, item, f"must be > 0, got {value!r}")
+    return number
+
+
+def _pose_array(path: Path, item: str, key: str, value: object) -> dict[str, float]:
+    """``rotation`` (3 x 3) or ``position`` (3) → the camera's scalar pose parameters."""
+    names = _POSE_ARRAYS[key]
+    if key == "position":
+        if not isinstance(value, list) or len(value) != 3:
+            raise _fail(path, item, f"expected an array of 3 numbers [x, y, z], got {value!r}")
+        return {n: _number(path, f"{item}[{i}]", x) for i, (n, x) in enumerate(
+            zip(names, value, strict=True))}
+    if not (isinstance(value, list) and len(value) == 3
+            and all(isinstance(row, list) and len(row) == 3 for row in value)):
+        raise _fail(path, item, "expected a 3 x 3 array [[r11, r12, r13], [r21, r22, r23], "
+                    f"[r31, r32, r33]], got {value!r}")
+    rows = [[_number(path, f"{item}[{i}][{j}]", x) for j, x in enumerate(row)]
+            for i, row in enumerate(value)]
+    try:
+        angles = angles_from_rotation(rows)
+    except ValueError as exc:
+        raise _fail(path, item, str(exc)) from None
+    return dict(zip(names, angles, strict=True))
+
+
 def _parse_parameters(path: Path, item: str, table: object) -> dict[str, ParameterValue]:
     if not isinstance(table, dict):
         raise _fail(path, item, f"expected a table, got {_type_name(table)}")
     params: dict[str, ParameterValue] = {}
     for key, value in table.items():
+        if key in _POSE_ARRAYS and isinstance(value, list):
+            expanded = _pose_array(path, f"{item}.{key}", key, value)
+            clash = [n for n in expanded if n in table]
+            if clash:
+                raise _fail(path, f"{item}.{key}", f"give {key} or {', '.join(expanded)}, not "
+                            f"both ({clash[0]} is given too)")
+            params.update(expanded)
+            continue
         if not isinstance(value, bool | int | float | str):
             raise _fail(
                 path, f"{item}.{key}",
@@ -220,6 +323,149 @@ def _parse_parameters(path: Path, item: str, table: object) -> dict[str, Paramet
             )
         params[key] = value
     return params
+
+
+def _factors(path: Path, item: str, value: object, size: int) -> float | tuple[float, ...]:
+    if isinstance(value, list):
+        if len(value) != size:
+            raise _fail(path, item, f"expected one factor or an array of {size}, got "
+                        f"{len(value)} elements")
+        return tuple(_number(path, f"{item}[{i}]", x, positive=True) for i, x in enumerate(value))
+    return _number(path, item, value, positive=True)
+
+
+def parse_estimates(path: Path, item: str, table: object) -> EstimateSpec:
+    """Check an ``estimates`` table (keys, types, sizes; see ``docs/scenarios.md``)."""
+    if not isinstance(table, dict):
+        raise _fail(path, item, f"expected a table, got {_type_name(table)}")
+    _check_keys(path, item, table, _ESTIMATE_KEYS)
+    camera = table.get("camera")
+    if camera is not None and not isinstance(camera, str | dict):
+        raise _fail(path, f"{item}.camera", "expected a preset or instance name, or a table of "
+                    f"camera parameters, got {_type_name(camera)} {camera!r}")
+    if isinstance(camera, dict):
+        camera = _parse_parameters(path, f"{item}.camera", camera)
+    feature_offset = table.get("feature_offset")
+    if feature_offset is not None:
+        feature_offset = _number(path, f"{item}.feature_offset", feature_offset, positive=True)
+    factor = table.get("factor", 0.8)
+    factor = _number(path, f"{item}.factor", factor, positive=True)
+    factors = {k: _factors(path, f"{item}.{k}", table[k], n) if k in table else factor
+               for k, n in _FACTOR_SIZES.items()}
+    low = _number(path, f"{item}.low_factor", table.get("low_factor", 0.6), positive=True)
+    high = _number(path, f"{item}.high_factor", table.get("high_factor", 1.3), positive=True)
+    if not high >= low:
+        raise _fail(path, f"{item}.high_factor", f"must be >= low_factor ({low!r}), got {high!r}")
+    margin = _number(path, f"{item}.margin", table.get("margin", 0.0))
+    if margin < 0.0:
+        raise _fail(path, f"{item}.margin", f"must be >= 0, got {margin!r}")
+    robot = None
+    if "robot" in table:
+        raw = table["robot"]
+        if not isinstance(raw, dict):
+            raise _fail(path, f"{item}.robot", f"expected a table, got {_type_name(raw)}")
+        _check_keys(path, f"{item}.robot", raw, frozenset(_ROBOT_KEYS))
+        values = {k: _number(path, f"{item}.robot.{k}", v) for k, v in raw.items()}
+        try:
+            robot = RobotParameters(**values)
+        except ValueError as exc:
+            raise _fail(path, f"{item}.robot", str(exc)) from None
+    return EstimateSpec(dict(table), camera, feature_offset, factors["factors_a"],
+                        factors["factors_b"], factors["factors_d"], low, high, margin, robot)
+
+
+def _fmu_model(fmu: str) -> str:
+    """The model name an ``fmu`` value suggests (its stem for a path)."""
+    return Path(fmu).stem if is_fmu_path(fmu) else fmu
+
+
+def resolve_estimates(
+    path: Path, name: str, spec: EstimateSpec, fmu: str, instances: dict[str, InstanceSpec],
+) -> EstimateRule:
+    """The :class:`~wmr_fmu.model.settings.EstimateRule` of instance ``name``'s table.
+
+    The nominal camera: ``camera`` a preset name (``pcc``, ``upcc``), the name of a camera
+    instance (its parameters as the FMU takes them: nominal = true), a table of camera
+    parameters (``preset``, the intrinsics, the pose, ``rotation``/``position``), or, when
+    omitted, the scenario's one ``CameraSensor`` instance. d: ``feature_offset``, else the
+    ``feature_offset`` parameter of the instance that has one, else 0.3 m.
+    """
+    item = f"instances.{name}.estimates"
+    cam = spec.camera
+    try:
+        if cam is None:
+            cams = [n for n, s in instances.items() if _fmu_model(s.fmu) == "CameraSensor"]
+            if len(cams) != 1:
+                raise _fail(path, f"{item}.camera", "missing: name the nominal camera (a preset "
+                            f"such as \"upcc\", a camera instance or a table); the scenario has "
+                            f"{len(cams)} CameraSensor instances to take it from")
+            camera = camera_from_parameters(instances[cams[0]].written)
+        elif isinstance(cam, dict):
+            camera = camera_from_parameters({"preset": "custom", **cam})
+        elif cam in instances:
+            if cam.lower() in CAMERA_PRESETS:
+                raise _fail(path, f"{item}.camera", f"'{cam}' is both a preset and an instance; "
+                            "rename the instance")
+            camera = camera_from_parameters(instances[cam].written)
+        elif cam.lower() in CAMERA_PRESETS:
+            camera = camera_from_parameters({"preset": cam})
+        else:
+            raise _fail(path, f"{item}.camera", f"'{cam}' is neither a camera preset "
+                        f"({', '.join(CAMERA_PRESETS)}) nor an instance of the scenario")
+    except ValueError as exc:
+        raise _fail(path, f"{item}.camera", str(exc)) from None
+    d = spec.feature_offset
+    if d is None:
+        owner = next((s for s in instances.values() if "feature_offset" in s.written), None)
+        value = owner.written["feature_offset"] if owner is not None else None
+        d = float(value) if isinstance(value, int | float) and not isinstance(value, bool) \
+            else RobotParameters().feature_offset
+    robot = spec.robot
+    if robot is None and _fmu_model(fmu) in DYNAMIC_CONTROLLERS:
+        robot = RobotParameters()
+    return EstimateRule(camera, d, spec.factors_a, spec.factors_b, spec.factors_d,
+                        spec.low_factor, spec.high_factor, spec.margin, robot)
+
+
+def expand_estimates(path: Path, instances: dict[str, InstanceSpec]) -> dict[str, InstanceSpec]:
+    """Every instance's ``parameters``: its rule's values (if it has a rule) under its explicit
+    parameters; an explicit literal must still lie inside its (possibly derived) box."""
+    out = dict(instances)
+    for name, spec in instances.items():
+        if spec.estimates is None:
+            continue
+        rule = resolve_estimates(path, name, spec.estimates, spec.fmu, instances)
+        item = f"instances.{name}.estimates"
+        try:
+            derived = rule.parameters()
+        except ValueError as exc:
+            raise _fail(path, item, str(exc)) from None
+        given = spec.written
+        params = dict(given)
+        for key, value in derived.items():
+            params.setdefault(key, value)
+        _check_boxes(path, name, params, {k for k in derived if k in given})
+        out[name] = replace(spec, parameters=params, given=dict(given))
+    return out
+
+
+def _check_boxes(path: Path, name: str, params: dict[str, ParameterValue], explicit: set[str]
+                 ) -> None:
+    """lower ≤ initial ≤ upper for every element whose values an explicit literal changed."""
+    for vector, size in (("phi_a", 8), ("phi_b", 5)):
+        for i in range(1, size + 1):
+            keys = [f"{vector}_{kind}_{i}" for kind in ("initial", "lower", "upper")]
+            if not explicit.intersection(keys):
+                continue
+            x, lo, hi = (params[k] for k in keys)
+            if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in (x, lo, hi)):
+                continue  # a wrong type is the master's check (it names the FMU's type)
+            if not lo <= x <= hi:  # type: ignore[operator]
+                which = next(k for k in keys if k in explicit)
+                raise _fail(path, f"instances.{name}.parameters.{which}",
+                            f"{keys[0]} = {x!r} is outside its box [{lo!r}, {hi!r}] "
+                            f"({keys[1]}, {keys[2]}; explicit values override the estimates rule "
+                            "element by element)")
 
 
 def _parse_instance(path: Path, name: str, table: object) -> InstanceSpec:
@@ -237,7 +483,11 @@ def _parse_instance(path: Path, name: str, table: object) -> InstanceSpec:
         raise _fail(path, f"{item}.step", f"must be > 0, got {table['step']!r}")
     params = _parse_parameters(path, f"{item}.parameters", table.get("parameters", {}))
     desc = _get(path, table, "description", (str,), f"{item}.description", "")
-    return InstanceSpec(name=name, fmu=fmu, step=step, parameters=params, description=desc)
+    estimates = None
+    if "estimates" in table:
+        estimates = parse_estimates(path, f"{item}.estimates", table["estimates"])
+    return InstanceSpec(name=name, fmu=fmu, step=step, parameters=params, description=desc,
+                        estimates=estimates, given=params if estimates is not None else None)
 
 
 def parse_scenario(data: dict[str, Any], path: Path) -> Scenario:
@@ -261,7 +511,8 @@ def parse_scenario(data: dict[str, Any], path: Path) -> Scenario:
     raw_instances = _get(path, data, "instances", (dict,), "instances")
     if not raw_instances:
         raise _fail(path, "instances", "no instances")
-    instances = {n: _parse_instance(path, n, t) for n, t in raw_instances.items()}
+    instances = expand_estimates(
+        path, {n: _parse_instance(path, n, t) for n, t in raw_instances.items()})
 
     raw_order = _get(path, data, "order", (list,), "order", None)
     order: tuple[str, ...] | None = None
@@ -365,42 +616,120 @@ def load_scenario(path: str | Path) -> Scenario:
     return parse_scenario(read_toml(path, "scenario"), Path(path))
 
 
-def parse_override_value(text: str, where: str = "--set") -> ParameterValue:
-    """A ``--set`` value: a TOML scalar (``3``, ``1e8``, ``true``, ``"x"``) or a bare string."""
+def parse_override_value(text: str, where: str = "--set") -> Any:
+    """A ``--set`` value: a TOML value (``3``, ``1e8``, ``true``, ``"x"``, ``[0.9, 1.1]``,
+    ``{ preset = "upcc" }``) or, when it is not TOML, the text as a bare string."""
     try:
-        value = tomllib.loads(f"v = {text}")["v"]
+        return tomllib.loads(f"v = {text}")["v"]
     except (tomllib.TOMLDecodeError, ValueError):
         return text
     except RecursionError:
         raise WmrFmuError(f"{where}: value: {_TOO_DEEP}") from None
-    if not isinstance(value, bool | int | float | str):
-        raise WmrFmuError(f"--set: value {text!r} must be a number, boolean or string")
-    return value
 
 
-def with_overrides(
-    scenario: Scenario,
-    sets: list[str] | tuple[str, ...] = (),
-    stop_time: float | str | None = None,
-) -> Scenario:
-    """Apply ``--set instance.param=value`` and ``--stop-time`` to a parsed scenario."""
-    instances = dict(scenario.instances)
-    for text in sets:
+#: What an :class:`Override` changes in its instance.
+OverrideKind = Literal["parameter", "estimates", "fmu", "step"]
+#: ``Override.value`` that removes a parameter or an estimates key.
+REMOVE: Any = None
+
+
+@dataclass(frozen=True)
+class Override:
+    """One typed change of a scenario instance, shared by ``--set`` and sweeps.
+
+    ``kind`` ``parameter``: ``name`` is a parameter, ``value`` a number, boolean or string (or an
+    array for a camera's ``rotation``/``position``); ``estimates``: ``name`` a key of the
+    instance's estimates rule (the rule is created when the instance has none); ``fmu``/``step``:
+    the instance's FMU or step (``name`` unused). ``value`` :data:`REMOVE` (``None``) removes a
+    parameter or rule key. ``origin`` names it in messages (``--set a.b=1``, ``run 7``).
+    """
+
+    instance: str
+    name: str
+    value: Any
+    kind: OverrideKind = "parameter"
+    origin: str = ""
+
+    @classmethod
+    def from_set(cls, text: str) -> Override:
+        """``INSTANCE.PARAMETER=VALUE`` or ``INSTANCE.estimates.KEY=VALUE`` (``--set``)."""
         if "=" not in text:
-            raise WmrFmuError(f"--set {text}: expected instance.parameter=value")
+            raise WmrFmuError(f"--set {one_line(text)}: expected instance.parameter=value")
         lhs, rhs = text.split("=", 1)
         ref = parse_port(lhs)
         if ref is None:
-            raise WmrFmuError(f"--set {text}: expected instance.parameter=value")
-        if ref.instance not in instances:
+            raise WmrFmuError(f"--set {one_line(text)}: expected instance.parameter=value")
+        origin = f"--set {one_line(lhs.strip())}"
+        value = parse_override_value(rhs.strip(), origin)
+        if ref.variable.startswith("estimates."):
+            return cls(ref.instance, ref.variable.removeprefix("estimates."), value, "estimates",
+                       origin)
+        return cls(ref.instance, ref.variable, value, "parameter", origin)
+
+
+def _overridden(scenario: Scenario, spec: InstanceSpec, o: Override) -> InstanceSpec:
+    path, item = scenario.path, f"instances.{spec.name}"
+    if o.kind == "fmu":
+        if not isinstance(o.value, str) or not o.value.strip():
+            raise _fail(path, f"{item}.fmu", f"expected an FMU name or path, got {o.value!r}")
+        return replace(spec, fmu=o.value)
+    if o.kind == "step":
+        try:
+            step = exact_seconds(o.value)
+        except (TypeError, ValueError) as exc:
+            raise _fail(path, f"{item}.step", str(exc)) from None
+        if step <= 0:
+            raise _fail(path, f"{item}.step", f"must be > 0, got {o.value!r}")
+        return replace(spec, step=step)
+    if o.kind == "estimates":
+        table = dict(spec.estimates.table) if spec.estimates is not None else {}
+        if o.value is REMOVE:
+            table.pop(o.name, None)
+        else:
+            table[o.name] = o.value
+        return replace(spec, estimates=parse_estimates(path, f"{item}.estimates", table),
+                       given=dict(spec.written))
+    if o.kind != "parameter":
+        raise WmrFmuError(f"override of {spec.name}: unknown kind {o.kind!r}")
+    given = dict(spec.written)
+    if o.value is REMOVE:
+        given.pop(o.name, None)
+        for scalar in _POSE_ARRAYS.get(o.name, ()):
+            given.pop(scalar, None)
+    else:
+        if o.name in _POSE_ARRAYS:  # an array replaces the scalars it stands for
+            for scalar in _POSE_ARRAYS[o.name]:
+                given.pop(scalar, None)
+        given[o.name] = o.value
+    params = _parse_parameters(path, f"{item}.parameters", given)
+    return replace(spec, parameters=params, given=params if spec.estimates is not None else None)
+
+
+def apply_overrides(
+    scenario: Scenario,
+    overrides: Sequence[Override] = (),
+    stop_time: float | str | Fraction | None = None,
+) -> Scenario:
+    """The scenario with typed overrides applied in order (and ``stop_time`` replaced), the
+    estimate rules derived again (a rule that follows a camera instance sees its new pose)."""
+    instances = dict(scenario.instances)
+    for o in overrides:
+        if o.instance not in instances:
+            where = o.origin or f"override {o.instance}.{o.name}"
             raise WmrFmuError(
-                f"--set {lhs}: unknown instance '{ref.instance}' in {scenario.path} "
+                f"{where}: unknown instance '{o.instance}' in {scenario.path} "
                 f"(instances: {', '.join(instances)})"
             )
-        spec = instances[ref.instance]
-        params = dict(spec.parameters)
-        params[ref.variable] = parse_override_value(rhs.strip(), f"--set {one_line(lhs)}")
-        instances[ref.instance] = replace(spec, parameters=params)
+        try:
+            instances[o.instance] = _overridden(scenario, instances[o.instance], o)
+        except WmrFmuError as exc:
+            raise WmrFmuError(f"{o.origin}: {exc}" if o.origin else str(exc)) from None
+    if overrides:
+        try:
+            instances = expand_estimates(scenario.path, instances)
+        except WmrFmuError as exc:
+            origins = ", ".join(dict.fromkeys(o.origin for o in overrides if o.origin))
+            raise WmrFmuError(f"{origins}: {exc}" if origins else str(exc)) from None
     stop = scenario.stop_time
     if stop_time is not None:
         try:
@@ -421,6 +750,16 @@ def with_overrides(
         what = "--stop-time" if stop_time is not None else f"{scenario.path}: steps"
         raise WmrFmuError(f"{what}: {exc}") from None
     return replace(scenario, instances=instances, stop_time=stop, time_base=time_base)
+
+
+def with_overrides(
+    scenario: Scenario,
+    sets: list[str] | tuple[str, ...] = (),
+    stop_time: float | str | None = None,
+) -> Scenario:
+    """Apply ``--set instance.param=value`` (or ``instance.estimates.key=value``) and
+    ``--stop-time`` to a parsed scenario (:class:`Override`, :func:`apply_overrides`)."""
+    return apply_overrides(scenario, [Override.from_set(t) for t in sets], stop_time)
 
 
 def with_steps(scenario: Scenario, steps: dict[str, Fraction | float | str]) -> Scenario:

@@ -13,7 +13,7 @@ embedded interpreter is gone), and a non-Python host then needs nothing but a Py
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING
 
@@ -296,6 +296,78 @@ def camera_parameters_ignored(preset: str, given: Iterable[str]) -> tuple[str, .
     if preset.lower() not in CAMERA_PRESETS:
         return ()
     return tuple(name for name in given if name in CUSTOM_CAMERA_PARAMETERS)
+
+
+def angles_from_rotation(rotation: Iterable[Iterable[float]], tol: float = 1e-9) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of a rotation matrix R = Rz(yaw) Ry(pitch) Rx(roll), the pose angles
+    the camera takes (pitch in [−π/2, π/2], roll and yaw in (−π, π]; at pitch = ±π/2, where only
+    roll ∓ yaw is defined, yaw = 0).
+
+    Raises ``ValueError`` unless R is 3×3 with finite entries, orthonormal and of determinant +1
+    within ``tol``: a reflection or a scaled matrix is no camera pose.
+    """
+    rows = [list(row) for row in rotation]
+    if len(rows) != 3 or any(len(row) != 3 for row in rows):
+        raise ValueError(f"a rotation is a 3 x 3 matrix (3 rows of 3 numbers), got {rows!r}")
+    r = [[require_finite(f"rotation[{i}][{j}]", x) for j, x in enumerate(row)]
+         for i, row in enumerate(rows)]
+    for i in range(3):
+        for j in range(3):
+            dot = sum(r[k][i] * r[k][j] for k in range(3))
+            if abs(dot - (1.0 if i == j else 0.0)) > tol:
+                raise ValueError(f"rotation is not orthonormal (column {i + 1} . column {j + 1} "
+                                 f"= {dot:.12g}); give a proper rotation matrix")
+    det = (r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
+           - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+           + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]))
+    if abs(det - 1.0) > tol:
+        raise ValueError(f"rotation has determinant {det:.12g}, not +1: a reflection is no pose")
+    s = max(-1.0, min(1.0, -r[2][0]))  # sin(pitch)
+    pitch = math.asin(s) + 0.0  # + 0.0: no -0.0
+    if math.hypot(r[0][0], r[1][0]) > 1e-12:
+        roll = math.atan2(r[2][1], r[2][2])
+        yaw = math.atan2(r[1][0], r[0][0])
+    else:  # gimbal lock: yaw = 0, roll from the first row
+        pitch = math.copysign(math.pi / 2, s)
+        yaw = 0.0
+        roll = math.atan2(r[0][1], r[1][1]) if s > 0 else math.atan2(-r[0][1], r[1][1])
+    return roll, pitch, yaw
+
+
+#: The CameraSensor parameters that make up a camera (the ``custom`` ones and the image size).
+CAMERA_PARAMETERS: tuple[str, ...] = (*CUSTOM_CAMERA_PARAMETERS, "image_width", "image_height")
+
+
+def camera_from_parameters(parameters: Mapping[str, object]) -> Camera:
+    """The camera a CameraSensor with these parameters sees: ``preset`` (default ``pcc``) names a
+    camera of Table 1 (only the image size applies), ``custom`` takes the intrinsics and pose from
+    the parameters, each defaulting to the PCC value (the FMU's start values)."""
+    preset = str(parameters.get("preset", "pcc")).lower()
+    base = Camera() if preset == "custom" else camera_from_preset(preset)
+    intr, pose = base.intrinsics, base.pose
+    values: dict[str, float] = {
+        "focal_length": intr.focal_length, "scale_u": intr.scale_u, "scale_v": intr.scale_v,
+        "principal_u": intr.principal_u, "principal_v": intr.principal_v,
+        "skew_angle": intr.skew_angle, "position_x": pose.position[0],
+        "position_y": pose.position[1], "position_z": pose.position[2], "roll": pose.roll,
+        "pitch": pose.pitch, "yaw": pose.yaw, "image_width": base.image_width,
+        "image_height": base.image_height,
+    }
+    used = CAMERA_PARAMETERS if preset == "custom" else ("image_width", "image_height")
+    for name in used:
+        if name in parameters:
+            value = parameters[name]
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"{name} must be a number, got {value!r}")
+            values[name] = float(value)
+    v = values
+    return Camera(
+        Intrinsics(v["focal_length"], v["scale_u"], v["scale_v"], v["principal_u"],
+                   v["principal_v"], v["skew_angle"]),
+        CameraPose((v["position_x"], v["position_y"], v["position_z"]), v["roll"], v["pitch"],
+                   v["yaw"]),
+        image_width=v["image_width"], image_height=v["image_height"],
+    )
 
 
 def camera_from_preset(name: str) -> Camera:

@@ -5,12 +5,15 @@ estimates from a *nominal* camera and feature offset. Section 5 uses bounds [0.6
 initial estimates 0.8 φ. Note that uniform factors are a degenerate case (N̂ = 0.8 N, ẑ = 0.8 z,
 so even a non-adaptive controller tracks): use :func:`estimates_with_factors` for per-element
 initial errors.
+
+:class:`EstimateRule` is that derivation as data: the one implementation behind a scenario's
+``[instances.NAME.estimates]`` table and a sweep's ``estimates.*`` variables.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from .camera import Camera
@@ -100,3 +103,52 @@ def estimates_with_factors(
     box_a.check_inside(ia)
     box_b.check_inside(ib)
     return EstimateSettings(box_a, box_b, ia, ib, idd)
+
+
+def estimate_parameters(settings: EstimateSettings) -> dict[str, float]:
+    """The controller parameters (:func:`estimate_parameter_names` order) of estimate settings:
+    ``phi_a_initial_1`` … ``phi_b_upper_5`` and, when there is a φ̂_d, ``phi_d_initial_1..5``."""
+    values: dict[str, float] = {}
+    for vector, initial, box in (("phi_a", settings.phi_a_initial, settings.box_a),
+                                 ("phi_b", settings.phi_b_initial, settings.box_b)):
+        for kind, vals in (("initial", initial), ("lower", box.lower), ("upper", box.upper)):
+            for i, x in enumerate(vals, 1):
+                values[f"{vector}_{kind}_{i}"] = x
+    for i, x in enumerate(settings.phi_d_initial, 1):
+        values[f"phi_d_initial_{i}"] = x
+    return values
+
+
+Factors = tuple[float, ...] | float
+
+
+@dataclass(frozen=True)
+class EstimateRule:
+    """Initial estimates and projection boxes as a rule: what the user believes (a nominal camera,
+    feature offset d and, for the dynamic controller, robot) and factors on it.
+
+    φ̂(0) = factor·φ element-wise (a scalar factor or one per element), boxes
+    [low_factor·φ, high_factor·φ] ± margin of :func:`estimates_with_factors`; φ̂_d(0) =
+    factors_d·φ_d of ``robot`` when ``robot`` is given (φ_d is not projected).
+    """
+
+    camera: Camera
+    feature_offset: float
+    factors_a: Factors = 0.8
+    factors_b: Factors = 0.8
+    factors_d: Factors = 0.8
+    low_factor: float = 0.6
+    high_factor: float = 1.3
+    margin: float = 0.0
+    robot: RobotParameters | None = field(default=None)
+
+    def settings(self) -> EstimateSettings:
+        return estimates_with_factors(
+            self.camera, self.feature_offset, self.factors_a, self.factors_b, robot=self.robot,
+            factors_d=self.factors_d, low_factor=self.low_factor, high_factor=self.high_factor,
+            margin=self.margin,
+        )
+
+    def parameters(self) -> dict[str, float]:
+        """The controller parameters the rule sets (see :func:`estimate_parameters`)."""
+        return estimate_parameters(self.settings())

@@ -32,7 +32,8 @@ A sweep file is TOML (read with :mod:`tomllib`, strict keys)::
     low_factor = 0.6
     high_factor = 1.3
     margin = 0.0
-    feature_offset = 0.3                # nominal d (default: the plant's feature_offset, else 0.3)
+    feature_offset = 0.3                # nominal d (default: the base rule's, else the plant's
+                                        # feature_offset, else 0.3)
 
 Variables (grid axes and random entries) are named ``instance.parameter``:
 
@@ -53,9 +54,13 @@ Variables (grid axes and random entries) are named ``instance.parameter``:
 of the true camera only: the nominal camera the estimates and bounds are derived from stays
 unperturbed, as for a camera whose pose is known only approximately.
 
-When any ``estimates.*`` variable or an ``[estimates]`` table is present, every run sets all
-``phi_a_*``/``phi_b_*`` initial values and bounds of the controller from its nominal camera
-(bounds [low_factor·φ, high_factor·φ] of :func:`wmr_fmu.model.settings.estimates_with_factors`).
+When any ``estimates.*`` variable or an ``[estimates]`` table is present, every run gives the
+controller an estimates rule (the scenario's ``[instances.controller.estimates]``, see
+``docs/scenarios.md``; one implementation, :class:`wmr_fmu.model.settings.EstimateRule`) whose
+nominal camera is the run's (unperturbed) camera, with the sweep's ``[estimates]`` keys and factor
+variables over the base scenario's rule, if it has one; every ``phi_a_*``/``phi_b_*`` literal of
+the base controller gives way to it. The run's scenario comes from typed
+:class:`wmr_fmu.scenario.Override` values (:func:`wmr_fmu.scenario.apply_overrides`, as ``--set``).
 
 Reproducibility: run ``k`` is grid point ``k // samples`` and sample ``k % samples``; its random
 draws come from ``numpy.random.default_rng([seed, sample])`` in the order of the file, so every
@@ -77,9 +82,9 @@ import numpy as np
 
 from ..errors import WmrFmuError
 from ..master.timebase import exact_seconds
-from ..model.camera import CAMERA_PRESETS, Camera, CameraPose, Intrinsics
-from ..model.settings import estimates_with_factors
-from ..scenario import Scenario, load_scenario, parse_port, read_toml, with_overrides
+from ..model.camera import CAMERA_PRESETS, Camera
+from ..model.settings import estimate_parameter_names
+from ..scenario import REMOVE, Override, Scenario, apply_overrides, load_scenario, parse_port, read_toml
 
 DISTRIBUTIONS = ("uniform", "normal", "loguniform", "integer", "choice")
 _TOP_KEYS = frozenset({"name", "description", "base", "stop_time", "samples", "seed", "run", "grid",
@@ -148,16 +153,6 @@ class Distribution:
 
 
 @dataclass(frozen=True)
-class EstimateRule:
-    """``[estimates]``: how initial estimates and bounds follow each run's nominal camera."""
-
-    low_factor: float = 0.6
-    high_factor: float = 1.3
-    margin: float = 0.0
-    feature_offset: float | None = None
-
-
-@dataclass(frozen=True)
 class RunSpec:
     """Everything a worker needs for one run (picklable)."""
 
@@ -184,7 +179,9 @@ class Sweep:
     limits: RunLimits
     grid: dict[str, tuple[Any, ...]]
     random: tuple[Distribution, ...]
-    estimates: EstimateRule | None
+    #: ``[estimates]`` keys given (low_factor, high_factor, margin, feature_offset), or None when
+    #: the sweep does not derive the controller's estimates
+    estimates: dict[str, float] | None
     fingerprint: str = field(default="")
 
     @property
@@ -239,6 +236,7 @@ class Sweep:
         nominal_sets: dict[tuple[str, str], Any] = {}
         perturb: dict[tuple[str, str], float] = {}
         factors: dict[str, Any] = {}
+        changes: list[Override] = []  # typed overrides of the base scenario (fmu, step first)
         settings = [(name, value, False) for name, value in point.items()]
         settings += [(d.name, draws[d.name], d.perturbation) for d in self.random]
         for name, value, is_perturbation in settings:
@@ -248,7 +246,7 @@ class Sweep:
             ref = parse_port(name)
             assert ref is not None  # checked at parse time
             if ref.variable == "fmu":
-                instances[ref.instance] = replace(instances[ref.instance], fmu=str(value))
+                changes.append(Override(ref.instance, "fmu", str(value), "fmu", f"{self.path}: {name}"))
                 continue
             if ref.variable == "step" and not is_perturbation:
                 try:
@@ -257,7 +255,7 @@ class Sweep:
                     raise WmrFmuError(f"{self.path}: {name} = {value!r}: {exc}") from None
                 if step <= 0:
                     raise WmrFmuError(f"{self.path}: {name} = {value!r}: must be > 0")
-                instances[ref.instance] = replace(instances[ref.instance], step=step)
+                changes.append(Override(ref.instance, "step", step, "step", f"{self.path}: {name}"))
                 continue
             key = (ref.instance, ref.variable)
             if is_perturbation:
@@ -266,17 +264,16 @@ class Sweep:
                 nominal_sets[(cam_name, "roll")] = math.pi - math.radians(float(value))
             else:
                 nominal_sets[key] = value
-        scenario = replace(base, instances=instances)
 
         camera_touched = any(i == cam_name and p in CAMERA_PARAMS
                              for i, p in (*nominal_sets, *perturb))
         sets: dict[tuple[str, str], Any] = dict(nominal_sets)
-        nominal_camera: Camera | None = None
+        nominal_camera: dict[str, Any] | None = None  # the run's nominal camera, as parameters
         if camera_touched or self.estimates is not None:
             cam_params = dict(instances[cam_name].parameters) if cam_name in instances else {}
             nominal_values = _camera_values(cam_params, {p: v for (i, p), v in nominal_sets.items()
                                                          if i == cam_name})
-            nominal_camera = _camera_from_values(nominal_values)
+            nominal_camera = {"preset": "custom", **nominal_values}
             if camera_touched:
                 true_values = dict(nominal_values)
                 for (i, p), dv in perturb.items():
@@ -295,42 +292,23 @@ class Sweep:
                     )
                 sets[(i, p)] = current + dv
 
+        for (i, p), v in sets.items():
+            changes.append(Override(i, p, v, "parameter", f"{self.path}: {i}.{p}"))
         if self.estimates is not None:
+            # the controller's estimates rule (scenario.EstimateSpec, model.settings.EstimateRule),
+            # from the run's nominal camera: every phi_a/phi_b literal of the base gives way to it
             assert nominal_camera is not None
-            rule = self.estimates
-            d = rule.feature_offset
-            if d is None:
-                plant = next((s for s in instances.values() if "feature_offset" in s.parameters),
-                             None)
-                d = float(plant.parameters["feature_offset"]) if plant else DEFAULT_FEATURE_OFFSET
-            fa = factors.get("estimates.factors_a", factors.get("estimates.factor", 0.8))
-            fb = factors.get("estimates.factors_b", factors.get("estimates.factor", 0.8))
-            est = estimates_with_factors(nominal_camera, d, fa, fb, low_factor=rule.low_factor,
-                                         high_factor=rule.high_factor, margin=rule.margin)
-            ctrl = self.limits.controller
-            for vec, init, box in (("phi_a", est.phi_a_initial, est.box_a),
-                                   ("phi_b", est.phi_b_initial, est.box_b)):
-                for k, (x0, lo, hi) in enumerate(zip(init, box.lower, box.upper, strict=True), 1):
-                    sets[(ctrl, f"{vec}_initial_{k}")] = x0
-                    sets[(ctrl, f"{vec}_lower_{k}")] = lo
-                    sets[(ctrl, f"{vec}_upper_{k}")] = hi
-
-        texts = [f"{i}.{p}={_toml_value(v)}" for (i, p), v in sets.items()]
-        return with_overrides(scenario, texts, stop_time=self.stop_time)
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        return repr(value)
-    return json.dumps(str(value))
+            ctrl, origin = self.limits.controller, f"{self.path}: estimates"
+            changes += [Override(ctrl, n, REMOVE, "parameter", origin)
+                        for n in estimate_parameter_names(dynamic=False)]
+            rule: dict[str, Any] = {"camera": nominal_camera, **self.estimates}
+            if "estimates.factor" in factors:  # φ_a and φ_b (φ̂_d keeps the base's rule)
+                rule["factors_a"] = rule["factors_b"] = factors["estimates.factor"]
+            for key in ("factors_a", "factors_b"):
+                if f"estimates.{key}" in factors:
+                    rule[key] = factors[f"estimates.{key}"]
+            changes += [Override(ctrl, k, v, "estimates", origin) for k, v in rule.items()]
+        return apply_overrides(base, changes, stop_time=self.stop_time)
 
 
 def _camera_values(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, float]:
@@ -360,16 +338,6 @@ def _camera_values(params: dict[str, Any], overrides: dict[str, Any]) -> dict[st
         if k in explicit:
             values[k] = float(explicit[k])
     return values
-
-
-def _camera_from_values(v: dict[str, float]) -> Camera:
-    return Camera(
-        Intrinsics(v["focal_length"], v["scale_u"], v["scale_v"], v["principal_u"],
-                   v["principal_v"], v["skew_angle"]),
-        CameraPose((v["position_x"], v["position_y"], v["position_z"]), v["roll"], v["pitch"],
-                   v["yaw"]),
-        image_width=v["image_width"], image_height=v["image_height"],
-    )
 
 
 # ------------------------------------------------------------------------------------------
@@ -549,20 +517,20 @@ def parse_sweep(data: dict[str, Any], path: Path) -> Sweep:
 
     est_table = data.get("estimates")
     has_factor_variable = any(k in _ESTIMATE_VARIABLES for k in (*grid, *random_table))
-    estimates: EstimateRule | None = None
+    estimates: dict[str, float] | None = None
     if est_table is not None or has_factor_variable:
         est_table = est_table or {}
         if not isinstance(est_table, dict):
             raise _fail(path, "estimates", "expected a table")
         _check_keys(path, "estimates", est_table, _ESTIMATE_KEYS)
-        kw: dict[str, Any] = {}
+        estimates = {}
         for key in ("low_factor", "high_factor", "feature_offset"):
             if key in est_table:
-                kw[key] = float(_number(path, f"estimates.{key}", est_table[key], positive=True))
+                estimates[key] = float(_number(path, f"estimates.{key}", est_table[key],
+                                               positive=True))
         if "margin" in est_table:
-            kw["margin"] = float(_number(path, "estimates.margin", est_table["margin"]))
-        estimates = EstimateRule(**kw)
-        if estimates.high_factor <= estimates.low_factor:
+            estimates["margin"] = float(_number(path, "estimates.margin", est_table["margin"]))
+        if estimates.get("high_factor", 1.3) <= estimates.get("low_factor", 0.6):
             raise _fail(path, "estimates.high_factor", "must be greater than low_factor")
         if limits.camera not in base.instances:
             raise _fail(path, "run.camera", f"estimates need the camera instance; {base_path} has "
