@@ -298,7 +298,9 @@ def camera_parameters_ignored(preset: str, given: Iterable[str]) -> tuple[str, .
     return tuple(name for name in given if name in CUSTOM_CAMERA_PARAMETERS)
 
 
-def angles_from_rotation(rotation: Iterable[Iterable[float]], tol: float = 1e-9) -> tuple[float, float, float]:
+def angles_from_rotation(
+    rotation: Iterable[Iterable[float]], tol: float = 1e-9
+) -> tuple[float, float, float]:
     """(roll, pitch, yaw) of a rotation matrix R = Rz(yaw) Ry(pitch) Rx(roll), the pose angles
     the camera takes (pitch in [−π/2, π/2], roll and yaw in (−π, π]; at pitch = ±π/2, where only
     roll ∓ yaw is defined, yaw = 0).
