@@ -2,8 +2,9 @@
 
 The ground truth that co-simulations are measured against: plant, camera, trajectory and
 controller in one ODE, the controller in continuous time with the true image velocity (what a
-perfect, infinitely fast sensor would give). Scenarios are the paper's Section 5 (PCC, UPCC,
-TLC, TCC) plus the printed-gain UPCC case, which diverges (see math notes).
+perfect, infinitely fast sensor would give). The experiments are the scenario files
+(:mod:`wmr_fmu.reference_cases`): the paper's Section 5 (PCC, UPCC, TLC, TCC) plus the
+printed-gain UPCC case, which diverges (see math notes), or any scenario file of our FMUs.
 
 Result columns use the co-simulation names (``camera.u``, ``trajectory.u_d``, ``plant.theta``,
 ``controller.v_cmd`` …) so the two can be compared column by column.
@@ -17,6 +18,7 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -26,10 +28,10 @@ from scipy.integrate import solve_ivp
 from .errors import WmrFmuError
 from .model.avsdc import AvsdcGains, avsdc_terms
 from .model.avskc import AvskcGains, SingularInteractionError, avskc_rhs
-from .model.camera import Camera, camera_from_preset
+from .model.camera import Camera
 from .model.robot import RobotParameters, feature_point, sinusoidal_disturbance
 from .model.settings import EstimateSettings, estimates_with_factors
-from .model.trajectory import Circle, Line, Trajectory
+from .model.trajectory import Trajectory
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,8 @@ class ReferenceScenario:
     avsdc_gains: AvsdcGains = field(default_factory=AvsdcGains)
     estimates: EstimateSettings | None = None
     disturbance_amplitude: float = 0.0
+    disturbance_rate: float = 1.0
+    disturbance_phase: float = 0.0
     x0: float = 0.1
     y0: float = 0.1
     theta0: float = 0.0
@@ -58,45 +62,36 @@ class ReferenceScenario:
         return estimates_with_factors(self.camera, self.robot.feature_offset, robot=self.robot)
 
 
-def _paper_scenarios() -> dict[str, ReferenceScenario]:
-    pcc, upcc = camera_from_preset("pcc"), camera_from_preset("upcc")
-    circle = Circle()
-    # UPCC with the printed Φ_b = 1e4 diverges within ~10 ms; 1e8 converges (math notes).
-    working_b = 1e8
-    return {
-        "pcc": ReferenceScenario(
-            "pcc", "avskc", pcc, circle, description="AVSKC, parallel camera, circle (56)"
-        ),
-        "upcc": ReferenceScenario(
-            "upcc", "avskc", upcc, circle, avskc_gains=AvskcGains(adaptation_gain_b=working_b),
-            description="AVSKC, tilted camera, circle (56), Φ_b = 1e8 (printed 1e4 diverges)",
-        ),
-        "upcc-printed": ReferenceScenario(
-            "upcc-printed", "avskc", upcc, circle, stop_time=0.1, output_interval=0.0005,
-            description="AVSKC, tilted camera, the printed Φ_b = 1e4: diverges (N̂ turns singular)",
-        ),
-        "tlc": ReferenceScenario(
-            "tlc", "avsdc", upcc, Line(), avsdc_gains=AvsdcGains(adaptation_gain_b=working_b),
-            description="AVSDC, tilted camera, line (57)",
-        ),
-        "tcc": ReferenceScenario(
-            "tcc", "avsdc", upcc, circle, avsdc_gains=AvsdcGains(adaptation_gain_b=working_b),
-            disturbance_amplitude=3.0,
-            description="AVSDC, tilted camera, circle (56), disturbance (58)",
-        ),
-    }
+class _ShippedReferences(Mapping[str, ReferenceScenario]):
+    """The shipped cases (``pcc``, ``upcc``, ``upcc-printed``, ``tlc``, ``tcc``), each read from
+    ``scenarios/NAME.toml`` on first use (:mod:`wmr_fmu.reference_cases`)."""
+
+    def __getitem__(self, name: str) -> ReferenceScenario:
+        from .reference_cases import REFERENCE_CASES, load_reference_case
+
+        if name not in REFERENCE_CASES:
+            raise KeyError(name)
+        return load_reference_case(name)
+
+    def __iter__(self) -> Iterator[str]:
+        from .reference_cases import REFERENCE_CASES
+
+        return iter(REFERENCE_CASES)
+
+    def __len__(self) -> int:
+        from .reference_cases import REFERENCE_CASES
+
+        return len(REFERENCE_CASES)
 
 
-REFERENCE_SCENARIOS: dict[str, ReferenceScenario] = _paper_scenarios()
+REFERENCE_SCENARIOS: Mapping[str, ReferenceScenario] = _ShippedReferences()
 
 
 def get_scenario(name: str) -> ReferenceScenario:
-    try:
-        return REFERENCE_SCENARIOS[name]
-    except KeyError:
-        raise WmrFmuError(
-            f"unknown reference scenario {name!r}; choose one of {sorted(REFERENCE_SCENARIOS)}"
-        ) from None
+    """A shipped case by name, or the reference of a scenario file (a path ending in .toml)."""
+    from .reference_cases import load_reference_case
+
+    return load_reference_case(name)
 
 
 @dataclass
@@ -139,7 +134,7 @@ def _avsdc_rhs_factory(sc: ReferenceScenario, est: EstimateSettings):
     cam, traj, gains, robot = sc.camera, sc.trajectory, sc.avsdc_gains, sc.robot
     d = robot.feature_offset
     ma = robot.mass * robot.com_offset
-    amp = sc.disturbance_amplitude
+    amp, rate, phase = sc.disturbance_amplitude, sc.disturbance_rate, sc.disturbance_phase
 
     def rhs(t: float, x: np.ndarray) -> np.ndarray:
         xb, yb, theta, v, w = x[0], x[1], x[2], x[3], x[4]
@@ -151,7 +146,7 @@ def _avsdc_rhs_factory(sc: ReferenceScenario, est: EstimateSettings):
         yd, ydd, yddd = traj.evaluate(t)
         terms = avsdc_terms(pa, pb, pd, (u, vv), y_dot, yd, ydd, yddd, theta, xb, yb, v, w,
                             gains, est.box_a, est.box_b)
-        f1, f2 = sinusoidal_disturbance(t, amp) if amp else (0.0, 0.0)
+        f1, f2 = sinusoidal_disturbance(t, amp, rate, phase) if amp else (0.0, 0.0)
         out = np.empty(23)
         out[0] = v * math.cos(theta)
         out[1] = v * math.sin(theta)

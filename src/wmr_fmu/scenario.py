@@ -61,6 +61,9 @@ from .model.robot import RobotParameters
 from .model.settings import EstimateRule
 
 ParameterValue = bool | int | float | str
+#: The shipped scenarios (``wmr-fmu run upcc`` and ``wmr-fmu reference upcc`` read
+#: ``scenarios/upcc.toml``).
+SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 Coupling = Literal["gauss-seidel", "jacobi"]
 COUPLINGS: tuple[str, ...] = ("gauss-seidel", "jacobi")
 

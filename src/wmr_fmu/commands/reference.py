@@ -9,17 +9,19 @@ from ..errors import WmrFmuError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from ..reference import REFERENCE_SCENARIOS
+    from ..reference_cases import REFERENCE_CASES
 
     p = sub.add_parser(
         "reference",
         help="run the monolithic reference simulation (solve_ivp) of a paper scenario",
-        description="Monolithic closed loop with scipy solve_ivp; writes DIR/result.csv and "
+        description="Monolithic closed loop with scipy solve_ivp, its experiment read from the "
+        "scenario file (scenarios/NAME.toml, as wmr-fmu run NAME); writes DIR/result.csv and "
         "DIR/summary.json. Scenarios: "
-        + ", ".join(f"{k} ({v.description})" for k, v in REFERENCE_SCENARIOS.items()),
+        + ", ".join(f"{k} ({v.description})" for k, v in REFERENCE_CASES.items()),
     )
-    p.add_argument("name", choices=sorted(REFERENCE_SCENARIOS), metavar="NAME",
-                   help="scenario: " + ", ".join(sorted(REFERENCE_SCENARIOS)))
+    p.add_argument("name", metavar="NAME",
+                   help="scenario: " + ", ".join(REFERENCE_CASES) + ", or a scenario file "
+                   "(.toml) of our FMUs")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--stop-time", type=float, default=None, help="override the stop time [s]")
     p.add_argument("--output-interval", type=float, default=None, help="output grid step [s]")

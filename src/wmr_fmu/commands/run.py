@@ -6,9 +6,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import WmrFmuError
-
-#: The shipped scenarios (``wmr-fmu run upcc`` finds ``scenarios/upcc.toml``).
-SCENARIO_DIR = Path(__file__).resolve().parents[3] / "scenarios"
+from ..scenario import SCENARIO_DIR  # the shipped scenarios (``wmr-fmu run upcc``)
 
 
 def find_scenario(text: str) -> Path:
