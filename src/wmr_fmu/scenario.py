@@ -56,7 +56,12 @@ from typing import Any, Literal
 
 from .errors import WmrFmuError, one_line
 from .master.timebase import TimeBase, TimeBaseError, build_time_base, exact_seconds
-from .model.camera import CAMERA_PRESETS, angles_from_rotation, camera_from_parameters
+from .model.camera import (
+    CAMERA_PARAMETERS,
+    CAMERA_PRESETS,
+    angles_from_rotation,
+    camera_from_parameters,
+)
 from .model.robot import RobotParameters
 from .model.settings import EstimateRule
 
@@ -97,6 +102,8 @@ DYNAMIC_CONTROLLERS = frozenset({"AvsdcController"})
 #: Rz(yaw) Ry(pitch) Rx(roll)) → roll, pitch, yaw; ``position`` (3) → position_x/_y/_z.
 _POSE_ARRAYS = {"rotation": ("roll", "pitch", "yaw"),
                 "position": ("position_x", "position_y", "position_z")}
+#: Keys of a rule's ``camera`` table: the CameraSensor's camera parameters.
+_CAMERA_TABLE_KEYS = frozenset({"preset", *CAMERA_PARAMETERS, *_POSE_ARRAYS})
 
 
 @dataclass(frozen=True)
@@ -347,6 +354,7 @@ def parse_estimates(path: Path, item: str, table: object) -> EstimateSpec:
         raise _fail(path, f"{item}.camera", "expected a preset or instance name, or a table of "
                     f"camera parameters, got {_type_name(camera)} {camera!r}")
     if isinstance(camera, dict):
+        _check_keys(path, f"{item}.camera", camera, _CAMERA_TABLE_KEYS)
         camera = _parse_parameters(path, f"{item}.camera", camera)
     feature_offset = table.get("feature_offset")
     if feature_offset is not None:

@@ -1,0 +1,111 @@
+"""``wmr-fmu reference`` takes its experiment from the scenario files (issue 13, item 4)."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wmr_fmu.errors import WmrFmuError
+from wmr_fmu.model.camera import camera_from_preset
+from wmr_fmu.reference import REFERENCE_SCENARIOS, get_scenario, simulate
+from wmr_fmu.reference_cases import REFERENCE_CASES, reference_from_scenario
+from wmr_fmu.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+
+
+@pytest.mark.parametrize("name", sorted(REFERENCE_CASES))
+def test_shipped_case_is_its_scenario_file(name: str) -> None:
+    ref = REFERENCE_SCENARIOS[name]
+    sc = load_scenario(SCENARIOS / f"{name}.toml")
+    assert sc.reference == name == ref.name
+    ctrl = sc.instances["controller"].parameters
+    cam = sc.instances["camera"].parameters["preset"]
+    assert ref.camera.projection_rows == camera_from_preset(cam).projection_rows
+    est = ref.resolved_estimates()
+    assert list(est.phi_a_initial) == [ctrl[f"phi_a_initial_{i}"] for i in range(1, 9)]
+    assert list(est.box_b.upper) == [ctrl[f"phi_b_upper_{i}"] for i in range(1, 6)]
+    gains = ref.avskc_gains if ref.controller == "avskc" else ref.avsdc_gains
+    assert gains.adaptation_gain_b == ctrl["adaptation_gain_b"]
+    if ref.controller == "avsdc":
+        assert list(est.phi_d_initial) == [ctrl[f"phi_d_initial_{i}"] for i in range(1, 6)]
+    plant = sc.instances["plant"].parameters
+    assert ref.disturbance_amplitude == plant.get("disturbance_amplitude", 0.0)
+    assert ref.y0 == plant["y0"] and ref.robot.feature_offset == plant["feature_offset"]
+    expected_stop = 0.1 if name == "upcc-printed" else float(sc.stop_time)
+    assert ref.stop_time == expected_stop
+
+
+def _edited(tmp_path: Path, name: str, old: str, new: str) -> Path:
+    text = (SCENARIOS / f"{name}.toml").read_text(encoding="utf-8")
+    assert old in text
+    path = tmp_path / f"{name}-edited.toml"
+    path.write_text(text.replace(old, new, 1), encoding="utf-8")
+    return path
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "wmr_fmu.cli", "reference", *args],
+                          capture_output=True, text=True, timeout=600, cwd=ROOT)
+
+
+def _column(path: Path, name: str) -> np.ndarray:
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    i = rows[0].index(name)
+    return np.array([float(r[i]) for r in rows[1:]])
+
+
+def test_cli_reads_a_scenario_file(tmp_path: Path) -> None:
+    """An edited scenario file changes the reference (here α of the controller and d of the
+    estimates rule): the experiment is the file, not a second definition."""
+    path = _edited(tmp_path, "upcc", "alpha = 10.0", "alpha = 4.0")
+    proc = _cli(str(path), "--out", str(tmp_path / "edited"), "--stop-time", "0.5")
+    assert proc.returncode == 0, proc.stderr
+    proc = _cli("upcc", "--out", str(tmp_path / "upcc"), "--stop-time", "0.5")
+    assert proc.returncode == 0, proc.stderr
+    edited = _column(tmp_path / "edited" / "result.csv", "controller.image_error_norm")
+    shipped = _column(tmp_path / "upcc" / "result.csv", "controller.image_error_norm")
+    assert edited[0] == shipped[0] and edited[-1] > 2 * shipped[-1]  # slower with α = 4
+    same = simulate(get_scenario(str(path)), stop_time=0.5)
+    assert np.array_equal(same.image_error_norm(), edited)
+
+
+def test_reference_follows_the_rule_and_the_plant(tmp_path: Path) -> None:
+    path = _edited(tmp_path, "tcc", "disturbance_amplitude = 3.0", "disturbance_amplitude = 1.5")
+    text = path.read_text(encoding="utf-8").replace("factor = 0.8", "factor = 0.9")
+    path.write_text(text, encoding="utf-8")
+    ref = reference_from_scenario(load_scenario(path))
+    assert ref.disturbance_amplitude == 1.5 and ref.controller == "avsdc"
+    shipped = REFERENCE_SCENARIOS["tcc"].resolved_estimates()
+    assert ref.resolved_estimates().phi_a_initial[0] == shipped.phi_a_initial[0] / 0.8 * 0.9
+
+
+@pytest.mark.parametrize(("name", "old", "new", "item"), [
+    ("avskc-on-dynamics", None, None, "instances.plant.parameters.actuator_time_constant"),
+    ("upcc-baseline", None, None, "instances.controller.fmu"),
+    ("upcc", 'preset = "upcc"', 'preset = "upcc"\nnoise_std = 0.5',
+     "instances.camera.parameters.noise_std"),
+    ("tlc", 'mode = "dynamic"', 'mode = "kinematic"', "instances.plant.parameters.mode"),
+])
+def test_cli_refuses_what_the_reference_cannot_represent(
+    tmp_path: Path, name: str, old: str | None, new: str | None, item: str
+) -> None:
+    path = SCENARIOS / f"{name}.toml" if old is None else _edited(tmp_path, name, old, new or "")
+    out = tmp_path / "out"
+    proc = _cli(str(path), "--out", str(out))
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert f"{path}: {item}" in proc.stderr, proc.stderr
+    assert not out.exists()
+
+
+def test_unknown_name_is_one_line() -> None:
+    with pytest.raises(WmrFmuError, match="unknown reference scenario 'nope'"):
+        get_scenario("nope")
