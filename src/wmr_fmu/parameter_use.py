@@ -90,7 +90,8 @@ def check_parameter_use(scenario: Scenario, fmus: Mapping[str, LoadedFmu]) -> li
                     f"{scenario.where(f'instances.{name}.parameters')}: {what}: {model} starts "
                     "from its defaults, the paper's settings for the PCC camera (initial 0.8 phi, "
                     "bounds [0.6 phi, 1.3 phi], d = 0.3 m), whatever this scenario's camera; set "
-                    "them (wmr_fmu.model.settings.estimates_with_factors computes them for a camera)"
+                    f"them, or derive them from a camera with an [instances.{name}.estimates] rule "
+                    "(docs/scenarios.md)"
                 )
     for warning in warnings:
         log.warning("%s", warning)

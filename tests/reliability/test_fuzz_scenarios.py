@@ -389,7 +389,7 @@ def test_fuzzed_scenarios_run_or_are_rejected_in_one_line(built_fmus: dict[str, 
         argv = ["run", str(o["path"]), "--out", str(tmp_path / "runs" / f"case{k}"),
                 "--no-progress", "--no-plots", "--step-timeout", "30"]
         if o.get("stop") is not None:
-            argv += ["--stop-time", str(o["stop"])]
+            argv += [f"--stop-time={o['stop']}"]  # "=": a value like -1e-3 is no option
         argvs.append((o, argv))
     batches = [argvs[0::2], argvs[1::2]]
     results: list[tuple[dict, list[str], dict]] = []

@@ -90,7 +90,9 @@ def _without_estimates(tmp_path: Path, built_fmus: dict[str, Path]) -> Path:
     path = scenario_on("upcc", built_fmus, tmp_path)
     text = re.sub(r"^phi_[ab]_(initial|lower|upper)_\d+ = .*\n", "", path.read_text(),
                   flags=re.MULTILINE)
-    assert "phi_a_initial_1" not in text
+    text = re.sub(r"\n\[instances\.controller\.estimates\].*?(?=\n\[|\Z)", "\n", text,
+                  flags=re.DOTALL)  # the rule
+    assert "phi_a_initial_1" not in text and "estimates]" not in text
     path.write_text(text)
     return path
 
