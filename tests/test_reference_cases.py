@@ -102,7 +102,7 @@ def test_cli_refuses_what_the_reference_cannot_represent(
     proc = _cli(str(path), "--out", str(out))
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr, proc.stderr
-    assert f"{path}: {item}" in proc.stderr, proc.stderr
+    assert f"{path}: {item}: " in proc.stderr, proc.stderr
     assert not out.exists()
 
 

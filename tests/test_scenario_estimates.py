@@ -148,6 +148,8 @@ def test_rule_factors_boxes_and_dynamic(tmp_path: Path) -> None:
     ("", "phi_a_initial_1 = 1000.0", "instances.controller.parameters.phi_a_initial_1",
      "outside its box"),
     ("robot = { mass = -1.0 }", "", "instances.controller.estimates.robot", "mass"),
+    ('camera = { preset = "upcc", roll = 2.9 }', "", "instances.controller.estimates.camera.roll",
+     "ignored with preset = 'upcc'"),
 ])
 def test_rule_errors_name_file_and_item(tmp_path: Path, estimates: str, parameters: str,
                                         item: str, what: str) -> None:

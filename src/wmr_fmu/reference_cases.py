@@ -133,9 +133,9 @@ def reference_from_scenario(sc: Scenario, case: ReferenceCase | None = None) -> 
     for spec in (plant, camera_spec):
         for name, default in _UNSUPPORTED[_model(spec)].items():
             if name in spec.parameters and spec.parameters[name] != default:
-                raise _fail(sc, f"instances.{spec.name}.parameters.{name}", f"= "
-                            f"{spec.parameters[name]!r}: the continuous reference has an ideal "
-                            f"sensor and an ideal plant at rest ({name} = {default!r} only)")
+                raise _fail(sc, f"instances.{spec.name}.parameters.{name}",
+                            f"{spec.parameters[name]!r} is not {default!r}: the continuous "
+                            "reference has an ideal sensor and an ideal plant, starting at rest")
     try:
         robot = RobotParameters(
             *(_float(sc, plant, n, getattr(RobotParameters(), n)) for n in (

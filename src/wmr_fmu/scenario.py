@@ -61,6 +61,7 @@ from .model.camera import (
     CAMERA_PRESETS,
     angles_from_rotation,
     camera_from_parameters,
+    camera_parameters_ignored,
 )
 from .model.robot import RobotParameters
 from .model.settings import EstimateRule
@@ -356,6 +357,12 @@ def parse_estimates(path: Path, item: str, table: object) -> EstimateSpec:
     if isinstance(camera, dict):
         _check_keys(path, f"{item}.camera", camera, _CAMERA_TABLE_KEYS)
         camera = _parse_parameters(path, f"{item}.camera", camera)
+        preset = str(camera.get("preset", "custom")).lower()
+        ignored = camera_parameters_ignored(preset, camera)
+        if ignored:
+            raise _fail(path, f"{item}.camera.{ignored[0]}", f"ignored with preset = {preset!r}: "
+                        "a preset fixes the pose and intrinsics (leave preset out for a custom "
+                        "camera)")
     feature_offset = table.get("feature_offset")
     if feature_offset is not None:
         feature_offset = _number(path, f"{item}.feature_offset", feature_offset, positive=True)
