@@ -7,12 +7,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import WmrFmuError
+from ..scenario import SCENARIO_DIR  # the shipped scenarios (``wmr-fmu run upcc``)
 
 if TYPE_CHECKING:
     from ..stop import StopRequest
-
-#: The shipped scenarios (``wmr-fmu run upcc`` finds ``scenarios/upcc.toml``).
-SCENARIO_DIR = Path(__file__).resolve().parents[3] / "scenarios"
 
 
 def find_scenario(text: str) -> Path:
