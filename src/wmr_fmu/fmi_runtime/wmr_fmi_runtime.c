@@ -975,10 +975,10 @@ static fmi2Status python_failure(Instance *s, const char *what) {
     return fmi2Fatal;
 }
 
-static PyObject *method(Instance *s, const char *name, PyObject *owner) {
+/* owner.name (new reference), or NULL when it has none */
+static PyObject *method(const char *name, PyObject *owner) {
     PyObject *m = py.GetAttrString(owner, name);
     if (m == NULL) py.ErrClear();
-    (void)s;
     return m;
 }
 
@@ -1018,7 +1018,7 @@ static int create_slave(Instance *s, char *error, size_t error_size) {
         snprintf(error, error_size, "creating the slave %s failed: %s", s->name, exception);
         return 0;
     }
-    PyObject *get_log_queue = method(s, "_get_log_queue", s->instance);
+    PyObject *get_log_queue = method("_get_log_queue", s->instance);
     s->log_queue = get_log_queue ? py.CallNoArgs(get_log_queue) : NULL;
     decref(&get_log_queue);
     if (s->log_queue == NULL || py.ListSize(s->log_queue) < 0) {
@@ -1026,18 +1026,18 @@ static int create_slave(Instance *s, char *error, size_t error_size) {
         snprintf(error, error_size, "the slave class is not a pythonfmu Fmi2Slave (no log queue)");
         return 0;
     }
-    s->setup_experiment = method(s, "setup_experiment", s->instance);
-    s->enter_initialization_mode = method(s, "enter_initialization_mode", s->instance);
-    s->exit_initialization_mode = method(s, "exit_initialization_mode", s->instance);
-    s->do_step = method(s, "do_step", s->instance);
-    s->terminate = method(s, "terminate", s->instance);
-    s->get_state = method(s, "_get_fmu_state", s->instance);
-    s->set_state = method(s, "_set_fmu_state", s->instance);
-    s->to_bytes = method(s, "_fmu_state_to_bytes", s->cls);
-    s->from_bytes = method(s, "_fmu_state_from_bytes", s->cls);
+    s->setup_experiment = method("setup_experiment", s->instance);
+    s->enter_initialization_mode = method("enter_initialization_mode", s->instance);
+    s->exit_initialization_mode = method("exit_initialization_mode", s->instance);
+    s->do_step = method("do_step", s->instance);
+    s->terminate = method("terminate", s->instance);
+    s->get_state = method("_get_fmu_state", s->instance);
+    s->set_state = method("_set_fmu_state", s->instance);
+    s->to_bytes = method("_fmu_state_to_bytes", s->cls);
+    s->from_bytes = method("_fmu_state_from_bytes", s->cls);
     for (int k = 0; k < KINDS; k++) {
-        s->get[k] = method(s, GET_NAMES[k], s->instance);
-        s->set[k] = method(s, SET_NAMES[k], s->instance);
+        s->get[k] = method(GET_NAMES[k], s->instance);
+        s->set[k] = method(SET_NAMES[k], s->instance);
     }
     if (!(s->setup_experiment && s->enter_initialization_mode && s->exit_initialization_mode &&
           s->do_step && s->terminate && s->get[0] && s->set[0])) {
