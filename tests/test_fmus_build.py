@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import xml.etree.ElementTree as ET
 import zipfile
@@ -72,11 +73,16 @@ def test_bundle_is_self_contained_and_uniquely_named(built_fmus: dict[str, Path]
         assert archive.read("resources/requirements.txt").decode().startswith("# none")
     package = record["package"]
     assert module == record["module"] and module.endswith(record["source_hash"])
-    for part in ("model/avskc.py", "fmu_adapter.py", "fmu_contract.py", "pythonfmu/fmi2slave.py"):
+    adapter = [f"fmu_adapter/{m}.py" for m in ("__init__", "ports", "slave", "state")]
+    for part in ("model/avskc.py", *adapter, "fmu_contract.py", "pythonfmu/fmi2slave.py"):
         assert f"resources/{package}/{part}" in names
     assert "resources/pythonfmu/__init__.py" not in names
     assert "from wmr_fmu." not in source and "from pythonfmu " not in source
-    assert f"from {package}.fmu_adapter import WmrSlave" in source
+    assert f"from {package}.fmu_contract import KinematicController" in source
+    with zipfile.ZipFile(built_fmus["AvskcController"]) as archive:
+        for part in (*adapter, "fmu_contract.py"):  # the bundle imports its own pythonfmu
+            bundled = archive.read(f"resources/{package}/{part}").decode()
+            assert not re.search(r"^\s*(from|import) (pythonfmu|wmr_fmu)\b", bundled, re.M), part
     assert "binaries/linux64/pythonfmu-export.so" not in names  # our runtime replaces it
     assert fmubuild.RUNTIME_MANIFEST in names
 

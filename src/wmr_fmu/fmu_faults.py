@@ -37,6 +37,8 @@ import textwrap
 from collections.abc import Iterable
 from pathlib import Path
 
+from .fmu_adapter import FmiState
+
 #: The faults a test can inject (``fault_kind`` values besides ``none``).
 FAULT_KINDS: tuple[str, ...] = ("error", "discard", "raise", "fatal", "nan", "hang")
 
@@ -83,11 +85,11 @@ class FaultInjection:
 
         from pythonfmu.enums import Fmi2Status as _Status
 
-        kind = "" if (self.failed or not self.initialized) else self._fault_due(current_time)  # type: ignore[attr-defined]
+        stepping = self.state is FmiState.STEP_COMPLETE  # type: ignore[attr-defined]
+        kind = self._fault_due(current_time) if stepping else ""
         what = f"injected fault '{kind}' in doStep at t={current_time!r}"
         if kind == "error":
-            self.failed = True
-            self.log_error(what)  # type: ignore[attr-defined]
+            self.log_error(what)  # type: ignore[attr-defined]  (enters the error state)
             return False
         if kind == "discard":
             self.log(what, _Status.discard, category="logStatusDiscard")  # type: ignore[attr-defined]
@@ -100,7 +102,6 @@ class FaultInjection:
             while _time.monotonic() < deadline:  # busy: holds the interpreter, like a stuck model
                 spins += 1
             self.log_error(what + f": gave up after 600 s ({spins} spins)")  # type: ignore[attr-defined]
-            self.failed = True
             return False
         return super().do_step(current_time, step_size)  # type: ignore[misc]
 
@@ -126,7 +127,8 @@ def fault_script(name: str) -> str:
     source = fmubuild.slave_script(name).read_text(encoding="utf-8")
     mixin = textwrap.dedent(inspect.getsource(FaultInjection))
     return (
-        f"{source.rstrip()}\n\n\n{_MARKER}\n\n{mixin}\n\n"
+        f"{source.rstrip()}\n\n\n{_MARKER}\n\nfrom wmr_fmu.fmu_adapter import FmiState\n\n\n"
+        f"{mixin}\n\n"
         f"_{name}Base = {name}\n\n\n"
         f"class {name}(FaultInjection, _{name}Base):  # noqa: F811\n"
         f"    description = _{name}Base.description + \" [TEST BUILD with fault injection]\"\n"

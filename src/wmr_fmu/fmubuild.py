@@ -63,9 +63,11 @@ FMU_NAMES: tuple[str, ...] = (
 PACKAGE_DIR = Path(__file__).resolve().parent
 REPO_ROOT = PACKAGE_DIR.parent.parent
 MODEL_DIR = PACKAGE_DIR / "model"
-ADAPTER_FILE = PACKAGE_DIR / "fmu_adapter.py"
-#: Modules of ``wmr_fmu`` bundled into every FMU besides the model package.
-BUNDLED_MODULES: tuple[Path, ...] = (ADAPTER_FILE, PACKAGE_DIR / "fmu_contract.py")
+ADAPTER_DIR = PACKAGE_DIR / "fmu_adapter"
+#: Modules (files) and packages (folders) of ``wmr_fmu`` bundled into every FMU besides the
+#: model package: the FMI adapter (state machine, ports, slave base class) and the controller
+#: contract. All of them import only the standard library, pythonfmu and each other.
+BUNDLED_MODULES: tuple[Path, ...] = (ADAPTER_DIR, PACKAGE_DIR / "fmu_contract.py")
 RUNTIME_SOURCE = PACKAGE_DIR / "fmi_runtime" / "wmr_fmi_runtime.c"
 #: The runtime's manifest inside the FMU (read by the C runtime at fmi2Instantiate).
 RUNTIME_MANIFEST = "resources/wmr_fmu_runtime.txt"
@@ -123,6 +125,18 @@ def _python_sources(directory: Path) -> list[Path]:
     return sorted(p for p in directory.rglob("*.py") if "__pycache__" not in p.parts)
 
 
+def bundled_files() -> list[tuple[Path, str]]:
+    """Every file of :data:`BUNDLED_MODULES`: (source, path inside the bundle package)."""
+    files = []
+    for module in BUNDLED_MODULES:
+        if module.is_dir():
+            files += [(src, f"{module.name}/{src.relative_to(module).as_posix()}")
+                      for src in _python_sources(module)]
+        else:
+            files.append((module, module.name))
+    return files
+
+
 def _pythonfmu_dir() -> Path:
     import pythonfmu
 
@@ -145,7 +159,8 @@ def source_hash(script: Path, model_dir: Path = MODEL_DIR) -> str:
     """Digest of everything that goes into one FMU (script, model, adapter, runtime, builder)."""
     digest = hashlib.sha256()
     digest.update(__version__.encode())
-    files = [script, *BUNDLED_MODULES, RUNTIME_SOURCE, Path(__file__).resolve()]
+    files = [script, *(src for src, _ in bundled_files()), RUNTIME_SOURCE,
+             Path(__file__).resolve()]
     files += _python_sources(model_dir)
     files += _python_sources(_pythonfmu_dir())
     for path in files:
@@ -307,8 +322,10 @@ def _stage(name: str, script: Path, model_dir: Path, stage: Path, module: str, p
         dest = pkg / "model" / src.relative_to(model_dir)
         dest.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(src, dest)
-    for module_path in BUNDLED_MODULES:
-        shutil.copy2(module_path, pkg / module_path.name)
+    for src, relative in bundled_files():
+        dest = pkg / relative
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src, dest)
     module_file = stage / f"{module}.py"
     module_file.write_text(_rewrite_imports(script.read_text(), package, pythonfmu=False))
     return module_file
@@ -416,7 +433,7 @@ def _rewrite_archive(
     platform_folder = _platform_folder()
     ext = _shim_extension()
     stock_binary = f"binaries/{platform_folder}/{name}{ext}" if platform_folder else None
-    bundled = {f"resources/{package}/{path.name}" for path in BUNDLED_MODULES}
+    bundled = {f"resources/{package}/{relative}" for _, relative in bundled_files()}
     buffer = io.BytesIO()
     resources: list[str] = []
     with zipfile.ZipFile(built) as src, zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as dst:

@@ -1,7 +1,8 @@
-"""The FMI plumbing shared by every wmr-fmu slave (bundled into each FMU by the build).
+"""``WmrSlave``: the FMI plumbing every wmr-fmu slave shares (entry points, checks, FMU state).
 
 A slave script subclasses :class:`WmrSlave`, declares its ports in :meth:`WmrSlave.declare`
-(name, type, causality, unit, start, description, min/max) and implements three hooks:
+(name, type, causality, unit, start, description, min/max; see :mod:`.ports`) and implements
+three hooks:
 
 - :meth:`WmrSlave.setup` — build the model objects from the parameters (``ValueError`` from the
   model names the parameter; it becomes fmi2Error of ``fmi2ExitInitializationMode``);
@@ -13,21 +14,24 @@ and optionally :meth:`WmrSlave.parameter_warnings` (warnings logged when initial
 
 Everything else lives here, once:
 
+- **The FMI state machine** (:mod:`.state`): :attr:`WmrSlave.state` is the instance's FMI state;
+  every entry point first checks that its call is allowed there (else fmi2Error naming the call
+  and the state), and every message the slave logs moves the state as its status says (a logged
+  fmi2Error enters *error*, whatever logged it).
 - **Errors never escape the slave** (the FMU binary would report an escaped exception as
-  fmi2Fatal and refuse the instance from then on). Every FMI entry point catches its exceptions and logs an ``fmi2Error``
-  message; the FMU binary (the wmr-fmu runtime, see ``fmi_runtime/wmr_fmi_runtime.c``) returns
-  the worst status logged during a call, so the host gets fmi2Error with that message.
+  fmi2Fatal and refuse the instance from then on). Every FMI entry point catches its exceptions
+  and logs an ``fmi2Error`` message; the FMU binary (the wmr-fmu runtime, see
+  ``fmi_runtime/wmr_fmi_runtime.c``) returns the worst status logged during a call, so the host
+  gets fmi2Error with that message.
 - **Input and output checks**: a NaN/inf Real input makes ``fmi2DoStep`` fail naming the port;
   a non-finite output is never published (the step fails naming the output and the previous
   outputs stay).
-- **State**: ``fmi2GetFMUstate``/``fmi2SetFMUstate``/serialisation capture every port value, the
-  time, the error flag and the attributes a slave lists in ``state_attributes`` (integrator
+- **FMU state**: ``fmi2GetFMUstate``/``fmi2SetFMUstate``/serialisation capture every port value,
+  the time, the FMI state and the attributes a slave lists in ``state_attributes`` (integrator
   state, estimates, noise generator, held commands, latency buffers), deep-copied so a restored
   instance replays bit-identically. Serialised states are pickled (the host owns them).
-- After an error the instance refuses to step until ``fmi2Reset`` or a restored state.
 
-This module imports only the standard library and pythonfmu (bundled in every FMU), so the
-build can copy it next to the model package under a unique name.
+Imports only the standard library and pythonfmu (bundled in every FMU).
 """
 
 from __future__ import annotations
@@ -35,47 +39,26 @@ from __future__ import annotations
 import copy
 import math
 import pickle
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
-from functools import lru_cache
-from operator import itemgetter
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 from pythonfmu import Fmi2Slave
-from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
-from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable, String
+from pythonfmu.enums import Fmi2Status
 
-#: Header of a serialised FMU state (format version 1).
-STATE_MAGIC = b"WMRFMU-STATE-1\n"
+from .ports import PortTable, coerce
+from .state import FmiState, after_status, allowed, refusal
 
-_VARIABLE_CLASSES: dict[str, type[ScalarVariable]] = {
-    "Real": Real,
-    "Integer": Integer,
-    "Boolean": Boolean,
-    "String": String,
-}
+#: Header of a serialised FMU state (format version 2: the FMI state is stored by name).
+STATE_MAGIC = b"WMRFMU-STATE-2\n"
 
-
-@dataclass(frozen=True)
-class Port:
-    """One FMU variable with the metadata the build writes into modelDescription.xml."""
-
-    name: str
-    type: str  # Real | Integer | Boolean | String
-    causality: str  # parameter | input | output
-    start: Any
-    description: str
-    unit: str | None = None
-    minimum: float | None = None
-    maximum: float | None = None
-
-    @property
-    def variability(self) -> str:
-        if self.causality == "parameter":
-            return "fixed"
-        if self.type == "Real":
-            return "continuous"
-        return "discrete"
+_INSTANTIATED = FmiState.INSTANTIATED
+_INITIALIZATION_MODE = FmiState.INITIALIZATION_MODE
+_STEP_COMPLETE = FmiState.STEP_COMPLETE
+_TERMINATED = FmiState.TERMINATED
+#: States in which outputs made stale by new inputs (or a lazy step) are recomputed when read.
+_COMPUTING = frozenset({_STEP_COMPLETE, _TERMINATED})
+_GET_NAMES = {kind: f"fmi2Get{kind}" for kind in ("Real", "Integer", "Boolean", "String")}
+_SET_NAMES = {kind: f"fmi2Set{kind}" for kind in ("Real", "Integer", "Boolean", "String")}
 
 
 class StepError(Exception):
@@ -92,18 +75,8 @@ def _reraise(exc: BaseException) -> Callable[[], Any]:
     return action
 
 
-def _coerce(kind: str, value: Any) -> Any:
-    if kind == "Real":
-        return float(value)
-    if kind == "Integer":
-        return int(value)
-    if kind == "Boolean":
-        return bool(value)
-    return str(value)
-
-
-class WmrSlave(Fmi2Slave):
-    """Base class of every wmr-fmu slave: ports, checks, error handling and FMU state."""
+class WmrSlave(PortTable, Fmi2Slave):
+    """Base class of every wmr-fmu slave: ports, FMI state machine, checks, FMU state."""
 
     #: Attributes holding internal state, captured (deep-copied) by get/set FMU state.
     state_attributes: ClassVar[tuple[str, ...]] = ()
@@ -121,115 +94,20 @@ class WmrSlave(Fmi2Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self.ports: dict[str, Port] = {}
-        self.values: dict[str, Any] = {}
+        #: The FMI state (``fmi2Reset``: the runtime creates a new slave, so *instantiated*).
+        self.state = _INSTANTIATED
         self.time = 0.0
         self.start_time = 0.0
-        self.failed = False
-        self.initialized = False
-        self.outputs_stale = False
-        self.in_initialization = False  # initial unknowns in Initialization Mode (see below)
-        self.initial_outputs_stale = False
-        self._names_cache: dict[tuple, tuple[str, ...]] = {}
-        self._ports_by_vr: dict[str, dict[int, Port]] = {kind: {} for kind in _VARIABLE_CLASSES}
+        self.outputs_stale = False  # feed-through outputs wait for a recomputation
+        self.initial_outputs_stale = False  # initial unknowns in Initialization Mode (see below)
+        self._init_ports()
         self.declare()
-        self._build_tables()
+        self._build_tables(self.direct_feedthrough)
 
-    def _build_tables(self) -> None:
-        """Lookup tables of the hot path, built once after :meth:`declare` (the ports are fixed
-        from then on): names by value reference, the value references an input setter may write
-        without further checks, and C-level getters of the Real inputs and of all outputs."""
-        self._name_by_vr = {kind: {vr: p.name for vr, p in ports.items()}
-                            for kind, ports in self._ports_by_vr.items()}
-        self._input_vrs = {kind: frozenset(vr for vr, p in ports.items()
-                                           if p.causality == "input")
-                           for kind, ports in self._ports_by_vr.items()}
-        self._feedthrough_inputs = self.direct_feedthrough
-        self._real_inputs = self.names("input", "Real")
-        self._real_outputs = self.names("output", "Real")
-        self._outputs = self.names("output")
-        self._real_input_values = _getter(self._real_inputs)
-        self._real_output_values = _getter(self._real_outputs)
-        self._output_values = _getter(self._outputs)
-
-    # ----------------------------------------------------------------- declaration helpers
+    # ---------------------------------------------------------------------- slave hooks
     def declare(self) -> None:  # pragma: no cover - every slave overrides it
         raise NotImplementedError
 
-    def _port(self, port: Port) -> None:
-        if port.name in self.ports:
-            raise ValueError(f"port {port.name!r} declared twice")
-        self.ports[port.name] = port
-        self.values[port.name] = _coerce(port.type, port.start)
-        name = port.name
-        values = self.values
-        kind = port.type
-
-        def getter() -> Any:
-            return values[name]
-
-        def setter(value: Any) -> None:
-            values[name] = _coerce(kind, value)
-
-        variable_class = _VARIABLE_CLASSES[port.type]
-        initial = None
-        if port.causality == "output":
-            initial = Fmi2Initial.calculated
-        variable = variable_class(
-            name,
-            causality=Fmi2Causality[port.causality],
-            variability=Fmi2Variability[port.variability],
-            description=port.description,
-            initial=initial,
-            getter=getter,
-            setter=setter,
-        )
-        self.register_variable(variable, nested=False)
-        self._ports_by_vr[port.type][variable.value_reference] = port
-
-    def parameter(
-        self,
-        name: str,
-        start: Any,
-        description: str,
-        unit: str | None = None,
-        *,
-        kind: str | None = None,
-        minimum: float | None = None,
-        maximum: float | None = None,
-    ) -> None:
-        kind = kind or _kind_of(start)
-        self._port(Port(name, kind, "parameter", start, description, unit, minimum, maximum))
-
-    def input(
-        self,
-        name: str,
-        start: Any,
-        description: str,
-        unit: str | None = None,
-        *,
-        kind: str | None = None,
-        minimum: float | None = None,
-        maximum: float | None = None,
-    ) -> None:
-        kind = kind or _kind_of(start)
-        self._port(Port(name, kind, "input", start, description, unit, minimum, maximum))
-
-    def output(
-        self,
-        name: str,
-        start: Any,
-        description: str,
-        unit: str | None = None,
-        *,
-        kind: str | None = None,
-        minimum: float | None = None,
-        maximum: float | None = None,
-    ) -> None:
-        kind = kind or _kind_of(start)
-        self._port(Port(name, kind, "output", start, description, unit, minimum, maximum))
-
-    # ---------------------------------------------------------------------- slave hooks
     def setup(self) -> None:
         """Build the model objects from the parameters; raise ValueError naming bad ones."""
 
@@ -244,7 +122,20 @@ class WmrSlave(Fmi2Slave):
     def advance(self, t: float, h: float) -> None:  # pragma: no cover - overridden
         raise NotImplementedError
 
-    # ---------------------------------------------------------------------- helpers
+    @property
+    def in_initialization(self) -> bool:
+        """True in Initialization Mode, while outputs are only provisional initial unknowns."""
+        return self.state is _INITIALIZATION_MODE
+
+    # ---------------------------------------------------------------------- logging
+    def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None,
+            debug: Any = None) -> None:
+        """Queue a message for the host; a discard, error or fatal message moves the FMI state
+        (:func:`.state.after_status`), so the state always matches the status the host gets."""
+        super().log(msg, status, category)
+        if status >= Fmi2Status.discard:
+            self.state = after_status(self.state, int(status))
+
     def log_error(self, message: str) -> None:
         self.log(message, Fmi2Status.error, category="logStatusError")
 
@@ -254,93 +145,27 @@ class WmrSlave(Fmi2Slave):
     def log_info(self, message: str) -> None:
         self.log(message, Fmi2Status.ok, category="logAll")
 
-    def names(self, causality: str, kind: str | None = None) -> tuple[str, ...]:
-        """Port names of one causality (and type), in declaration order (cached)."""
-        key = (causality, kind, len(self.ports))
-        cached = self._names_cache.get(key)
-        if cached is None:
-            cached = tuple(
-                p.name
-                for p in self.ports.values()
-                if p.causality == causality and (kind is None or p.type == kind)
-            )
-            self._names_cache[key] = cached
-        return cached
-
-    def _output_snapshot(self) -> tuple[Any, ...]:
-        """The output values, in :attr:`_outputs` order (one tuple, built at C level)."""
-        return self._output_values(self.values)
-
-    def _restore_outputs(self, previous: tuple[Any, ...]) -> None:
-        values = self.values
-        for name, value in zip(self._outputs, previous, strict=True):
-            values[name] = value
-
-    def changed_parameters(self, names: Iterable[str]) -> list[str]:
-        """The parameters among ``names`` whose value differs from their declared start."""
-        ports, values = self.ports, self.values
-        return [n for n in names if values[n] != _coerce(ports[n].type, ports[n].start)]
-
-    def vector(self, prefix: str, count: int) -> list[float]:
-        """Values of the ports ``prefix1`` … ``prefix<count>`` (e.g. ``phi_a_initial_``)."""
-        return [float(self.values[f"{prefix}{i}"]) for i in range(1, count + 1)]
-
-    def set_vector(self, prefix: str, values: Iterable[float]) -> None:
-        """Set the ports ``prefix1`` … ``prefix<n>`` to ``values`` (names built once)."""
-        values = tuple(values)
-        self.values.update(zip(_vector_names(prefix, len(values)), map(float, values), strict=True))
+    def _refuse(self, call: str, where: str = "") -> None:
+        """Report ``call`` as not allowed in the current state (fmi2Error, state *error*)."""
+        self.log_error(refusal(call, self.state, where))
 
     def _guarded(self, what: str, action: Callable[[], Any], default: Any = None) -> Any:
         try:
             return action()
         except StepError as exc:
-            self.failed = True
             self.log_error(f"{what}: {exc}")
         except ValueError as exc:
-            self.failed = True
             self.log_error(f"{what}: invalid value: {exc}")
         except Exception as exc:  # anything else: report, never let it reach pythonfmu
-            self.failed = True
             self.log_error(f"{what}: internal error {type(exc).__name__}: {exc}")
         return default
 
+    # ---------------------------------------------------------------------- checks
     def _check_finite(self, causality: str, what: str) -> None:
         for name in self.names(causality, "Real"):
             value = self.values[name]
             if not math.isfinite(value):
                 raise StepError(f"{what} {name!r} is {value!r}; it must be finite")
-
-    # ---------------------------------------------------------------------- FMI entry points
-    def setup_experiment(
-        self, start_time: float = 0.0, stop_time: float | None = None, tolerance: float | None = None
-    ) -> None:
-        self.start_time = float(start_time)
-        self.time = float(start_time)
-
-    def enter_initialization_mode(self) -> None:
-        self.failed = False
-        self.in_initialization = True
-        self.initial_outputs_stale = True
-
-    def exit_initialization_mode(self) -> None:
-        self.in_initialization = False
-
-        def initialize() -> None:
-            self._check_finite("parameter", "parameter")
-            self.setup()
-            for message in self.parameter_warnings():
-                self.log_warning(message)
-            self._check_finite("input", "input")
-            previous = self._output_snapshot()
-            try:
-                self.update_outputs()
-            except Exception:  # a model that fails half-way must not leave partial outputs
-                self._restore_outputs(previous)
-                raise
-            self._check_outputs(previous)
-            self.initialized = True
-
-        self._guarded("initialization failed", initialize)
 
     def _inputs_finite(self) -> bool:
         """True when every Real input is finite. The sum of finite values is finite unless it
@@ -365,15 +190,48 @@ class WmrSlave(Fmi2Slave):
                     f"(all non-finite: {bad}); outputs keep their previous values"
                 )
 
+    # ---------------------------------------------------------------------- FMI entry points
+    def setup_experiment(
+        self, start_time: float = 0.0, stop_time: float | None = None, tolerance: float | None = None
+    ) -> None:
+        if self.state is not _INSTANTIATED:
+            return self._refuse("fmi2SetupExperiment")
+        self.start_time = float(start_time)
+        self.time = float(start_time)
+
+    def enter_initialization_mode(self) -> None:
+        if self.state is not _INSTANTIATED:
+            return self._refuse("fmi2EnterInitializationMode")
+        self.state = _INITIALIZATION_MODE
+        self.initial_outputs_stale = True
+
+    def exit_initialization_mode(self) -> None:
+        if self.state is not _INITIALIZATION_MODE:
+            return self._refuse("fmi2ExitInitializationMode")
+
+        # Initialised from here on (a slave's update_outputs sees the end of initialisation,
+        # not the provisional initial unknowns); any failure below logs fmi2Error: error state.
+        self.state = _STEP_COMPLETE
+
+        def initialize() -> None:
+            self._check_finite("parameter", "parameter")
+            self.setup()
+            for message in self.parameter_warnings():
+                self.log_warning(message)
+            self._check_finite("input", "input")
+            previous = self._output_snapshot()
+            try:
+                self.update_outputs()
+            except Exception:  # a model that fails half-way must not leave partial outputs
+                self._restore_outputs(previous)
+                raise
+            self._check_outputs(previous)
+
+        self._guarded("initialization failed", initialize)
+
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.failed:
-            self.log_error(
-                f"doStep at t={current_time!r}: the instance is in an error state; "
-                "call fmi2Reset or restore a saved FMU state"
-            )
-            return False
-        if not self.initialized:
-            self.log_error("doStep called before initialization completed")
+        if self.state is not _STEP_COMPLETE:
+            self._refuse("fmi2DoStep", f" at t={current_time!r}")
             return False
 
         # The hot path: no closure, no per-step dicts; checks by C-level sums (see
@@ -403,15 +261,15 @@ class WmrSlave(Fmi2Slave):
                                       default=False))
 
     def terminate(self) -> None:
-        pass
+        if not allowed("fmi2Terminate", self.state):
+            return self._refuse("fmi2Terminate")
+        self.state = _TERMINATED
 
     # Getters and setters: never raise into pythonfmu.
     def _refresh_outputs(self) -> None:
         """Recompute feedthrough outputs after an input change (skipped on non-finite inputs,
         which the next doStep reports)."""
         self.outputs_stale = False
-        if self.failed or not self.initialized:
-            return
         if not self._inputs_finite():
             return
         previous = self._output_values(self.values)
@@ -431,8 +289,6 @@ class WmrSlave(Fmi2Slave):
         they only keep the outputs as they were.
         """
         self.initial_outputs_stale = False
-        if self.failed:
-            return
         values = dict(self.values)
         try:
             self._check_finite("parameter", "parameter")
@@ -444,9 +300,17 @@ class WmrSlave(Fmi2Slave):
             self.values.update(values)
 
     def _get(self, kind: str, vrs: list[int], fallback: Any) -> list[Any]:
-        if self.in_initialization and self.initial_outputs_stale:
-            self._initial_outputs()
-        if self.outputs_stale:
+        state = self.state
+        if state is not _STEP_COMPLETE:  # off the hot path: is the call allowed, and what to do
+            call = _GET_NAMES[kind]
+            if not allowed(call, state):
+                self._refuse(call)
+                return [fallback] * len(vrs)
+            if state is _INITIALIZATION_MODE and self.initial_outputs_stale:
+                self._initial_outputs()
+            if self.outputs_stale and state in _COMPUTING:
+                self._refresh_outputs()
+        elif self.outputs_stale:
             self._refresh_outputs()
         values = self.values
         try:  # the hot path: every reference valid (C-level maps, no Python loop)
@@ -458,7 +322,6 @@ class WmrSlave(Fmi2Slave):
         for vr in vrs:
             port = by_vr.get(vr)
             if port is None:
-                self.failed = True
                 self.log_error(f"fmi2Get{kind}: value reference {vr} is not a {kind} variable")
                 out.append(fallback)
             else:
@@ -466,37 +329,39 @@ class WmrSlave(Fmi2Slave):
         return out
 
     def _set(self, kind: str, vrs: list[int], values: list[Any]) -> None:
-        if not self.in_initialization and self._input_vrs[kind].issuperset(vrs):
-            # the hot path: inputs only, outside Initialization Mode
+        state = self.state
+        if state is _STEP_COMPLETE and self._input_vrs[kind].issuperset(vrs):
+            # the hot path: inputs only, after initialisation
             name_of = self._name_by_vr[kind]
             own = self.values
             if kind == "Real":
-                # pythonfmu hands over Python floats (Py_BuildValue "d"): stored as they are
+                # the runtime hands over Python floats (PyFloat_FromDouble): stored as they are
                 own.update(zip(map(name_of.__getitem__, vrs), values, strict=False))
             else:
                 for vr, value in zip(vrs, values, strict=False):
-                    own[name_of[vr]] = _coerce(kind, value)
+                    own[name_of[vr]] = coerce(kind, value)
             if vrs and self._feedthrough_inputs:
                 self.outputs_stale = True
             return
+        call = _SET_NAMES[kind]
+        if not allowed(call, state):
+            return self._refuse(call)
         by_vr = self._ports_by_vr[kind]
         for vr, value in zip(vrs, values, strict=False):
             port = by_vr.get(vr)
             if port is None:
-                self.log_error(f"fmi2Set{kind}: value reference {vr} is not a {kind} variable")
+                self.log_error(f"{call}: value reference {vr} is not a {kind} variable")
                 continue
             if port.causality == "output":
-                self.log_error(f"fmi2Set{kind}: {port.name!r} is an output and cannot be set")
+                self.log_error(f"{call}: {port.name!r} is an output and cannot be set")
                 continue
-            if port.causality == "parameter" and self.initialized:
-                self.log_error(
-                    f"fmi2Set{kind}: parameter {port.name!r} is fixed after initialization"
-                )
+            if port.causality == "parameter" and state is _STEP_COMPLETE:
+                self.log_error(f"{call}: parameter {port.name!r} is fixed after initialization")
                 continue
-            self.values[port.name] = _coerce(kind, value)
+            self.values[port.name] = coerce(kind, value)
             if port.causality == "input" and self.direct_feedthrough:
                 self.outputs_stale = True
-            if self.in_initialization:
+            if state is _INITIALIZATION_MODE:
                 self.initial_outputs_stale = True
 
     def get_real(self, vrs: list[int]) -> list[float]:
@@ -525,6 +390,10 @@ class WmrSlave(Fmi2Slave):
 
     # ---------------------------------------------------------------------- FMU state
     def _get_fmu_state(self) -> dict[str, Any]:
+        if not allowed("fmi2GetFMUstate", self.state):
+            self._refuse("fmi2GetFMUstate")
+            return {}
+
         def capture() -> dict[str, Any]:
             internal = {name: getattr(self, name, None) for name in self.state_attributes}
             return copy.deepcopy(
@@ -533,9 +402,9 @@ class WmrSlave(Fmi2Slave):
                     "values": self.values,
                     "time": self.time,
                     "start_time": self.start_time,
-                    "failed": self.failed,
-                    "initialized": self.initialized,
+                    "fmi_state": self.state.value,
                     "outputs_stale": self.outputs_stale,
+                    "initial_outputs_stale": self.initial_outputs_stale,
                     "internal": internal,
                 }
             )
@@ -543,21 +412,25 @@ class WmrSlave(Fmi2Slave):
         return self._guarded("fmi2GetFMUstate", capture, default={})
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        if not allowed("fmi2SetFMUstate", self.state):
+            return self._refuse("fmi2SetFMUstate")
+
         def restore() -> None:
             if state.get("class") != type(self).__name__:
                 raise StepError(
                     f"the state belongs to {state.get('class')!r}, not {type(self).__name__!r}"
                 )
             restored = copy.deepcopy(state)
+            fmi_state = FmiState(restored["fmi_state"])
             self.values.clear()
             self.values.update(restored["values"])
             self.time = restored["time"]
             self.start_time = restored["start_time"]
-            self.failed = restored["failed"]
-            self.initialized = restored["initialized"]
             self.outputs_stale = restored["outputs_stale"]
+            self.initial_outputs_stale = restored["initial_outputs_stale"]
             for name, value in restored["internal"].items():
                 setattr(self, name, value)
+            self.state = fmi_state
 
         self._guarded("fmi2SetFMUstate", restore)
 
@@ -573,29 +446,3 @@ class WmrSlave(Fmi2Slave):
             return pickle.loads(state[len(STATE_MAGIC):])
         except Exception as exc:  # a corrupt state is reported by _set_fmu_state
             return {"class": f"<corrupt wmr-fmu FMU state: {type(exc).__name__}>"}
-
-
-@lru_cache(maxsize=64)
-def _vector_names(prefix: str, count: int) -> tuple[str, ...]:
-    return tuple(f"{prefix}{i}" for i in range(1, count + 1))
-
-
-def _getter(names: tuple[str, ...]) -> Callable[[dict[str, Any]], tuple[Any, ...]]:
-    """A function returning the values of ``names`` from a dict as one tuple (C-level
-    :func:`operator.itemgetter`, which returns a bare value for one name and needs one)."""
-    if not names:
-        return lambda values: ()
-    if len(names) == 1:
-        name = names[0]
-        return lambda values: (values[name],)
-    return itemgetter(*names)
-
-
-def _kind_of(start: Any) -> str:
-    if isinstance(start, bool):
-        return "Boolean"
-    if isinstance(start, int):
-        return "Integer"
-    if isinstance(start, float):
-        return "Real"
-    return "String"
