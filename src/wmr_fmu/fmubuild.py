@@ -40,13 +40,14 @@ import sys
 import sysconfig
 import tempfile
 import uuid
-import xml.etree.ElementTree as ET
 import zipfile
 from collections.abc import Iterable
 from pathlib import Path
 
 from . import __version__
+from .atomic import replacing, write_atomic
 from .errors import WmrFmuError
+from .model_description import VariableEdit, XmlEdits, post_process
 
 log = logging.getLogger(__name__)
 
@@ -235,11 +236,10 @@ def _libdl_stub(compiler: list[str], cache_dir: Path) -> Path | None:
     source.write_text("".join(f"void {name}(void) {{}}\n" for name in functions))
     script = stub_dir / "stub.map"
     script.write_text(f"{base} {{ global: {'; '.join(functions)}; local: *; }};\n")
-    tmp = stub_dir / f".libdl.so.{os.getpid()}.tmp"
-    _run_compiler([*compiler, "-shared", "-fPIC", "-nostdlib", "-Wl,-soname,libdl.so.2",
-                   f"-Wl,--version-script={script}", "-o", str(tmp), str(source)],
-                  "the libdl link stub")
-    os.replace(tmp, stub)
+    with replacing(stub) as tmp:
+        _run_compiler([*compiler, "-shared", "-fPIC", "-nostdlib", "-Wl,-soname,libdl.so.2",
+                       f"-Wl,--version-script={script}", "-o", str(tmp), str(source)],
+                      "the libdl link stub")
     return stub_dir
 
 
@@ -259,16 +259,15 @@ def compile_runtime(cache_dir: Path) -> Path | None:
     if compiler is None:
         return None
     cache_dir.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_suffix(f".{os.getpid()}.tmp")
-    cmd = [*compiler, "-shared", "-fPIC", "-O2", "-Wall", "-I", str(headers), "-o", str(tmp),
-           str(RUNTIME_SOURCE)]
+    link: list[str] = []
     if sys.platform.startswith("linux"):
         stub_dir = _libdl_stub(compiler, cache_dir)
         if stub_dir is not None:
-            cmd += [f"-L{stub_dir}", "-Wl,--no-as-needed"]
-        cmd += ["-ldl"]
-    _run_compiler(cmd, "the FMU runtime")
-    os.replace(tmp, target)
+            link += [f"-L{stub_dir}", "-Wl,--no-as-needed"]
+        link += ["-ldl"]
+    with replacing(target) as tmp:
+        _run_compiler([*compiler, "-shared", "-fPIC", "-O2", "-Wall", "-I", str(headers), "-o",
+                       str(tmp), str(RUNTIME_SOURCE), *link], "the FMU runtime")
     return target
 
 
@@ -348,81 +347,34 @@ def fmu_guid(name: str, digest: str) -> str:
 
 
 def _post_process_xml(xml: bytes, name: str, ports: dict, cls: type, digest: str) -> bytes:
-    root = ET.fromstring(xml)
-    root.set("guid", fmu_guid(name, digest))
-    root.set("version", f"{__version__}+{digest}")
-    root.set("generationTool", f"{root.get('generationTool', 'PythonFMU')} + wmr-fmu {__version__}")
-    if getattr(cls, "description", ""):
-        root.set("description", cls.description)
-    cs = root.find("CoSimulation")
-    if cs is not None:
-        cs.set("canGetAndSetFMUstate", "true")
-        cs.set("canSerializeFMUstate", "true")
-        cs.set("canHandleVariableCommunicationStepSize", "true")
-        cs.set("canBeInstantiatedOnlyOncePerProcess", "false")
-
+    """The FMU's modelDescription.xml with everything its port declarations say (units with base
+    units, descriptions, min/max, calculated outputs, dependencies, InitialUnknowns)."""
     used_units = sorted({p.unit for p in ports.values() if p.unit})
     unknown = [u for u in used_units if u not in UNIT_DEFINITIONS]
     if unknown:
         raise WmrFmuError(f"{name}: ports use undefined units {unknown}")
-    if used_units:
-        unit_defs = ET.Element("UnitDefinitions")
-        for unit in used_units:
-            element = ET.SubElement(unit_defs, "Unit", name=unit)
-            if UNIT_DEFINITIONS[unit]:
-                ET.SubElement(element, "BaseUnit", UNIT_DEFINITIONS[unit])
-        children = list(root)
-        position = next(
-            (i for i, c in enumerate(children)
-             if c.tag in ("TypeDefinitions", "LogCategories", "DefaultExperiment",
-                          "VendorAnnotations", "ModelVariables")),
-            len(children),
-        )
-        root.insert(position, unit_defs)
-
-    variables = root.find("ModelVariables")
-    output_indices = []
-    for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
-        port = ports[sv.get("name")]
-        sv.set("description", port.description)
-        typed = sv[0]
-        if port.type == "Real":
-            if port.unit:
-                typed.set("unit", port.unit)
-            if port.minimum is not None:
-                typed.set("min", _fmt(port.minimum))
-            if port.maximum is not None:
-                typed.set("max", _fmt(port.maximum))
-        if port.type == "Integer":
-            if port.minimum is not None:
-                typed.set("min", str(int(port.minimum)))
-            if port.maximum is not None:
-                typed.set("max", str(int(port.maximum)))
-        if port.causality == "output":
-            output_indices.append(index)
-            sv.set("initial", "calculated")
-            typed.attrib.pop("start", None)
-
-    input_indices = [
-        str(i) for i, sv in enumerate(variables.findall("ScalarVariable"), start=1)
-        if sv.get("causality") == "input"
-    ]
+    inputs = [p.name for p in ports.values() if p.causality == "input"]
     # Direct feed-through: every output depends on every input, or on none (state only).
-    dependencies = " ".join(input_indices) if getattr(cls, "direct_feedthrough", False) else ""
-    structure = root.find("ModelStructure")
-    outputs = structure.find("Outputs")
-    if outputs is not None:
-        for unknown in outputs.findall("Unknown"):
-            unknown.set("dependencies", dependencies)
-    for child in list(structure):
-        if child.tag == "InitialUnknowns":
-            structure.remove(child)
-    if output_indices:
-        initial = ET.SubElement(structure, "InitialUnknowns")
-        for index in output_indices:
-            ET.SubElement(initial, "Unknown", index=str(index))
-    ET.indent(root)
-    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
+    depends = inputs if getattr(cls, "direct_feedthrough", False) else []
+    attributes = {"guid": fmu_guid(name, digest), "version": f"{__version__}+{digest}"}
+    if getattr(cls, "description", ""):
+        attributes["description"] = cls.description
+    edits = XmlEdits(
+        attributes=attributes,
+        cosimulation={"canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
+                      "canHandleVariableCommunicationStepSize": "true",
+                      "canBeInstantiatedOnlyOncePerProcess": "false"},
+        variables={p.name: VariableEdit(unit=p.unit, description=p.description,
+                                        minimum=p.minimum, maximum=p.maximum)
+                   for p in ports.values()},
+        base_units=UNIT_DEFINITIONS,
+        dependencies={p.name: depends for p in ports.values() if p.causality == "output"},
+        calculated_outputs=True,
+    )
+    try:
+        return post_process(xml, edits)
+    except ValueError as exc:
+        raise WmrFmuError(f"{name}: modelDescription.xml: {exc}") from None
 
 
 def _rewrite_archive(
@@ -473,9 +425,7 @@ def _rewrite_archive(
             "module": module, "package": package, "native_runtime": runtime is not None,
         }
         dst.writestr(_BUILD_RECORD, json.dumps(record, indent=2) + "\n")
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(buffer.getvalue())
-    os.replace(tmp, target)
+    write_atomic(target, buffer.getvalue())
 
 
 # --------------------------------------------------------------------------- public API

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from .atomic import replacing
 from .errors import WmrFmuError
 from .master.recorder import csv_header, format_rows, write_json_atomic
 from .master.timebase import exact_seconds, format_seconds
@@ -192,13 +193,11 @@ def run_libcosim(
         gc.collect()
     out.mkdir(parents=True, exist_ok=True)
     csv_path = out / "result.csv"
-    tmp = csv_path.with_name(f".{csv_path.name}.tmp")
-    with open(tmp, "w", encoding="utf-8", newline="\n") as f:
+    with replacing(csv_path) as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as f:
         f.write(csv_header(columns) + "\n")
         if rows:
             f.write(format_rows(np.array(rows, dtype=np.float64),
                                 np.array([i + 1 for i in integer_columns], dtype=np.intp)))
-    tmp.replace(csv_path)
     from .master.system import tool_versions
 
     meta = {

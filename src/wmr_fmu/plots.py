@@ -14,14 +14,13 @@ Signals are found by variable name whatever the instance is called (``camera.u``
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import replacing
 from .errors import WmrFmuError
 from .master.recorder import read_result_csv
 from .outdir import output_error
@@ -120,13 +119,10 @@ def check_pair(csv_path: Path, meta_path: Path, meta: dict) -> None:
 def _save(fig: object, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
     try:
-        fig.savefig(tmp, dpi=110)  # type: ignore[attr-defined]
-        os.replace(tmp, path)
+        with replacing(path, suffix=path.suffix, mkdir=False) as tmp:
+            fig.savefig(tmp, dpi=110)  # type: ignore[attr-defined]
     except OSError as exc:
-        with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
         raise output_error(path, exc) from None
     finally:
         plt.close(fig)  # type: ignore[arg-type]

@@ -15,14 +15,13 @@ import csv
 import itertools
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from .atomic import replacing, write_atomic
 from .errors import WmrFmuError
 from .model.avsdc import AvsdcGains, avsdc_terms
 from .model.avskc import AvskcGains, SingularInteractionError, avskc_rhs
@@ -344,33 +343,17 @@ def settling_time(t: np.ndarray, err: np.ndarray, threshold: float) -> float | N
 
 def write_csv_atomic(path: Path, time: np.ndarray, columns: dict[str, np.ndarray]) -> None:
     """CSV with a quoted header, first column ``time`` (the FMI cross-check format), atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
     names = list(columns)
     data = np.column_stack([time, *[columns[n] for n in names]]) if len(time) else np.zeros((0, 1))
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            writer = csv.writer(fh, quoting=csv.QUOTE_NONNUMERIC, lineterminator="\n")
-            writer.writerow(["time", *names])
-            for row in data:
-                fh.write(",".join(repr(float(v)) for v in row) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with replacing(path) as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.writer(fh, quoting=csv.QUOTE_NONNUMERIC, lineterminator="\n")
+        writer.writerow(["time", *names])
+        for row in data:
+            fh.write(",".join(repr(float(v)) for v in row) + "\n")
 
 
 def write_json_atomic(path: Path, payload: dict[str, object]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(payload, fh, indent=2)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, json.dumps(payload, indent=2) + "\n")
 
 
 def write_result(result: ReferenceResult, out_dir: Path) -> dict[str, object]:

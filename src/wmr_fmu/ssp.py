@@ -41,7 +41,6 @@ from __future__ import annotations
 import decimal
 import logging
 import math
-import os
 import posixpath
 import re
 import shutil
@@ -56,6 +55,7 @@ from typing import Any
 from lxml import etree
 
 from .archive_safety import CheckedArchive, extraction_dir, open_archive
+from .atomic import replacing
 from .errors import WmrFmuError
 from .master.fmu import LoadedFmu, Variable
 from .master.timebase import fraction_gcd
@@ -431,14 +431,8 @@ def system_structure_xml(
 
 
 def _write_atomic(target: Path, write: Callable[[Path], None]) -> None:
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    try:
+    with replacing(target) as tmp:
         write(tmp)
-        os.replace(tmp, target)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def export_ssp(

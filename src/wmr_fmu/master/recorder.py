@@ -18,13 +18,13 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..atomic import commit, discard, temporary_path, write_atomic
 from ..outdir import OutputError, output_error
 
 DEFAULT_CHUNK_ROWS = 8192
@@ -57,7 +57,7 @@ class CsvRecorder:
         self.chunk = np.empty((chunk_rows, self.width), dtype=np.float64)
         self.rows_in_chunk = 0
         self.rows_written = 0
-        self.tmp_path = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        self.tmp_path = temporary_path(path)
         self._sha256 = hashlib.sha256()
         self._bytes = 0
         #: the first write error: no more rows are taken, finish() drops the temporary file
@@ -125,7 +125,7 @@ class CsvRecorder:
             try:
                 self.flush()
                 self._file.close()
-                os.replace(self.tmp_path, self.path)
+                commit(self.tmp_path, self.path)
             except OutputError:
                 pass
             except OSError as exc:
@@ -141,21 +141,15 @@ class CsvRecorder:
         if not self._file.closed:
             with contextlib.suppress(OSError):  # a flush failing again still closes the file
                 self._file.close()
-        with contextlib.suppress(OSError):
-            self.tmp_path.unlink(missing_ok=True)
+        discard(self.tmp_path)
 
 
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
     """Write ``path`` through a temporary file; on an ``OSError`` the temporary file is removed
     and :class:`~wmr_fmu.outdir.OutputError` names ``path``."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n", encoding="utf-8")
-        os.replace(tmp, path)
+        write_atomic(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
     except OSError as exc:
-        with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
         raise output_error(path, exc) from None
 
 

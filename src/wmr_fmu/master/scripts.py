@@ -16,12 +16,11 @@ from __future__ import annotations
 
 import ast
 import hashlib
-import zipfile
 from pathlib import Path
-from xml.etree import ElementTree as ET
 
-from ..archive_safety import open_archive
+from ..atomic import commit
 from ..errors import WmrFmuError
+from ..model_description import post_process_fmu, units_and_dependencies
 
 
 def _literal(tree: ast.Module, name: str) -> dict:
@@ -34,44 +33,6 @@ def _literal(tree: ast.Module, name: str) -> dict:
                 raise ValueError(f"{name} must be a dict literal")
             return value
     return {}
-
-
-def postprocess_model_description(fmu: Path, units: dict[str, str],
-                                  dependencies: dict[str, list[str]]) -> None:
-    """Add units (with ``UnitDefinitions``) and output dependencies to an FMU's XML, in place."""
-    with open_archive(fmu, kind="FMU") as archive:  # the checked reader, as for any FMU
-        members = {n: b"".join(archive.stream(n)) for n in archive.names()}
-    root = ET.fromstring(members["modelDescription.xml"])
-    variables = root.find("ModelVariables")
-    if variables is None:
-        raise ValueError("modelDescription.xml has no ModelVariables")
-    index = {sv.get("name"): i + 1 for i, sv in enumerate(variables)}
-    for sv in variables:
-        unit = units.get(sv.get("name", ""))
-        real = sv.find("Real")
-        if unit and real is not None:
-            real.set("unit", unit)
-    if units and root.find("UnitDefinitions") is None:
-        defs = ET.Element("UnitDefinitions")
-        for u in sorted(set(units.values())):
-            ET.SubElement(defs, "Unit", name=u)
-        anchor = root.find("LogCategories")
-        if anchor is None:
-            anchor = variables
-        root.insert(list(root).index(anchor), defs)
-    outputs = root.find("ModelStructure/Outputs")
-    if outputs is not None:
-        names = {i: n for n, i in index.items()}
-        for unknown in outputs:
-            name = names.get(int(unknown.get("index", "0")))
-            if name in dependencies:
-                unknown.set("dependencies", " ".join(str(index[d]) for d in dependencies[name]))
-    members["modelDescription.xml"] = ET.tostring(root, xml_declaration=True, encoding="UTF-8")
-    tmp = fmu.with_name(f".{fmu.name}.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-        for name, data in members.items():
-            zf.writestr(name, data)
-    tmp.replace(fmu)
 
 
 def build_script_fmu(script: Path, where: str) -> Path:
@@ -97,8 +58,8 @@ def build_script_fmu(script: Path, where: str) -> Path:
     staging.mkdir(exist_ok=True)
     try:
         built = Path(FmuBuilder.build_FMU(script, dest=staging))
-        postprocess_model_description(built, units, deps)
-        built.replace(fmu)
+        post_process_fmu(built, units_and_dependencies(units, deps))
+        commit(built, fmu)
     except WmrFmuError:
         raise
     except Exception as exc:

@@ -27,6 +27,7 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
+from ..atomic import write_atomic
 from ..errors import WmrFmuError
 from ..outdir import output_error, run_folder
 
@@ -65,17 +66,9 @@ def parse_value(text: str) -> Any:
 
 
 def write_text_atomic(path: Path, text: str | bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    data = text if isinstance(text, bytes) else text.encode("utf-8")
     try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        write_atomic(path, text, fsync=True, mkdir=False)
     except OSError as exc:
-        with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
         raise output_error(path, exc) from None
 
 
