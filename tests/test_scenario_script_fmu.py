@@ -63,3 +63,30 @@ rate = 1.0
     assert np.max(np.abs(external[:, 1] - built_in[:, 1])) < 2e-3 * 0.6
     assert np.max(np.abs(external[:, 2] - built_in[:, 2])) < 2e-3 * 6.0
     assert np.max(np.abs(external[:, 1] - built_in[:, 1])) > 0.0
+
+
+def test_script_units_naming_a_missing_variable_are_refused(tmp_path: Path) -> None:
+    """``PORT_UNITS`` naming no variable of the script (a typo) was silently ignored; the one
+    modelDescription post-processor refuses it: exit 2, one line naming the script and the name."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "fmus" / "wmrtest_typo_disturbance.py"
+    script.parent.mkdir()
+    script.write_text(SCRIPT.read_text().replace('"force": "N", "torque"', '"forc": "N", "torque"'))
+    scenario = tmp_path / "typo.toml"
+    scenario.write_text(HEADER + """
+connections = ["disturbance.torque -> plant.disturbance_torque"]
+""" + PLANT + """
+[instances.disturbance]
+fmu = "fmus/wmrtest_typo_disturbance.py"
+step = 0.001
+""")
+    proc = subprocess.run([sys.executable, "-m", "wmr_fmu.cli", "run", str(scenario), "--no-plots",
+                           "--no-progress", "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert "wmrtest_typo_disturbance.py" in last and "'forc'" in last, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "out" / "result.csv").exists()

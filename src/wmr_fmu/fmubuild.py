@@ -12,7 +12,7 @@ the archive is rewritten:
 2. **Metadata.** Units (with ``UnitDefinitions``), min/max, descriptions, ``initial`` and
    ``InitialUnknowns`` come from the slave's port declarations; the GUID is derived from the
    content hash; ``canGetAndSetFMUstate``/``canSerializeFMUstate`` are declared (and honoured by
-   the adapter).
+   the adapter); :mod:`wmr_fmu.model_description` applies them (the one post-processor).
 3. **Native runtime.** The binary for Linux/macOS is our C runtime ``fmi_runtime/wmr_fmi_runtime.c``
    compiled here (cached by source hash) in place of pythonfmu's C++ library: it drives the
    pythonfmu slave through Python's C API, finds and starts a Python itself when the host runs
