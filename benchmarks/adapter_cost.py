@@ -84,7 +84,7 @@ def make_step(cls: type, parameters: dict[str, Any], h: float) -> Callable[[], N
     if in_b:
         setters["Boolean"](in_b, val_b)
     slave.exit_initialization_mode()
-    if slave.failed:
+    if _failed(slave):
         raise RuntimeError(f"{cls.__name__}: initialisation failed")
     set_real, set_boolean = slave.set_real, slave.set_boolean
     get_real, get_boolean, do_step = slave.get_real, slave.get_boolean, slave.do_step
@@ -107,9 +107,18 @@ def make_step(cls: type, parameters: dict[str, Any], h: float) -> Callable[[], N
             do_step(clock[0], h)
             clock[0] += h
     step()
-    if slave.failed:
+    if _failed(slave):
         raise RuntimeError(f"{cls.__name__}: step failed")
     return step
+
+
+def _failed(slave: Any) -> bool:
+    """The slave is in error: its FMI state (this build), or the ``failed`` flag of builds from
+    before the adapter's state machine."""
+    state = getattr(slave, "state", None)
+    if state is None:
+        return bool(slave.failed)
+    return state.value in ("error", "fatal")
 
 
 def main() -> None:
