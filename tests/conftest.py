@@ -42,6 +42,15 @@ def built_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return fmubuild.build_all(out)
 
 
+@pytest.fixture(scope="session")
+def native_controller_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The native C controller FMU of ``tests/native_fmus/`` (not ours, not Python), compiled
+    with ``cc`` and zipped once per session (:mod:`native_fmu_support`)."""
+    from native_fmu_support import build_native_controller
+
+    return build_native_controller(tmp_path_factory.mktemp("native_fmus"))
+
+
 class FmuInstance:
     """One FMI 2.0 co-simulation instance with captured log messages and raw statuses."""
 
