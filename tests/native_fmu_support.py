@@ -48,8 +48,11 @@ def _platform() -> tuple[str, str]:
     raise RuntimeError(f"the native test FMU is built for Linux and macOS, not {sys.platform}")
 
 
-def build_native_controller(out: Path) -> Path:
-    """Compile ``ibvs_controller.c`` with ``cc`` and zip ``out/NativeIbvsController.fmu``."""
+def build_native_controller(out: Path, *, fmu_state: bool = True) -> Path:
+    """Compile ``ibvs_controller.c`` with ``cc`` and zip ``out/NativeIbvsController.fmu``.
+
+    ``fmu_state=False`` declares ``canGetAndSetFMUstate``/``canSerializeFMUstate`` false (a host
+    must then not call them), as many tools' FMUs do."""
     cc = os.environ.get("CC", "cc")
     if shutil.which(cc) is None:
         raise RuntimeError(f"no C compiler {cc!r} on PATH (set CC)")
@@ -62,6 +65,11 @@ def build_native_controller(out: Path) -> Path:
         raise RuntimeError(f"{' '.join(command)} failed:\n{completed.stderr}")
     fmu = out / "NativeIbvsController.fmu"
     with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as archive:
-        archive.write(MODEL_DESCRIPTION, "modelDescription.xml")
+        text = MODEL_DESCRIPTION.read_text(encoding="utf-8")
+        if not fmu_state:
+            for flag in ("canGetAndSetFMUstate", "canSerializeFMUstate"):
+                assert text.count(f'{flag}="true"') == 1, flag
+                text = text.replace(f'{flag}="true"', f'{flag}="false"')
+        archive.writestr("modelDescription.xml", text)
         archive.write(library, f"binaries/{folder}/{MODEL_IDENTIFIER}{suffix}")
     return fmu

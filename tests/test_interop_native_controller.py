@@ -20,6 +20,7 @@ import ctypes
 import json
 import math
 import tomllib
+import zipfile
 from ctypes import byref, c_size_t, c_void_p
 from pathlib import Path
 from typing import Any
@@ -447,6 +448,8 @@ def exported(swapped: dict[str, Path]) -> dict[str, Path]:
         run = run_cli("export-ssp", str(swapped[name]), "-o", str(archive))
         assert run.returncode == 0, run.stderr
         out[name] = archive
+    with zipfile.ZipFile(out["native"]) as archive:  # the C FMU travels inside the archive
+        assert "resources/NativeIbvsController.fmu" in archive.namelist()
     return out
 
 
@@ -492,3 +495,26 @@ def test_a_native_controller_error_stops_our_master_with_its_message(
     assert "Traceback" not in run.stderr
     meta = json.loads((out / "meta.json").read_text())
     assert meta["status"] == "failed"
+
+
+def test_a_controller_without_fmu_state_runs_in_our_master(swapped: dict[str, Path],
+                                                           tmp_path: Path) -> None:
+    """The master needs no FMU state: the same C controller declaring
+    ``canGetAndSetFMUstate="false"`` runs the swapped scenario (1 s) with the same result."""
+    from native_fmu_support import build_native_controller
+
+    stateless = build_native_controller(tmp_path / "stateless", fmu_state=False)
+    assert not read_model_description(str(stateless)).coSimulation.canGetAndSetFMUstate
+    native_text = swapped["native"].read_text(encoding="utf-8")
+    scenario = tmp_path / "upcc-stateless.toml"
+    line = next(x for x in native_text.splitlines() if "NativeIbvsController.fmu" in x)
+    scenario.write_text(native_text.replace(line, f'fmu = "{stateless}"'), encoding="utf-8")
+    short = tmp_path / "upcc-native-1s.toml"
+    short.write_text(native_text, encoding="utf-8")
+    results = []
+    for path in (short, scenario):
+        run = run_cli("run", str(path), "--out", str(tmp_path / path.stem), "--no-plots",
+                      "--no-progress", "--stop-time", "1")
+        assert run.returncode == 0, run.stderr
+        results.append(read_csv(tmp_path / path.stem / "result.csv"))
+    assert max(max_difference(*results, IMAGE_POINT).values()) == 0.0

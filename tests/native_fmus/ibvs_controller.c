@@ -28,8 +28,9 @@
  * fmi2FreeFMUstate. FMU states are copies of the instance's dynamic data; serialised states are
  * a versioned header plus that data (valid for this binary only, checked on de-serialisation).
  *
- * Build: cc -std=c99 -O2 -fPIC -shared -ffp-contract=off -I<FMI 2.0 headers> ibvs_controller.c
- *        -o native_ibvs_controller.so -lm
+ * Build (tests/native_fmu_support.py, with -Wall -Wextra -Wpedantic -Werror):
+ *   cc -std=c99 -O2 -fPIC -shared -ffp-contract=off -I<FMI 2.0 headers> ibvs_controller.c
+ *      -o native_ibvs_controller.so -lm
  * (-ffp-contract=off: no fused multiply-add, so the arithmetic is the IEEE double arithmetic of
  * the Python reference, operation by operation.)
  */
