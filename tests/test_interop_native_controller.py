@@ -19,7 +19,6 @@ from __future__ import annotations
 import ctypes
 import json
 import math
-import tomllib
 import zipfile
 from ctypes import byref, c_size_t, c_void_p
 from pathlib import Path
@@ -43,6 +42,8 @@ from fmpy.validation import validate_fmu
 from interop_support import SCENARIOS, max_difference, read_csv, run_libcosim
 from reliability.support import run_cli, scenario_on
 
+from wmr_fmu.scenario import load_scenario
+
 #: The agreement the issue asks for on the image point (camera u, v) [px].
 IMAGE_TOLERANCE_PX = 1e-9
 IMAGE_POINT = ("camera.u", "camera.v")
@@ -50,8 +51,9 @@ CONTROLLER_LINE = 'fmu = "BaselineController"'
 
 
 def _controller_parameters() -> dict[str, float]:
-    scenario = tomllib.loads((SCENARIOS / "upcc-baseline.toml").read_text(encoding="utf-8"))
-    return dict(scenario["instances"]["controller"]["parameters"])
+    """The controller parameters of upcc-baseline (its estimates rule expanded)."""
+    scenario = load_scenario(SCENARIOS / "upcc-baseline.toml")
+    return dict(scenario.instances["controller"].parameters)
 
 
 # ------------------------------------------------------------------------- the contract

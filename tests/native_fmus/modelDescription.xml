@@ -20,15 +20,9 @@
       <BaseUnit m="1" s="-1" />
     </Unit>
     <Unit name="px" />
-    <Unit name="px.m">
-      <BaseUnit m="1" />
-    </Unit>
-    <Unit name="px/s">
-      <BaseUnit s="-1" />
-    </Unit>
-    <Unit name="px/s2">
-      <BaseUnit s="-2" />
-    </Unit>
+    <Unit name="px.m" />
+    <Unit name="px/s" />
+    <Unit name="px/s2" />
     <Unit name="rad">
       <BaseUnit rad="1" />
     </Unit>
