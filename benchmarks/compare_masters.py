@@ -24,7 +24,7 @@ Configurations (the couplings are the same for every tool in a row):
 * ``upcc`` with every FMU at 10 ms (plant 10 RK4 sub-steps of 1 ms), 20 s: equal step counts
   for all three tools, Jacobi (simulate_ssp's scheme: all FMUs step, then all connections).
 * ``tcc`` with every FMU at 0.1 ms (tcc's own multi-rate steps diverge under Jacobi, in
-  libcosim and in our Jacobi alike — README "Using the FMUs elsewhere"), ``--tcc-stop`` s
+  libcosim and in our Jacobi alike — docs/interop.md), ``--tcc-stop`` s
   (default 1): equal step counts, Jacobi.
 
 Run: ``.venv/bin/python benchmarks/compare_masters.py [--repeat 5] [--tcc-stop 1]``

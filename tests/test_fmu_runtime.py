@@ -323,7 +323,7 @@ def test_damaged_fmu_in_wmr_fmu_run(kind: str, built_fmus: dict[str, Path],
 
 def test_runtime_links_no_libstdcxx_nor_libpython(built_fmus: dict[str, Path],
                                                   tmp_path: Path) -> None:
-    """Portability: the FMU binary needs libc and libdl only (README, 'Using the FMUs elsewhere')."""
+    """Portability: the FMU binary needs libc and libdl only (docs/interop.md, 'A non-Python host')."""
     readelf = shutil.which("readelf")
     assert readelf is not None, "binutils (readelf) is required"
     folder = unzip(built_fmus[FMU], tmp_path / "fmu")

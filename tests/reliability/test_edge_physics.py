@@ -1,7 +1,7 @@
 """Edge physics, each through the real FMUs and showing the documented behaviour:
 
 * the feature point leaves the image: ``visible`` false, ``u``, ``v`` held at the last visible
-  frame, the controller holds its last command and freezes adaptation (README "Visibility");
+  frame, the controller holds its last command and freezes adaptation (docs/fmus.md "Visibility");
 * the camera nearly edge-on to the floor: finite outputs, points at or behind the image plane or
   projected far outside the image are not visible — never NaN/inf;
 * estimates pinned at their bounds: the projection (36)–(37) keeps every estimate inside its box,
@@ -149,7 +149,7 @@ def test_near_singular_interaction_matrix(built_fmus, fmu_instance) -> None:
 def test_printed_gain_gives_huge_but_finite_commands(tmp_path: Path) -> None:
     s = _run("upcc-printed", tmp_path, "0.5")
     peak = float(np.max(np.abs(s["controller.v_cmd"])))
-    assert peak > 100.0  # README: commands of ~10³ m/s
+    assert peak > 100.0  # docs/scenarios.md: commands of ~10³ m/s
     count("edge: upcc-printed", f"peak |v_cmd| = {peak:.3g} m/s, every value finite")
 
 

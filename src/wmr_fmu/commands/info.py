@@ -42,7 +42,34 @@ def format_table(rows: list[tuple[str, ...]]) -> str:
     return "\n".join(lines)
 
 
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def reference_markdown(paths: dict[str, Path]) -> str:
+    """``docs/fmu-reference.md``: every port of every FMU, from the built modelDescriptions (so
+    the page cannot drift from the FMUs; ``tests/test_fmu_reference.py`` compares)."""
+    out = ["# FMU reference", "",
+           "Every port of every FMU, generated from the built FMUs' `modelDescription.xml` by",
+           "`wmr-fmu info --markdown ALL > docs/fmu-reference.md` (a test checks it is current).",
+           "What the ports mean together: [`fmus.md`](fmus.md).", ""]
+    for name, path in paths.items():
+        md, rows = port_rows(path)
+        out += [f"## {name}", "", md.description or "", "",
+                "| name | type | causality | variability | unit | start | description |",
+                "|---|---|---|---|---|---|---|"]
+        out += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
+        out.append("")
+    return "\n".join(out)
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.markdown:
+        names = fmubuild.FMU_NAMES if args.fmu == "ALL" else (args.fmu,)
+        paths = {n: (fmubuild.ensure_built(n) if args.dir is None else resolve_fmu(n, args.dir))
+                 for n in names}
+        print(reference_markdown(paths), end="")
+        return 0
     if args.fmu in fmubuild.FMU_NAMES and args.dir is None:
         path = fmubuild.ensure_built(args.fmu)
     else:
@@ -76,4 +103,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"{' | '.join(fmubuild.FMU_NAMES)} or a path to an .fmu")
     p.add_argument("--dir", type=Path, default=None,
                    help="look for our FMUs in this directory instead of building them")
+    p.add_argument("--markdown", action="store_true",
+                   help="print the port tables as the Markdown of docs/fmu-reference.md "
+                   "(FMU may be ALL: our six FMUs)")
     p.set_defaults(func=run)

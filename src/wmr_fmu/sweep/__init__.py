@@ -1,4 +1,4 @@
-"""Parameter sweeps and Monte Carlo studies of our co-simulations on Dask (see docs in README).
+"""Parameter sweeps and Monte Carlo studies of our co-simulations on Dask (see docs/sweeps.md).
 
 * :mod:`.spec` — sweep files (base scenario, grid, random distributions, samples, master seed);
 * :mod:`.worker` — one co-simulation per Dask task, FMUs extracted once per worker process;
