@@ -24,8 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="build the FMI 2.0 co-simulation FMUs",
         description="Build the FMUs from fmus/*.py with pythonfmu: the model code is bundled "
         "under a unique module name, modelDescription.xml gets units, descriptions and "
-        "min/max, and the FMU status shim is compiled in. Each .fmu needs only a Python with "
-        "numpy at run time.",
+        "min/max, and our native FMI runtime is compiled in as the binary. Each .fmu needs "
+        "only a Python >= 3.11 (standard library) at run time, which the binary finds itself.",
     )
     p.add_argument("names", nargs="*", metavar="NAME",
                    help=f"FMUs to build (default: all of {', '.join(fmubuild.FMU_NAMES)})")
