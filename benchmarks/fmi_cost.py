@@ -35,7 +35,7 @@ from typing import Any
 from _systems import fmu_steps, load
 
 from wmr_fmu import fmubuild
-from wmr_fmu.master import Master, load_system
+from wmr_fmu.master import Master, Observer, load_system
 from wmr_fmu.master.recorder import CsvRecorder
 from wmr_fmu.model import (
     ActuatorLimits,
@@ -182,9 +182,10 @@ def monolithic(sc: Scenario, out: Path) -> tuple[float, float]:
     return wall, u
 
 
-def through_fmi(sc: Scenario, out: Path, timer: Any = None) -> tuple[float, float]:
+def through_fmi(sc: Scenario, out: Path, counter: Observer | None = None) -> tuple[float, float]:
     sc = replace(sc, record=tuple(PortRef(*r.split(".")) for r in RECORD))
-    result = Master(load_system(sc), out, progress=False, timer=timer).run()
+    result = Master(load_system(sc), out, progress=False,
+                    observers=[counter] if counter else []).run()
     with open(result.csv_path, encoding="utf-8") as f:
         header = [x.strip('"') for x in f.readline().strip().split(",")]
         last = ""
@@ -193,13 +194,13 @@ def through_fmi(sc: Scenario, out: Path, timer: Any = None) -> tuple[float, floa
     return result.meta["stepping_wall_time_s"], float(last.split(",")[header.index("camera.u")])
 
 
-class CallCounter:
+class CallCounter(Observer):
     """Counts the raw FMI calls of the master's hot loop (no timing)."""
 
     def __init__(self) -> None:
         self.calls = 0
 
-    def __call__(self, fn: Any) -> Any:
+    def wrap_call(self, instance: str, function: str, fn: Any) -> Any:
         def counted(*args: Any) -> int:
             self.calls += 1
             return fn(*args)
@@ -262,7 +263,7 @@ def main() -> None:
                     (mono if kind == "mono" else fmi).append(wall)
                     finals[kind] = last
             counter = CallCounter()
-            through_fmi(sc, Path(tmp) / "count", timer=counter)
+            through_fmi(sc, Path(tmp) / "count", counter=counter)
         m, f = statistics.median(mono), statistics.median(fmi)
         steps = fmu_steps(sc)
         rates = ", ".join(f"{n} {float(s.step) * 1e3:g} ms" for n, s in sc.instances.items())

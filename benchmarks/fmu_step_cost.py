@@ -29,29 +29,29 @@ from collections.abc import Callable
 from pathlib import Path
 
 from wmr_fmu import fmubuild
-from wmr_fmu.master import Master, load_system
+from wmr_fmu.master import Master, Observer, load_system
+from wmr_fmu.master.observers import RawCall
 from wmr_fmu.scenario import load_scenario, with_overrides
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_CASES = ("upcc:20", "tlc:1")
 
 
-class PerComponentTimer:
-    """Wraps raw FMI functions; accumulates ns per (component, function)."""
+class PerInstanceTimer(Observer):
+    """Wraps raw FMI functions; accumulates ns per (instance, function)."""
 
     def __init__(self) -> None:
-        self.ns: dict[tuple[int, str], int] = defaultdict(int)
-        self.calls: dict[tuple[int, str], int] = defaultdict(int)
+        self.ns: dict[tuple[str, str], int] = defaultdict(int)
+        self.calls: dict[tuple[str, str], int] = defaultdict(int)
 
-    def __call__(self, fn: Callable[..., int]) -> Callable[..., int]:
-        name = getattr(fn, "__name__", "fmi2?")
+    def wrap_call(self, instance: str, function: str, call: RawCall) -> RawCall:
         ns, calls = self.ns, self.calls
         clock = time.perf_counter_ns
+        key = (instance, function)
 
-        def timed(comp: int, *args: object) -> int:
+        def timed(*args: object) -> int:
             t0 = clock()
-            status = fn(comp, *args)
-            key = (comp, name)
+            status = call(*args)
             ns[key] += clock() - t0
             calls[key] += 1
             return status
@@ -72,19 +72,16 @@ def resolver_for(directory: Path | None) -> Callable[[str], Path] | None:
 def run(scenario: Path, stop: str, fmu_dir: Path | None, timed: bool) -> dict:
     sc = with_overrides(load_scenario(scenario), stop_time=stop)
     system = load_system(sc, resolver_for(fmu_dir))
-    timer = PerComponentTimer() if timed else None
+    timer = PerInstanceTimer() if timed else None
     with tempfile.TemporaryDirectory(prefix="wmr_bench_") as out:
-        master = Master(system, Path(out), progress=False, timer=timer)
+        master = Master(system, Path(out), progress=False, observers=[timer] if timer else [])
         result = master.run()
-        # instances keep their component handle after being freed
-        components = {name: inst.component for name, inst in master.instances.items()}
     meta = result.meta
     per_step: dict[str, float] = {}
     fmu_of: dict[str, str] = {}
     if timer is not None:
         for name, info in meta["instances"].items():
-            comp = components[name]
-            total = sum(v for (c, _), v in timer.ns.items() if c == comp)
+            total = sum(v for (inst, _), v in timer.ns.items() if inst == name)
             per_step[name] = total / max(info["steps_done"], 1) / 1e3
             fmu_of[name] = Path(str(info["fmu"])).stem
     return {"stepping": meta["stepping_wall_time_s"], "per_step": per_step, "fmu": fmu_of,

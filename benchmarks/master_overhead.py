@@ -20,21 +20,24 @@ from collections import defaultdict
 from collections.abc import Callable
 from pathlib import Path
 
-from wmr_fmu.master import Master, load_system
+from wmr_fmu.master import Master, Observer, load_system
+from wmr_fmu.master.observers import RawCall
 from wmr_fmu.scenario import load_scenario, with_overrides
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-class CallTimer:
+class CallTimer(Observer):
     """Wraps raw FMI functions; accumulates nanoseconds and call counts per function name."""
 
     def __init__(self) -> None:
         self.ns: dict[str, int] = defaultdict(int)
         self.calls: dict[str, int] = defaultdict(int)
 
-    def __call__(self, fn: Callable[..., int]) -> Callable[..., int]:
-        name = getattr(fn, "__name__", "fmi2?")
+    def wrap_call(self, instance: str, function: str, call: RawCall) -> RawCall:
+        return self.timed(function, call)
+
+    def timed(self, name: str, fn: Callable[..., int]) -> Callable[..., int]:
         ns, calls = self.ns, self.calls
         clock = time.perf_counter_ns
 
@@ -61,7 +64,7 @@ def wrapper_overhead_s(n: int = 200_000) -> float:
     libc_abs.argtypes = [ctypes.c_int]
     libc_abs.restype = ctypes.c_int
     timer = CallTimer()
-    wrapped = timer(libc_abs)
+    wrapped = timer.timed("abs", libc_abs)
     best = float("inf")
     for _ in range(5):
         t0 = time.perf_counter()
@@ -85,7 +88,7 @@ def run_once(scenario_path: Path, stop: str | None, timer: CallTimer | None) -> 
         sc = with_overrides(sc, stop_time=stop)
     system = load_system(sc)
     with tempfile.TemporaryDirectory(prefix="wmr_bench_") as out:
-        master = Master(system, Path(out), progress=False, timer=timer)
+        master = Master(system, Path(out), progress=False, observers=[timer] if timer else [])
         result = master.run()
     return result.meta
 

@@ -43,7 +43,7 @@ from typing import Any
 from _systems import fmu_steps, load, n_robot_scenario
 
 from wmr_fmu import fmubuild
-from wmr_fmu.master import Master, load_system
+from wmr_fmu.master import Master, Observer, load_system
 
 
 def current_rss_mb() -> float:
@@ -67,7 +67,7 @@ class RssSampler(threading.Thread):
             self.samples.append(current_rss_mb())
 
 
-class DecileTimer:
+class DecileTimer(Observer):
     """Wraps ``fmi2DoStep`` only and notes the wall clock at every tenth of a run's doStep calls:
     the second half of a run can be compared with the first (same cost = linear in time), and
     the fastest tenth is the figure least disturbed by other load on a shared machine (a tenth
@@ -79,8 +79,8 @@ class DecileTimer:
         self.marks: list[float] = []
         self.next_mark = 1
 
-    def __call__(self, fn: Any) -> Any:
-        if getattr(fn, "__name__", "") != "fmi2DoStep":
+    def wrap_call(self, instance: str, function: str, fn: Any) -> Any:
+        if function != "fmi2DoStep":
             return fn
         clock = time.perf_counter
 
@@ -111,7 +111,8 @@ def child(spec: dict) -> dict:
         sampler = RssSampler()
         sampler.start()
         deciles = DecileTimer(fmu_steps(sc))
-        result = Master(load_system(sc), Path(tmp) / "out", progress=False, timer=deciles).run()
+        result = Master(load_system(sc), Path(tmp) / "out", progress=False,
+                        observers=[deciles]).run()
         sampler.stop.set()
         sampler.join()
         size = result.csv_path.stat().st_size

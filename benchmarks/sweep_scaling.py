@@ -71,7 +71,7 @@ def _pool_run(args: tuple) -> float:
 
     run, limits = args
     bundle = _POOL_STATE["bundle"]
-    out = execute_run(run, limits, bundle, bundle.scratch, False)
+    out = execute_run(run, limits, bundle, False)
     return out.stepping_wall_time_s
 
 

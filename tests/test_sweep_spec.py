@@ -221,21 +221,21 @@ def test_execute_run_ok_diverged_and_timeout_in_process(tmp_path: Path, base: Pa
             inst = {n: replace(s, fmu=keys[s.fmu]) for n, s in run.scenario.instances.items()}
             return replace(run, scenario=replace(run.scenario, instances=inst))
 
-        ok = execute_run(named(sweep.run(0)), sweep.limits, bundle, bundle.scratch, True)
+        ok = execute_run(named(sweep.run(0)), sweep.limits, bundle, True)
         assert ok.status == "ok", ok.message
         assert ok.metrics["simulated_until_s"] == pytest.approx(1.0)
         assert ok.metrics["final_error_px"] < ok.metrics["max_error_px"]
         assert ok.series_csv is not None
         # the initial error is 57.7 px: a 40 px bound stops the run at its first output
         bad = execute_run(named(sweep.run(0)), replace(sweep.limits, divergence_bound=40.0),
-                          bundle, bundle.scratch, False)
+                          bundle, False)
         assert bad.status == "diverged", bad.message
         assert "exceeds the divergence bound 40 px at t = 0 s" in bad.message
         assert bad.metrics["simulated_until_s"] == 0.0
         # a 60 s run (~15 s of wall clock) stopped by a 1 s timeout, well after initialisation
         long_run = named(sweep.run(0))
         long_run = replace(long_run, scenario=with_overrides(long_run.scenario, stop_time=60.0))
-        slow = execute_run(long_run, replace(sweep.limits, timeout=1.0), bundle, bundle.scratch,
+        slow = execute_run(long_run, replace(sweep.limits, timeout=1.0), bundle,
                            False)
         assert slow.status == "timeout", slow.message
         assert "wall-clock timeout: stopped after 1 s" in slow.message

@@ -199,7 +199,7 @@ def run_libcosim(
             f.write(format_rows(np.array(rows, dtype=np.float64),
                                 np.array([i + 1 for i in integer_columns], dtype=np.intp)))
     tmp.replace(csv_path)
-    from .master.system import tool_versions
+    from .master.record import tool_versions
 
     meta = {
         "tool": "libcosim",

@@ -4,7 +4,10 @@ A :class:`StopRequest` is a flag. The master polls it after every communication 
 sweep driver between its waits; whoever set it (a signal handler, another thread, an observer)
 never interrupts anything itself. A run that sees the request stops there: the rows up to that
 point are written, every instance is terminated and freed, ``meta.json`` says ``interrupted``,
-and :class:`Interrupted` is raised.
+and :class:`Interrupted` is raised. A request with a ``reason`` (an observer of the run: the
+sweep's divergence bound or wall-clock timeout, see :mod:`wmr_fmu.master.observers`) ends the run
+the same way with status ``stopped`` and ``stop = {"by": …, "reason": …}`` in ``meta.json``, and
+:class:`RunStoppedError` is raised instead.
 
 Why not just ``KeyboardInterrupt``: Python raises it in the main thread at the next bytecode, and
 during a co-simulation that is almost always inside a Python FMU (pythonfmu slaves run in the
@@ -38,6 +41,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
 from typing import Any
+
+from .errors import WmrFmuError
 
 #: The signals :func:`handle_signals` handles.
 STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM)
@@ -73,6 +78,17 @@ class Interrupted(KeyboardInterrupt):
         return f"{text}: {self.detail}" if self.detail else text
 
 
+class RunStoppedError(WmrFmuError):
+    """A run ended early because an observer asked it to, for ``reason``; partial results and
+    ``meta`` (its ``meta.json``) were written as for any stop."""
+
+    def __init__(self, message: str, reason: str, by: str, meta: dict[str, Any]) -> None:
+        super().__init__(message)
+        self.reason = reason
+        self.by = by
+        self.meta = meta
+
+
 class StopRequest:
     """A request to stop early; see the module for the modes."""
 
@@ -85,6 +101,10 @@ class StopRequest:
         self.signals = 0
         #: a signal was raised as :class:`Interrupted` inside whatever was running
         self.forced = False
+        #: why, when an observer asked (``None``: a signal or a plain :meth:`request`)
+        self.reason: str | None = None
+        #: who asked with that reason
+        self.by: str | None = None
         self._modes: list[str] = []
         self._lock = threading.Lock()
 
@@ -92,12 +112,22 @@ class StopRequest:
     def mode(self) -> str:
         return self._modes[-1] if self._modes else "raise"
 
-    def request(self, signum: int | None = None) -> None:
-        """Ask whatever polls this to stop at its next check (any thread)."""
+    def request(self, signum: int | None = None, *, reason: str | None = None,
+                by: str | None = None) -> None:
+        """Ask whatever polls this to stop at its next check (any thread). The first request
+        decides how the run ends: with a ``reason`` (``by`` whom) as ``stopped``, otherwise as
+        ``interrupted``."""
         with self._lock:
             if not self.requested:
                 self.signum = signum
+                self.reason = reason
+                self.by = by if reason is not None else None
             self.requested = True
+
+    @property
+    def with_reason(self) -> bool:
+        """Requested with a reason (an observer), not by a signal or a plain request."""
+        return self.requested and self.reason is not None
 
     def describe(self) -> dict[str, Any]:
         """The ``interrupt`` entry of ``meta.json``."""

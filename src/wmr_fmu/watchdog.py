@@ -5,7 +5,8 @@ A call into an FMU that never returns cannot be interrupted from the thread that
 FMUs run in the master's thread (pythonfmu FMUs share one interpreter, calls are never made in
 parallel), and an FMU may be stuck in C or in a Python loop. So a watchdog *thread* watches the
 calls the master makes on the hot path (``fmi2DoStep``, ``fmi2Get/SetReal``, ``…Integer``,
-``…Boolean``, through the master's ``timer`` hook). When one of them has not returned after
+``…Boolean``: the watchdog is an observer of the run, :mod:`wmr_fmu.master.observers`, that wraps
+them). When one of them has not returned after
 ``timeout`` seconds of wall clock the watchdog:
 
 1. writes ``result.csv`` with every row recorded so far (every output point before the point at
@@ -42,8 +43,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from .master.observers import Observer, RawCall
+
 if TYPE_CHECKING:
-    from .master.system import Master, RunResult
+    from .master import Master, RunResult
     from .scenario import Scenario
     from .stop import StopRequest
 
@@ -54,8 +57,10 @@ _WATCHED = ("fmi2DoStep", "fmi2GetReal", "fmi2SetReal", "fmi2GetInteger", "fmi2S
             "fmi2GetBoolean", "fmi2SetBoolean")
 
 
-class StepWatchdog:
-    """The master's ``timer`` hook plus a thread that ends a run stuck in one FMU call."""
+class StepWatchdog(Observer):
+    """An observer wrapping the hot-path calls plus a thread that ends a run stuck in one."""
+
+    name = "step watchdog"
 
     def __init__(self, timeout: float, poll: float | None = None,
                  exit: Callable[[int], Any] = os._exit) -> None:
@@ -68,37 +73,41 @@ class StepWatchdog:
         self._exit = exit
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        # the call in progress: function name, component, time argument, entry time
+        # the call in progress: function name, instance, time argument, entry time
         self._function = ""
-        self._component: Any = None
+        self._instance = "?"
         self._time: float | None = None
         self._entered = 0.0
         self._wall0 = 0.0
         self.fired = False
 
-    # -- the timer hook (main thread) ----------------------------------------------------------
+    # -- the observer hooks (main thread) -------------------------------------------------------
 
-    def __call__(self, fn: Callable[..., int]) -> Callable[..., int]:
-        name = getattr(fn, "__name__", "")
-        if name not in _WATCHED:
-            return fn
+    def wrap_call(self, instance: str, function: str, call: RawCall) -> RawCall:
+        if function not in _WATCHED:
+            return call
         lock = self.lock
         clock = time.monotonic
-        is_step = name == "fmi2DoStep"
+        is_step = function == "fmi2DoStep"
 
         def watched(component: Any, *args: Any) -> int:
-            self._function = name
-            self._component = component
+            self._function = function
+            self._instance = instance
             self._time = args[0] if is_step else None
             self._entered = clock()
             lock.release()
             try:
-                return fn(component, *args)
+                return call(component, *args)
             finally:
                 lock.acquire()
 
-        watched.__name__ = name
         return watched
+
+    def run_started(self, run: Master) -> None:
+        self.start(run)
+
+    def run_finished(self, run: Master) -> None:
+        self.stop()
 
     # -- life cycle ----------------------------------------------------------------------------
 
@@ -133,17 +142,6 @@ class StepWatchdog:
                 if self.lock.locked():
                     self.lock.release()
 
-    def _instance_name(self) -> str:
-        master = self.master
-        if master is None:
-            return "?"
-        target = getattr(self._component, "value", self._component)
-        for name, inst in master.instances.items():
-            comp = inst.component
-            if comp is self._component or getattr(comp, "value", comp) == target:
-                return name
-        return "?"
-
     def describe(self, stuck: float) -> dict[str, Any]:
         """The ``failure`` entry of ``meta.json`` for the call in progress."""
         master = self.master
@@ -151,7 +149,7 @@ class StepWatchdog:
         if t is None and master is not None:
             t = master.tb.seconds(master.last_good_ticks)
         return {
-            "instance": self._instance_name(),
+            "instance": self._instance,
             "function": self._function,
             "status": "Timeout",
             "time": t,
@@ -162,6 +160,7 @@ class StepWatchdog:
         }
 
     def _fire(self, stuck: float) -> None:
+        from .master.record import run_meta
         from .master.recorder import write_json_atomic
         from .outdir import OutputError
 
@@ -178,13 +177,14 @@ class StepWatchdog:
                     recorder.finish()
                 except OutputError as exc:  # a full disk: the temporary file is removed
                     lost += f"; {exc}"
-            meta = master._meta(False, time.perf_counter() - self._wall0, recorder, None)
+            meta = run_meta(master, False, time.perf_counter() - self._wall0, recorder, None)
             meta["status"] = "timeout"
             meta["failure"] = failure
-            try:
-                write_json_atomic(master.out_dir / "meta.json", meta)
-            except OutputError as exc:
-                lost += f"; {exc}"
+            if master.out_dir is not None:
+                try:
+                    write_json_atomic(master.out_dir / "meta.json", meta)
+                except OutputError as exc:
+                    lost += f"; {exc}"
             out = str(master.out_dir)
         t = failure["time"]
         print(
@@ -204,17 +204,7 @@ def run_with_watchdog(scenario: Scenario, out_dir: Path | str, timeout: float, *
                       progress: bool = True, resolve_fmu: Any = None,
                       stop: StopRequest | None = None) -> RunResult:
     """:func:`wmr_fmu.master.run_scenario` with a per-call timeout (see the module)."""
-    from .master import Master, load_system
+    from .master import run_scenario
 
-    system = load_system(scenario, resolve_fmu)
-    watchdog = StepWatchdog(timeout)
-    try:
-        master = Master(system, Path(out_dir), progress=progress, timer=watchdog, stop=stop)
-    except BaseException:
-        system.cleanup()
-        raise
-    watchdog.start(master)
-    try:
-        return master.run()
-    finally:
-        watchdog.stop()
+    return run_scenario(scenario, Path(out_dir), progress=progress, resolve_fmu=resolve_fmu,
+                        stop=stop, observers=[StepWatchdog(timeout)])

@@ -161,13 +161,15 @@ class LoadedFmu:
         return (b.kg, b.m, b.s, b.A, b.K, b.mol, b.cd, b.rad, float(b.factor), float(b.offset))
 
 
-FunctionTimer = Callable[[Callable[..., int]], Callable[..., int]]
+#: ``wrap(instance, function, call) -> call``: observers' wrappers of the hot-path functions
+#: (see :meth:`wmr_fmu.master.observers.Observer.wrap_call`)
+CallWrapper = Callable[[str, str, Callable[..., int]], Callable[..., int]]
 
 
 class FmuInstance:
     """One FMU instance with its raw FMI functions and failure bookkeeping."""
 
-    def __init__(self, name: str, fmu: LoadedFmu, timer: FunctionTimer | None = None) -> None:
+    def __init__(self, name: str, fmu: LoadedFmu, wrap: CallWrapper | None = None) -> None:
         self.name = name
         self.fmu = fmu
         self.logger = logging.getLogger(f"wmr_fmu.fmu.{name}")
@@ -180,7 +182,7 @@ class FmuInstance:
         self._callbacks: fmi2CallbackFunctions | None = None
         self._logger_ref: Any = None
         self.component: Any = None
-        self._timer = timer
+        self._wrapper = wrap
 
     # -- logging -----------------------------------------------------------------------------
 
@@ -256,21 +258,22 @@ class FmuInstance:
         self.component = self.slave.component
         self.instantiated = True
         f = self.slave._functions
-        self.raw_do_step = self._wrap(f["fmi2DoStep"])
-        self.raw_get_real = self._wrap(f["fmi2GetReal"])
-        self.raw_set_real = self._wrap(f["fmi2SetReal"])
-        self.raw_get_integer = self._wrap(f["fmi2GetInteger"])
-        self.raw_set_integer = self._wrap(f["fmi2SetInteger"])
-        self.raw_get_boolean = self._wrap(f["fmi2GetBoolean"])
-        self.raw_set_boolean = self._wrap(f["fmi2SetBoolean"])
+        self.raw_do_step = self._wrap(f, "fmi2DoStep")
+        self.raw_get_real = self._wrap(f, "fmi2GetReal")
+        self.raw_set_real = self._wrap(f, "fmi2SetReal")
+        self.raw_get_integer = self._wrap(f, "fmi2GetInteger")
+        self.raw_set_integer = self._wrap(f, "fmi2SetInteger")
+        self.raw_get_boolean = self._wrap(f, "fmi2GetBoolean")
+        self.raw_set_boolean = self._wrap(f, "fmi2SetBoolean")
         self.raw_set_string = f["fmi2SetString"]
         self.raw_setup = f["fmi2SetupExperiment"]
         self.raw_enter_init = f["fmi2EnterInitializationMode"]
         self.raw_exit_init = f["fmi2ExitInitializationMode"]
         self.raw_terminate = f["fmi2Terminate"]
 
-    def _wrap(self, fn: Callable[..., int]) -> Callable[..., int]:
-        return fn if self._timer is None else self._timer(fn)
+    def _wrap(self, functions: dict[str, Callable[..., int]], name: str) -> Callable[..., int]:
+        fn = functions[name]
+        return fn if self._wrapper is None else self._wrapper(self.name, name, fn)
 
     def mark_failed(self, status: int) -> None:
         self.failed_status = status

@@ -21,11 +21,15 @@ import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..outdir import OutputError, output_error
+from .observers import Observer
+
+if TYPE_CHECKING:
+    from .runner import Master
 
 DEFAULT_CHUNK_ROWS = 8192
 
@@ -46,8 +50,11 @@ def format_rows(rows: np.ndarray, integer_columns: np.ndarray) -> str:
     return "\n".join(lines) + "\n"
 
 
-class CsvRecorder:
-    """Fixed-width rows of floats: ``time`` then one column per recorded signal."""
+class CsvRecorder(Observer):
+    """Fixed-width rows of floats: ``time`` then one column per recorded signal (the observer
+    that writes ``result.csv``: the runner makes one when it has an output folder)."""
+
+    name = "recorder"
 
     def __init__(self, path: Path, columns: Sequence[str], chunk_rows: int = DEFAULT_CHUNK_ROWS,
                  integer_columns: Sequence[int] = ()) -> None:
@@ -83,6 +90,10 @@ class CsvRecorder:
             raise self.error from None
         self._sha256.update(data)
         self._bytes += len(data)
+
+    def sample(self, t: float, row: np.ndarray) -> None:
+        self.chunk[self.rows_in_chunk] = row
+        self.commit()
 
     def row(self) -> np.ndarray:
         """The next row to fill (time at index 0); call :meth:`commit` after filling it."""
@@ -143,6 +154,50 @@ class CsvRecorder:
                 self._file.close()
         with contextlib.suppress(OSError):
             self.tmp_path.unlink(missing_ok=True)
+
+
+class MemoryRecorder(Observer):
+    """The recorded rows in memory (a sweep's metrics need no file)."""
+
+    name = "memory recorder"
+
+    def __init__(self, chunk_rows: int = 4096) -> None:
+        self._chunk_rows = chunk_rows
+        self._chunks: list[np.ndarray] = []
+        self._n = 0
+        self.columns: list[str] = []
+        self.integer_columns: list[int] = []
+
+    def run_started(self, run: Master) -> None:
+        self.columns = list(run.columns)
+        self.integer_columns = list(run.integer_columns)
+
+    def sample(self, t: float, row: np.ndarray) -> None:
+        k = self._n % self._chunk_rows
+        if k == 0:
+            self._chunks.append(np.empty((self._chunk_rows, row.size), dtype=np.float64))
+        self._chunks[-1][k] = row
+        self._n += 1
+
+    @property
+    def rows(self) -> np.ndarray:
+        """Every recorded row (``time`` in column 0)."""
+        if not self._chunks:
+            return np.empty((0, len(self.columns) + 1))
+        return np.concatenate(self._chunks)[: self._n]
+
+    def series(self) -> dict[str, np.ndarray]:
+        """``{"time": …, "instance.output": …}``, as :func:`~.recorder.read_result_csv` gives."""
+        rows = self.rows
+        return {name: rows[:, k].copy() for k, name in enumerate(["time", *self.columns])}
+
+    def csv_bytes(self) -> bytes:
+        """The ``result.csv`` the run would have written, byte for byte."""
+        text = csv_header(self.columns) + "\n"
+        if self._n:
+            text += format_rows(self.rows, np.array([i + 1 for i in self.integer_columns],
+                                                    dtype=np.intp))
+        return text.encode("utf-8")
 
 
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:

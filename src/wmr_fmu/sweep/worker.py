@@ -4,14 +4,13 @@ The client ships the bytes of every FMU the sweep uses in a :class:`FmuBundle` w
 (so a worker on another machine needs no shared file system); each worker process writes and
 extracts every FMU once and reuses the extraction for all its runs. FMUs are never pickled.
 
-A run (:func:`run_one`) is the master's full co-simulation (:class:`wmr_fmu.master.Master`) with a
-:class:`RunGuard` on the FMI calls:
-
-* before every ``fmi2DoStep`` the wall clock is checked against the per-run timeout; past it the
-  call is not made and Error is returned, so the master stops cleanly, frees every instance and
-  the run is recorded as ``timeout``;
-* after every ``fmi2GetReal`` of the controller its ``image_error_norm`` is checked against the
-  divergence bound (and for NaN); beyond it Error is returned and the run is ``diverged``.
+A run (:func:`run_one`) is the master's full co-simulation (:class:`wmr_fmu.master.Master`)
+without files, watched by two observers (:mod:`wmr_fmu.master.observers`): a :class:`RunGuard`
+that asks the run to stop past the per-run wall-clock timeout (``timeout``) or when the
+controller's ``image_error_norm`` passes the divergence bound or is NaN (``diverged``) — the run
+then ends cleanly, every instance terminated and freed, with that reason — and a
+:class:`~wmr_fmu.master.MemoryRecorder` whose rows the metrics are computed from. The series is
+formatted as ``result.csv`` only when the sweep keeps it (``--series``).
 
 A run stuck inside one FMU call cannot be stopped from inside its process: the client restarts
 that worker after the timeout plus a grace period (see :mod:`.driver`). Every run's instances are
@@ -37,14 +36,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from distributed import WorkerPlugin
 
 from ..errors import WmrFmuError
-from ..master import Master, SimulationFailedError, load_system
-from ..master.fmu import ERROR, LoadedFmu, safe_temp_dir
+from ..master import Master, MemoryRecorder, Observer, SimulationFailedError, load_system
+from ..master.fmu import LoadedFmu, safe_temp_dir
 from ..scenario import PortRef, Scenario
-from ..stop import Interrupted, StopRequest
+from ..stop import Interrupted, RunStoppedError
 from .metrics import METRIC_COLUMNS, bounds_hit, run_metrics
 from .spec import RunLimits, RunSpec
 
@@ -210,16 +208,6 @@ class FmuBundle(WorkerPlugin):
             raise WmrFmuError("the sweep's FMU bundle was removed from this worker")
         self.setup()
 
-    @property
-    def scratch(self) -> Path:
-        """Where this worker's runs write their (temporary) result files."""
-        if self.directory is None:
-            self._lazy_setup()
-        assert self.directory is not None
-        d = self.directory / "runs"
-        d.mkdir(exist_ok=True)
-        return d
-
     def resolve(self, name: str) -> Path:
         if self.directory is None:
             self._lazy_setup()
@@ -257,92 +245,68 @@ class FmuBundle(WorkerPlugin):
         system.fmus = {}  # the master's cleanup must not delete the shared extractions
 
 
-class RunGuard:
-    """Wraps the FMI functions of one run (the master's ``timer`` hook): timeout and divergence.
+class RunGuard(Observer):
+    """The sweep's observer of one run: wall-clock timeout, divergence, cancellation.
 
-    ``cancelled`` (polled before a ``fmi2DoStep`` at most every :attr:`POLL_S` of wall clock)
-    says the client no longer wants the run (a stopped sweep cancels what is in flight): the
-    guard then requests :attr:`stop`, and the master stops at the end of that point and frees
-    everything, so the worker is idle again at once instead of finishing a run nobody records.
+    After every communication point (and once after initialisation):
+
+    * past the deadline (``run.timeout`` of wall clock) it asks the run to stop with the reason
+      ``wall-clock timeout: …`` (status ``timeout``);
+    * when the controller's ``image_error_norm`` in the signal table is beyond the divergence
+      bound (or NaN) it asks the run to stop with the reason ``|Δy| = … exceeds the divergence
+      bound …`` (status ``diverged``);
+    * ``cancelled`` (polled at most every :attr:`POLL_S` of wall clock) says the client no longer
+      wants the run (a stopped sweep cancels what is in flight): a plain stop request, the run
+      ends interrupted and nobody records it.
+
+    The run then stops at the end of that point and terminates and frees every instance, so the
+    worker is idle again at once; no FMU is blamed (:mod:`wmr_fmu.master.observers`).
     """
 
     POLL_S = 0.1
+    TIMEOUT, DIVERGENCE = "sweep timeout", "sweep divergence bound"
 
-    def __init__(self, deadline: float, controller: str, bound: float,
+    def __init__(self, deadline: float, timeout: float, controller: str, bound: float,
                  cancelled: Callable[[], bool] | None = None) -> None:
         self.deadline = deadline
+        self.timeout = timeout
         self.cancelled = cancelled
-        self.stop = StopRequest()
         self.controller = controller
         self.bound = bound
-        self.master: Master | None = None
-        self.timed_out = False
-        self.diverged: tuple[float, float] | None = None  # (|Δy|, time of the step)
-        self._error_vr: int = -1
-        self._component: Any = None
-        self._positions: dict[int, int] = {}
-        self._sim_time = 0.0
+        self.run: Master | None = None
+        self._error: Any = None  # the signal table's Reals, when the controller has the output
+        self._pos = -1
+        self._next_poll = 0.0
 
-    def __call__(self, fn: Callable[..., int]) -> Callable[..., int]:
-        name = getattr(fn, "__name__", "")
-        if name == "fmi2DoStep":
-            return self._do_step(fn)
-        if name == "fmi2GetReal":
-            return self._get_real(fn)
-        return fn
+    def run_started(self, run: Master) -> None:
+        self.run = run
+        self._next_poll = time.perf_counter() + self.POLL_S
 
-    def _do_step(self, fn: Callable[..., int]) -> Callable[..., int]:
-        clock, deadline = time.perf_counter, self.deadline
-        cancelled, stop, poll = self.cancelled, self.stop, self.POLL_S
-        next_poll = [clock() + poll]
+    def initialized(self, run: Master) -> None:
+        assert run.table is not None
+        pos = run.table.position(self.controller, "image_error_norm")
+        if pos is not None:
+            self._error, self._pos = run.table.real, pos
+        self.step_finished(run.tb.seconds(run.tb.start_ticks))
 
-        def do_step(component: Any, t: float, h: float, flag: int) -> int:
-            now = clock()
-            if now > deadline:
-                self.timed_out = True
-                return ERROR
-            if cancelled is not None and now > next_poll[0]:
-                next_poll[0] = now + poll
-                if cancelled():
-                    stop.request()
-            self._sim_time = t
-            return fn(component, t, h, flag)
-
-        return do_step
-
-    def _find_controller(self) -> None:
-        """Once the controller is instantiated: its component and the error's value reference."""
-        if self.master is None:
-            return
-        inst = self.master.instances.get(self.controller)
-        if inst is None or not inst.instantiated:
-            return
-        var = inst.fmu.variables.get("image_error_norm")
-        self._error_vr = -1 if var is None else var.value_reference
-        self._component = inst.component
-
-    def _get_real(self, fn: Callable[..., int]) -> Callable[..., int]:
-        positions = self._positions
-
-        def get_real(component: Any, vrs: Any, n: int, values: Any) -> int:
-            status = fn(component, vrs, n, values)
-            if self._component is None:
-                self._find_controller()
-            if component != self._component or status >= ERROR:
-                return status
-            pos = positions.get(id(vrs))
-            if pos is None:
-                refs = list(vrs)
-                pos = refs.index(self._error_vr) if self._error_vr in refs else -1
-                positions[id(vrs)] = pos
-            if pos >= 0:
-                err = values[pos]
-                if not err <= self.bound:  # also catches NaN
-                    self.diverged = (float(err), self._sim_time)
-                    return ERROR
-            return status
-
-        return get_real
+    def step_finished(self, t: float) -> None:
+        run = self.run
+        assert run is not None
+        if self._error is not None:
+            err = self._error[self._pos]
+            if not err <= self.bound:  # also catches NaN
+                run.stop.request(reason=f"|Δy| = {float(err):.4g} px exceeds the divergence "
+                                        f"bound {self.bound:g} px at t = {t:g} s",
+                                 by=self.DIVERGENCE)
+                return
+        now = time.perf_counter()
+        if now > self.deadline:
+            run.stop.request(reason=f"wall-clock timeout: stopped after {self.timeout:g} s at "
+                                    f"t = {t:g} s", by=self.TIMEOUT)
+        elif self.cancelled is not None and now > self._next_poll:
+            self._next_poll = now + self.POLL_S
+            if self.cancelled():
+                run.stop.request()
 
 
 @dataclass
@@ -377,16 +341,6 @@ def _metrics_only(scenario: Scenario, limits: RunLimits, bundle: FmuBundle) -> S
     return replace(scenario, record=tuple(refs))
 
 
-def _read_series(csv_path: Path) -> dict[str, np.ndarray]:
-    with open(csv_path, encoding="utf-8") as f:
-        header = [h.strip('"') for h in f.readline().rstrip("\n").split(",")]
-        has_rows = bool(f.readline().strip())
-    if not has_rows:
-        return {h: np.empty(0) for h in header}
-    data = np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2)
-    return {h: data[:, i] for i, h in enumerate(header)}
-
-
 def _bundle() -> FmuBundle:
     from distributed import get_worker
 
@@ -417,8 +371,8 @@ def announce_start(key: str, index: int) -> None:
     worker.log_event(START_TOPIC, {"key": key, "index": index, "worker": worker.address})
 
 
-def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, scratch: Path,
-                keep_series: bool, cancelled: Callable[[], bool] | None = None) -> RunOutcome:
+def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, keep_series: bool,
+                cancelled: Callable[[], bool] | None = None) -> RunOutcome:
     """One co-simulation with metrics; never raises for a failed run.
 
     ``cancelled`` is polled during the run (see :class:`RunGuard`); a cancelled run stops early
@@ -429,63 +383,41 @@ def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, scratch: Pat
     nan_metrics: dict[str, Any] = dict.fromkeys(METRIC_COLUMNS, math.nan)
     if run.scenario is None:
         return RunOutcome(run.index, "invalid", run.error, nan_metrics, 0.0, worker)
-    out_dir = scratch / f"run-{run.index}"
-    guard = RunGuard(wall0 + limits.timeout, limits.controller, limits.divergence_bound,
-                     cancelled)
+    guard = RunGuard(wall0 + limits.timeout, limits.timeout, limits.controller,
+                     limits.divergence_bound, cancelled)
+    memory = MemoryRecorder()
     status, message = "ok", ""
-    simulated_until = math.nan
     try:
         scenario = run.scenario if keep_series else _metrics_only(run.scenario, limits, bundle)
         system = load_system(scenario, bundle.resolve, bundle.loaded)
         bundle.share_extractions(system)
-        master = Master(system, out_dir, progress=False, timer=guard, stop=guard.stop)
-        guard.master = master
-        result = master.run()
-        csv_path = result.csv_path
-        stepping = result.meta.get("stepping_wall_time_s")
+        meta = Master(system, None, progress=False, observers=[guard, memory]).run().meta
+    except RunStoppedError as exc:  # the guard's verdict, with its reason
+        meta = exc.meta
+        status = "timeout" if exc.by == RunGuard.TIMEOUT else "diverged"
+        message = exc.reason
     except SimulationFailedError as exc:
-        csv_path = out_dir / "result.csv"
-        simulated_until = float(exc.meta.get("simulated_until", math.nan))
-        stepping = exc.meta.get("stepping_wall_time_s")
-        if guard.timed_out:
-            status = "timeout"
-            message = (f"wall-clock timeout: stopped after {limits.timeout:g} s at t = "
-                       f"{exc.meta.get('simulated_until', 0.0):g} s")
-        elif guard.diverged is not None:
-            status = "diverged"
-            err, t = guard.diverged
-            message = (f"|Δy| = {err:.4g} px exceeds the divergence bound "
-                       f"{limits.divergence_bound:g} px at t = {t:g} s")
-        else:
-            status = "failed"
-            message = str(exc).split(": ", 1)[-1]
+        meta = exc.meta
+        status = "failed"
+        message = str(exc).split(": ", 1)[-1]
     except WmrFmuError as exc:
-        shutil.rmtree(out_dir, ignore_errors=True)
         return RunOutcome(run.index, "invalid", str(exc).splitlines()[0], nan_metrics,
                           time.perf_counter() - wall0, worker)
     except Interrupted as exc:  # cancelled by the client: stopped and freed, nobody records it
-        shutil.rmtree(out_dir, ignore_errors=True)
         return RunOutcome(run.index, "cancelled", exc.line(), nan_metrics,
                           time.perf_counter() - wall0, worker)
-    metrics = nan_metrics
-    series_bytes = None
-    try:
-        if csv_path.is_file():
-            series = _read_series(csv_path)
-            metrics = run_metrics(series, limits.controller, limits.camera,
-                                  window=limits.metrics_window,
-                                  settle_threshold=limits.settle_threshold)
-            ctrl = run.scenario.instances.get(limits.controller)
-            if ctrl is not None:
-                metrics["bounds_hit"] = bounds_hit(series, limits.controller, ctrl.parameters)
-            if keep_series:
-                series_bytes = zlib.compress(csv_path.read_bytes(), 6)
-    finally:
-        shutil.rmtree(out_dir, ignore_errors=True)
+    series = memory.series()
+    metrics = run_metrics(series, limits.controller, limits.camera,
+                          window=limits.metrics_window, settle_threshold=limits.settle_threshold)
+    ctrl = run.scenario.instances.get(limits.controller)
+    if ctrl is not None:
+        metrics["bounds_hit"] = bounds_hit(series, limits.controller, ctrl.parameters)
+    series_bytes = zlib.compress(memory.csv_bytes(), 6) if keep_series else None
     if math.isnan(metrics.get("simulated_until_s", math.nan)):
-        metrics = {**metrics, "simulated_until_s": simulated_until}
+        metrics = {**metrics, "simulated_until_s": float(meta.get("simulated_until", math.nan))}
     if status == "ok" and not math.isfinite(metrics.get("final_error_px", math.nan)):
         status, message = "diverged", "the image error is not finite at the end of the run"
+    stepping = meta.get("stepping_wall_time_s")
     return RunOutcome(run.index, status, message, metrics, time.perf_counter() - wall0, worker,
                       series_bytes, float(stepping) if stepping is not None else math.nan)
 
@@ -499,7 +431,7 @@ def run_one(run: RunSpec, limits: RunLimits, key: str, keep_series: bool) -> Run
     announce_start(key, run.index)
     bundle = _bundle()
     with bundle.running():
-        return execute_run(run, limits, bundle, bundle.scratch, keep_series, _task_cancelled(key))
+        return execute_run(run, limits, bundle, keep_series, _task_cancelled(key))
 
 
 def _task_cancelled(key: str) -> Callable[[], bool] | None:

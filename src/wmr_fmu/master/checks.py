@@ -1,0 +1,304 @@
+"""Loading a scenario's FMUs and every check that can be made before anything runs.
+
+The one place where a scenario is checked against its FMUs' model descriptions, used by
+``wmr-fmu run`` (:func:`load_system`), SSP/OSP export and any other tool that needs a checked
+system. Each check raises :class:`~wmr_fmu.errors.WmrFmuError` with one line naming the file, the
+item and the port or parameter at fault.
+
+* :func:`resolve_fmus` — every instance's FMU file (one of ours by name, built when missing; a
+  path; a scenario-local ``.py`` script, built), each distinct file read and checked once;
+* :func:`check_connection` — both ends exist, output → input, same numeric type, units
+  compatible (:func:`units_compatible`);
+* :func:`check_parameters` — every parameter exists, is a parameter, and its value has the
+  variable's type (:func:`check_parameter_value`); parameters one of our FMUs would ignore are an
+  error, default estimates a warning (:mod:`wmr_fmu.parameter_use`);
+* :func:`check_recorded` — recorded signals are numeric outputs;
+* :func:`check_no_algebraic_loop` — no cycle through direct feed-through;
+* :func:`check_scenario` — all of the above, giving a :class:`CheckedScenario`;
+* :func:`load_system` — :func:`resolve_fmus` + :func:`check_scenario` + the coupling scheme:
+  the :class:`LoadedSystem` the runner executes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ..errors import WmrFmuError
+from ..parameter_use import check_parameter_use
+from .coupling import CouplingScheme, scheme_for
+from .fmu import LoadedFmu, Variable
+from .graph import Edge, find_algebraic_loop, initialization_groups
+from .scripts import build_script_fmu
+
+if TYPE_CHECKING:
+    from ..scenario import Connection, Scenario
+
+#: ``name → path`` of an FMU given by name in a scenario.
+FmuResolver = Callable[[str], Path]
+
+#: Types that can be connected and recorded.
+NUMERIC_TYPES = ("Real", "Integer", "Boolean", "Enumeration")
+
+
+def _a(word: str) -> str:
+    """``word`` with its indefinite article."""
+    return f"{'an' if word[:1] in 'aeiou' else 'a'} {word}"
+
+
+def default_fmu_resolver(name: str) -> Path:
+    """Path of one of our FMUs by name, building it when missing."""
+    try:
+        from .. import fmubuild
+    except ImportError:
+        raise WmrFmuError(
+            f"FMU '{name}' is one of ours but wmr_fmu.fmubuild is not available"
+        ) from None
+    if name not in fmubuild.FMU_NAMES:
+        raise WmrFmuError(
+            f"unknown FMU name '{name}' (ours: {', '.join(fmubuild.FMU_NAMES)}; "
+            "or give a path ending in .fmu)"
+        )
+    return Path(fmubuild.ensure_built(name))
+
+
+# ------------------------------------------------------------------------------------------
+# the FMU files
+
+
+def fmu_path_of(scenario: Scenario, instance: str, resolve_fmu: FmuResolver | None = None) -> Path:
+    """The (absolute) FMU file of one instance: by name, a path, or a built ``.py`` script."""
+    spec = scenario.instances[instance]
+    where = scenario.where(f"instances.{instance}.fmu")
+    if spec.fmu.endswith(".py"):
+        path = build_script_fmu(scenario.resolve_fmu_path(spec), where)
+    elif spec.fmu_is_path:
+        path = scenario.resolve_fmu_path(spec)
+    else:
+        try:
+            path = (resolve_fmu or default_fmu_resolver)(spec.fmu)
+        except WmrFmuError as exc:
+            raise WmrFmuError(f"{where}: {exc}") from None
+    return Path(path).resolve()
+
+
+def resolve_fmus(scenario: Scenario, resolve_fmu: FmuResolver | None = None,
+                 loaded_fmus: dict[Path, LoadedFmu] | None = None,
+                 ) -> tuple[dict[Path, LoadedFmu], dict[str, LoadedFmu]]:
+    """``(path → LoadedFmu, instance → LoadedFmu)``: each distinct file read and checked once.
+
+    ``loaded_fmus`` lets a caller that checks many scenarios over the same files (a sweep
+    worker) read each archive once: an FMU found there is reused, FMUs read here are added to
+    it, and the caller owns their clean-up.
+    """
+    fmus: dict[Path, LoadedFmu] = {}
+    instance_fmu: dict[str, LoadedFmu] = {}
+    for name in scenario.instances:
+        path = fmu_path_of(scenario, name, resolve_fmu)
+        if path not in fmus:
+            if loaded_fmus is not None and path in loaded_fmus:
+                fmus[path] = loaded_fmus[path]
+            else:
+                fmus[path] = LoadedFmu(path, scenario.where(f"instances.{name}.fmu"))
+                if loaded_fmus is not None:
+                    loaded_fmus[path] = fmus[path]
+        instance_fmu[name] = fmus[path]
+    return fmus, instance_fmu
+
+
+# ------------------------------------------------------------------------------------------
+# single checks
+
+
+def variable_of(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu], instance: str,
+                name: str, item: str, what: str) -> Variable:
+    """The variable ``instance.name``; raises naming ``item`` if the FMU has none."""
+    fmu = instance_fmu[instance]
+    var = fmu.variables.get(name)
+    if var is None:
+        raise WmrFmuError(
+            f"{scenario.where(item)}: {what} '{instance}.{name}': {instance} ({fmu.model_name}) "
+            f"has no variable '{name}'"
+        )
+    return var
+
+
+def units_compatible(src_fmu: LoadedFmu, src: Variable, dst_fmu: LoadedFmu,
+                     dst: Variable) -> bool:
+    """Whether an output in ``src.unit`` may feed an input in ``dst.unit`` unconverted: either
+    undeclared, the same name, or the same base-unit signature (exponents, factor, offset)."""
+    if src.unit is None or dst.unit is None or src.unit == dst.unit:
+        return True
+    a, b = src_fmu.base_unit(src.unit), dst_fmu.base_unit(dst.unit)
+    return a is not None and a == b
+
+
+def check_connection(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu],
+                     conn: Connection) -> Edge:
+    """One connection: both ends exist, output → input, one numeric type, compatible units."""
+    item = f"{conn.item} '{conn}'"
+    where = scenario.where(item)
+    src = variable_of(scenario, instance_fmu, conn.source.instance, conn.source.variable, item,
+                      "source")
+    dst = variable_of(scenario, instance_fmu, conn.target.instance, conn.target.variable, item,
+                      "target")
+    if src.causality != "output":
+        raise WmrFmuError(f"{where}: source '{conn.source}' is {_a(src.causality)}, not an output")
+    if dst.causality != "input":
+        raise WmrFmuError(f"{where}: target '{conn.target}' is {_a(dst.causality)}, not an input")
+    if src.type != dst.type:
+        raise WmrFmuError(f"{where}: type mismatch: '{conn.source}' is {src.type}, "
+                          f"'{conn.target}' is {dst.type}")
+    if src.type not in NUMERIC_TYPES:
+        raise WmrFmuError(f"{where}: {src.type} connections are not supported")
+    if not units_compatible(instance_fmu[conn.source.instance], src,
+                            instance_fmu[conn.target.instance], dst):
+        raise WmrFmuError(f"{where}: unit mismatch: '{conn.source}' is [{src.unit}], "
+                          f"'{conn.target}' is [{dst.unit}]")
+    return Edge(conn.source.instance, src.name, conn.target.instance, dst.name)
+
+
+def check_parameter_value(where: str, var: Variable, value: Any) -> Any:
+    """``value`` as the variable's type needs it (Real: a float); raises naming ``where``."""
+    t = var.type
+    if t == "Real":
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise WmrFmuError(f"{where}: Real parameter needs a number, got {value!r}")
+        return float(value)
+    if t in ("Integer", "Enumeration"):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise WmrFmuError(f"{where}: {t} parameter needs an integer, got {value!r}")
+        if not -(2**31) <= value < 2**31:
+            raise WmrFmuError(f"{where}: {value} does not fit a 32-bit Integer")
+        return value
+    if t == "Boolean":
+        if not isinstance(value, bool):
+            raise WmrFmuError(f"{where}: Boolean parameter needs true or false, got {value!r}")
+        return value
+    if t == "String":
+        if not isinstance(value, str):
+            raise WmrFmuError(f"{where}: String parameter needs a string, got {value!r}")
+        return value
+    raise WmrFmuError(f"{where}: parameters of type {t} are not supported")
+
+
+def check_parameters(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu],
+                     instance: str) -> list[tuple[Variable, Any]]:
+    """``[(variable, checked value)]`` of one instance's parameters."""
+    fmu = instance_fmu[instance]
+    values = []
+    for pname, value in scenario.instances[instance].parameters.items():
+        where = scenario.where(f"instances.{instance}.parameters.{pname}")
+        var = fmu.variables.get(pname)
+        if var is None:
+            raise WmrFmuError(f"{where}: unknown parameter: {instance} ({fmu.model_name}) has "
+                              f"no variable '{pname}'")
+        if var.causality != "parameter":
+            raise WmrFmuError(f"{where}: '{instance}.{pname}' is {_a(var.causality)}, "
+                              "not a parameter")
+        values.append((var, check_parameter_value(where, var, value)))
+    return values
+
+
+@dataclass(frozen=True)
+class Port:
+    """One variable of one instance."""
+
+    instance: str
+    var: Variable
+
+
+def check_recorded(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu]) -> list[Port]:
+    """The recorded signals: ``record`` (numeric outputs only), default every numeric output."""
+    if scenario.record is None:
+        return [Port(name, v) for name in scenario.instances
+                for v in instance_fmu[name].outputs() if v.type in NUMERIC_TYPES]
+    recorded = []
+    for i, ref in enumerate(scenario.record):
+        item = f"record[{i}]"
+        var = variable_of(scenario, instance_fmu, ref.instance, ref.variable, item,
+                          "recorded signal")
+        if var.causality != "output":
+            raise WmrFmuError(f"{scenario.where(item)}: '{ref}' is {_a(var.causality)}; only "
+                              "outputs can be recorded")
+        if var.type not in NUMERIC_TYPES:
+            raise WmrFmuError(f"{scenario.where(item)}: {var.type} signals cannot be recorded")
+        recorded.append(Port(ref.instance, var))
+    return recorded
+
+
+def check_no_algebraic_loop(scenario: Scenario, edges: list[Edge],
+                            feedthrough: Mapping[str, Mapping[str, tuple[str, ...]]]) -> None:
+    loop = find_algebraic_loop(edges, feedthrough)
+    if loop is not None:
+        raise WmrFmuError(f"{scenario.where('connections')}: algebraic loop through direct "
+                          "feed-through: " + " -> ".join(loop))
+
+
+# ------------------------------------------------------------------------------------------
+# the whole scenario
+
+
+@dataclass
+class CheckedScenario:
+    """A scenario whose connections, parameters and recorded signals passed every check."""
+
+    scenario: Scenario
+    instance_fmu: dict[str, LoadedFmu]
+    edges: list[Edge]
+    #: instance → [(variable, value converted to its type)]
+    parameters: dict[str, list[tuple[Variable, Any]]]
+    recorded: list[Port]
+    #: instance → {output: the inputs it depends on directly}
+    feedthrough: dict[str, dict[str, tuple[str, ...]]]
+    #: one-line warnings (e.g. a controller left on its default estimates)
+    warnings: list[str] = field(default_factory=list)
+
+
+def check_scenario(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu]) -> CheckedScenario:
+    """Every static check of ``scenario`` against its FMUs (see the module)."""
+    edges = [check_connection(scenario, instance_fmu, c) for c in scenario.connections]
+    parameters = {name: check_parameters(scenario, instance_fmu, name)
+                  for name in scenario.instances}
+    warnings = check_parameter_use(scenario, dict(instance_fmu))
+    recorded = check_recorded(scenario, instance_fmu)
+    feedthrough = {n: instance_fmu[n].feedthrough for n in scenario.instances}
+    check_no_algebraic_loop(scenario, edges, feedthrough)
+    return CheckedScenario(scenario, dict(instance_fmu), edges, parameters, recorded,
+                           feedthrough, warnings)
+
+
+@dataclass
+class LoadedSystem(CheckedScenario):
+    """A checked scenario with its FMU files, coupling scheme and initialisation order."""
+
+    fmus: dict[Path, LoadedFmu] = field(default_factory=dict)
+    scheme: CouplingScheme | None = None
+    #: instances grouped for initial-value propagation, in dependency order
+    init_groups: list[list[str]] = field(default_factory=list)
+
+    @property
+    def order(self) -> list[str]:
+        """The instances in the order the coupling scheme handles them at a point."""
+        assert self.scheme is not None
+        return list(self.scheme.order)
+
+    def cleanup(self) -> None:
+        for f in self.fmus.values():
+            f.cleanup()
+
+
+def load_system(scenario: Scenario, resolve_fmu: FmuResolver | None = None,
+                loaded_fmus: dict[Path, LoadedFmu] | None = None) -> LoadedSystem:
+    """Read every FMU of the scenario and check everything that can be checked statically.
+
+    Nothing is instantiated. ``loaded_fmus``: see :func:`resolve_fmus`.
+    """
+    fmus, instance_fmu = resolve_fmus(scenario, resolve_fmu, loaded_fmus)
+    checked = check_scenario(scenario, instance_fmu)
+    names = list(scenario.instances)
+    scheme = scheme_for(scenario, checked.edges, checked.feedthrough)
+    groups = initialization_groups(names, checked.edges, checked.feedthrough)
+    return LoadedSystem(**vars(checked), fmus=fmus, scheme=scheme, init_groups=groups)

@@ -1,0 +1,393 @@
+"""The runner: the life of a run, from instantiation to ``meta.json``.
+
+1. **instantiate** every instance (logging on; :meth:`~.observers.Observer.wrap_call` wraps its
+   hot-path functions), build the :class:`~.signals.SignalTable` and each instance's prepared
+   calls (:class:`~.signals.InstanceCalls`);
+2. **initialise** — set up the experiment, set parameters, enter initialisation mode, propagate
+   initial outputs through the connection graph in dependency order (only direct feed-through
+   matters), exit initialisation mode in the same order and read the outputs again;
+3. **step** — the coupling scheme (:mod:`.coupling`) gives the actions of every communication
+   point of one period of the time base's pattern (:mod:`.timebase`); the runner binds them to
+   the prepared calls once, and its hot loop (:meth:`Master._step_loop`) only dispatches them,
+   records a row at output points and tells the observers;
+4. **end** — every healthy instance terminated and freed, ``result.csv`` moved into place,
+   ``meta.json`` written (:mod:`.record`).
+
+On any status other than OK/Warning the run stops at once: the instance is never called again
+(if Error/Fatal; after Error it is freed, after Fatal not even that), the rows recorded up to the
+last good communication point are written, every healthy instance is terminated and freed,
+``meta.json`` says what happened, and :class:`SimulationFailedError` is raised.
+
+A :class:`~wmr_fmu.stop.StopRequest` (``stop=``; Ctrl-C and SIGTERM in ``wmr-fmu run``; an
+observer) is polled after every communication point: once set, the run stops there the same way
+(rows up to that point, every instance terminated and freed, ``meta.json`` with status
+``interrupted``, or ``stopped`` with the observer's reason) and
+:class:`~wmr_fmu.stop.Interrupted` (or :class:`~wmr_fmu.stop.RunStoppedError`) is raised.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Iterable
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import WmrFmuError, one_line
+from ..outdir import OutputError, run_folder
+from ..stop import Interrupted, RunStoppedError, StopRequest
+from .checks import FmuResolver, LoadedSystem, load_system
+from .coupling import KEEP, READ, STEP, WRITE, PointActions
+from .fmu import WARNING, FmuInstance, status_name
+from .graph import Edge
+from .observers import Observer, ProgressBar, overrides, wrapper_for
+from .record import RunResult, kept_text, message_line, run_meta
+from .recorder import CsvRecorder, write_json_atomic
+from .signals import Call, InstanceCalls, SignalTable
+
+
+class SimulationFailedError(WmrFmuError):
+    """An FMU reported Discard/Error/Fatal; results up to the last good point were written."""
+
+    def __init__(self, message: str, meta: dict[str, Any]) -> None:
+        super().__init__(message)
+        self.meta = meta
+
+
+def recorded_columns(system: LoadedSystem) -> tuple[list[str], list[int]]:
+    """Column names and the indices of the integer-valued ones."""
+    columns = [f"{p.instance}.{p.var.name}" for p in system.recorded]
+    return columns, [k for k, p in enumerate(system.recorded) if p.var.type != "Real"]
+
+
+BoundActions = tuple[tuple[Call, int], ...]
+
+
+class Master:
+    """Runs a :class:`~.checks.LoadedSystem`. Use :func:`run_scenario` unless you need the parts.
+
+    ``out_dir`` ``None``: no files (no ``result.csv``, no ``meta.json``, no folder lock); an
+    observer such as :class:`~.recorder.MemoryRecorder` keeps what is needed.
+    """
+
+    def __init__(self, system: LoadedSystem, out_dir: Path | None, progress: bool = True,
+                 observers: Iterable[Observer] = (), chunk_rows: int | None = None,
+                 stop: StopRequest | None = None) -> None:
+        assert system.scheme is not None
+        self.system = system
+        self.scenario = system.scenario
+        self.scheme = system.scheme
+        self.out_dir = out_dir
+        #: polled after every communication point (see :mod:`wmr_fmu.stop`)
+        self.stop = stop if stop is not None else StopRequest()
+        self.observers: list[Observer] = [*observers, *([ProgressBar()] if progress else [])]
+        self.chunk_rows = chunk_rows
+        self.tb = self.scenario.time_base
+        self.columns, self.integer_columns = recorded_columns(system)
+        self.instances: dict[str, FmuInstance] = {}
+        self.calls: dict[str, InstanceCalls] = {}
+        self.table: SignalTable | None = None
+        self.failure: dict[str, Any] | None = None
+        self.last_good_ticks = self.tb.start_ticks
+        self.phase = "load"
+        self.step_wall: float | None = None
+        #: the run's ``result.csv`` recorder while it runs (a watchdog thread writes it out)
+        self.recorder: CsvRecorder | None = None
+
+    # -- failures -------------------------------------------------------------------------------
+
+    def _fail(self, inst: FmuInstance, function: str, status: int, ticks: int) -> None:
+        inst.mark_failed(status)
+        self.failure = {"instance": inst.name, "function": function,
+                        "status": status_name(status), "time": self.tb.seconds(ticks),
+                        "message": inst.last_error_message or "", "phase": self.phase}
+
+    def _ok(self, inst: FmuInstance, function: str, status: int) -> bool:
+        """During set-up: ``True`` if ``status`` is OK/Warning, else the failure is noted."""
+        if status > WARNING:
+            self._fail(inst, function, status, self.tb.start_ticks)
+            return False
+        return True
+
+    # -- instantiate and initialise -------------------------------------------------------------
+
+    def _instantiate(self) -> None:
+        self.phase = "instantiate"
+        wrap = wrapper_for(self.observers)
+        for name in self.scenario.instances:
+            inst = FmuInstance(name, self.system.instance_fmu[name], wrap=wrap)
+            self.instances[name] = inst
+            inst.instantiate()
+        names = list(self.scenario.instances)
+        self.table = SignalTable(names, {n: self.system.instance_fmu[n].outputs() for n in names},
+                                 self.system.recorded)
+        incoming: dict[str, list[Edge]] = {n: [] for n in names}
+        for e in self.system.edges:
+            incoming[e.target_instance].append(e)
+        for name, inst in self.instances.items():
+            self.calls[name] = InstanceCalls(inst, self.table, incoming[name],
+                                             float(self.scenario.instances[name].step))
+
+    def _initialize(self) -> bool:
+        start, stop = self.tb.seconds(self.tb.start_ticks), self.tb.seconds(self.tb.stop_ticks)
+        self._instantiate()
+        self.phase = "initialize"
+        for name, inst in self.instances.items():
+            if not self._ok(inst, "fmi2SetupExperiment",
+                            inst.raw_setup(inst.component, 0, 0.0, start, 1, stop)):
+                return False
+            status, pname = inst.set_values(self.system.parameters[name])
+            if not self._ok(inst, f"setting parameter '{pname}'", status):
+                return False
+            if not self._ok(inst, "fmi2EnterInitializationMode",
+                            inst.raw_enter_init(inst.component)):
+                return False
+            inst.initialized = True
+
+        def moved(c: InstanceCalls, *calls: Call) -> bool:
+            return all(self._ok(c.inst, c.failed, call(0.0)) for call in calls)
+
+        # read every output once, then propagate in dependency order (in initialisation mode)
+        if not all(moved(c, c.read) for c in self.calls.values()):
+            return False
+        for group in self.system.init_groups:
+            for _ in range(len(group)):
+                if not all(moved(self.calls[n], self.calls[n].write, self.calls[n].read)
+                           for n in group):
+                    return False
+        # leave initialisation mode in the same order, reading the outputs again
+        for group in self.system.init_groups:
+            for name in group:
+                c = self.calls[name]
+                if not (moved(c, c.write)
+                        and self._ok(c.inst, "fmi2ExitInitializationMode",
+                                     c.inst.raw_exit_init(c.inst.component))
+                        and moved(c, c.read)):
+                    return False
+        for c in self.calls.values():
+            c.keep(0.0)
+        return True
+
+    # -- the step loop --------------------------------------------------------------------------
+
+    def _bind(self, actions: Iterable[tuple[str, int]]) -> BoundActions:
+        calls = [self.calls[n] for n in self.scheme.names]
+        verbs = {READ: "read", WRITE: "write", STEP: "step", KEEP: "keep"}
+        return tuple((getattr(calls[i], verbs[verb]), i) for verb, i in actions)
+
+    def _step_loop(self) -> bool:
+        """Every communication point from the start to the stop time; ``False`` if it stopped
+        early (a failure, noted in :attr:`failure`, or a stop request)."""
+        tb, table = self.tb, self.table
+        assert table is not None
+        length, plan = self.scheme.plan([tb.step_ticks[n] for n in self.scheme.names],
+                                        tb.output_ticks)
+        points = [(p.offset, p.record, self._bind(p.actions.gather),
+                   self._bind(p.actions.advance), p.at_stop) for p in plan]
+        # at the start the outputs were read while initialising: gather only keeps them
+        first_gather = self._bind(a for a in plan[0].actions.gather if a[0] != READ)
+        calls = [self.calls[n] for n in self.scheme.names]
+        start, stop = tb.start_ticks, tb.stop_ticks
+        num, den = tb.tick_num, tb.tick_den
+        held, rec_index = table.held, table.rec_index
+        row = np.empty(len(self.columns) + 1)
+        samplers = tuple(o.sample for o in self._samplers())
+        finished = tuple(o.step_finished for o in self.observers
+                         if overrides(o, "step_finished"))
+        stop_request = self.stop
+        take = np.take
+
+        def emit(t: float) -> None:
+            row[0] = t
+            take(held, rec_index, out=row[1:])
+            for sample in samplers:
+                sample(t, row)
+
+        def fail(i: int, status: int, ticks: int, t: float, record: bool) -> bool:
+            """Stop: note the failure; keep the row of this point (values known here)."""
+            self._fail(calls[i].inst, calls[i].failed, status, ticks)
+            if record:
+                emit(t)
+            return False
+
+        def last_point(actions: PointActions, ticks: int, record: bool) -> bool:
+            """The stop time: outputs gathered, nothing steps."""
+            t = (ticks * num) / den
+            for call, i in self._bind(actions.gather) + self._bind(actions.advance):
+                st = call(t)
+                if st > 1:
+                    return fail(i, st, ticks, t, record)
+            if record:
+                emit(t)
+            for f in finished:
+                f(t)
+            if stop_request.with_reason:  # an observer's verdict on the last point
+                self.last_good_ticks = ticks
+                return False
+            return True
+
+        self.phase = "step"
+        base = start
+        while True:
+            for offset, record, gather, advance, at_stop in points:
+                ticks = base + offset
+                if ticks >= stop:
+                    return ticks > stop or last_point(at_stop, ticks, record)
+                t = (ticks * num) / den
+                for call, i in (gather if ticks != start else first_gather):
+                    st = call(t)
+                    if st > 1:
+                        return fail(i, st, ticks, t, record)
+                self.last_good_ticks = ticks
+                for call, i in advance:
+                    st = call(t)
+                    if st > 1:
+                        return fail(i, st, ticks, t, record)
+                if record:
+                    emit(t)
+                for f in finished:
+                    f(t)
+                if stop_request.requested:  # point t done, its row written: stop here
+                    return False
+            base += length
+
+    def _samplers(self) -> list[Observer]:
+        own: list[Observer] = [self.recorder] if self.recorder is not None else []
+        return own + [o for o in self.observers if overrides(o, "sample")]
+
+    # -- the whole run --------------------------------------------------------------------------
+
+    def run(self) -> RunResult:
+        # the output folder is checked (a folder, writable) and locked for the whole run
+        # (wmr_fmu.outdir): a second run into it is refused instead of silently overwriting
+        with ExitStack() as stack:
+            if self.out_dir is not None:
+                try:
+                    stack.enter_context(run_folder(self.out_dir))
+                except BaseException:
+                    self.system.cleanup()
+                    raise
+            return self._run()
+
+    def _run(self) -> RunResult:
+        tb, out, stop = self.tb, self.out_dir, self.stop
+        csv_path = out / "result.csv" if out is not None else None
+        meta_path = out / "meta.json" if out is not None else None
+        wall0 = time.perf_counter()
+        recorder: CsvRecorder | None = None
+        ok = False
+        error: BaseException | None = None
+        started: list[Observer] = []
+        polling = stop.polling()
+        polling.__enter__()  # FMU code may run from here on: a signal only requests a stop
+        try:
+            for o in self.observers:
+                o.run_started(self)
+                started.append(o)
+            if not stop.requested:  # (requested before the run started: nothing to do)
+                ok = self._initialize()
+                if ok:
+                    for o in self.observers:
+                        o.initialized(self)
+                if csv_path is not None:
+                    recorder = CsvRecorder(csv_path, self.columns,
+                                           integer_columns=self.integer_columns,
+                                           **({"chunk_rows": self.chunk_rows}
+                                              if self.chunk_rows else {}))
+                    self.recorder = recorder
+            ok = ok and not stop.requested  # requested while initialising: no step is taken
+            if ok:
+                step_wall0 = time.perf_counter()
+                ok = self._step_loop()
+                self.step_wall = time.perf_counter() - step_wall0
+                if ok:
+                    self.last_good_ticks = tb.stop_ticks
+        except BaseException as exc:  # KeyboardInterrupt too: still write what we have
+            error = exc
+            ok = False
+        finally:
+            with stop.shielded():  # nothing interrupts the clean-up
+                polling.__exit__(None, None, None)
+                self.phase = "terminate" if ok else self.phase
+                for inst in self.instances.values():
+                    with contextlib.suppress(Exception):  # release never raises; best effort
+                        inst.release()
+                wall = time.perf_counter() - wall0
+                if recorder is not None:
+                    try:
+                        recorder.finish()
+                    except OutputError as exc:  # temporary file removed; reported below
+                        error = exc if error is None else error
+                        ok = False
+                self.system.cleanup()
+                # a stop request ends the run as interrupted (or stopped) whatever it broke on
+                # the way (a forced one lands inside an FMU call, which then returns Fatal)
+                interrupted = stop.requested and not ok
+                meta = run_meta(self, ok, wall, recorder, error, interrupted)
+                meta_error: OutputError | None = None
+                try:
+                    if meta_path is not None:
+                        write_json_atomic(meta_path, meta)
+                except OutputError as exc:  # its temporary file is removed too
+                    if error is None and ok:
+                        raise
+                    meta_error = exc
+                finally:
+                    for o in started:
+                        o.run_finished(self)
+        return self._outcome(ok, error, interrupted, meta, meta_error)
+
+    def _outcome(self, ok: bool, error: BaseException | None, interrupted: bool,
+                 meta: dict[str, Any], meta_error: OutputError | None) -> RunResult:
+        """The result, or the exception the run ends with."""
+        sc, tb, out, stop = self.scenario, self.tb, self.out_dir, self.stop
+        meta_note = "meta.json written" if meta_error is None else f"and {meta_error}"
+        if interrupted and stop.with_reason:
+            assert stop.reason is not None and stop.by is not None
+            raise RunStoppedError(one_line(f"{sc.path}: stopped by the {stop.by}: {stop.reason} "
+                                      f"({kept_text(self, meta)})"), stop.reason, stop.by, meta)
+        if interrupted:
+            raise Interrupted(stop.signum, kept_text(self, meta), meta) from None
+        until = tb.seconds(self.last_good_ticks)
+        if isinstance(error, OutputError):
+            raise OutputError(f"{error} (the run got to t = {until:g} s; no rows kept, the "
+                              f"temporary file removed; {meta_note})") from None
+        if error is not None:
+            raise error
+        if not ok:
+            f = self.failure or {}
+            raise SimulationFailedError(
+                one_line(f"{sc.path}: instance '{f.get('instance')}' returned {f.get('status')} "
+                         f"from {f.get('function')} at t = {f.get('time'):g} s"
+                         + (f": {message_line(f['message'])}" if f.get("message") else "")
+                         + f" (results up to t = {until:g} s in "
+                         + (f"{out}" if out is not None else "memory")
+                         + ("" if meta_error is None else f"; {meta_note}") + ")"),
+                meta)
+        return RunResult(out, out / "result.csv" if out is not None else None,
+                         out / "meta.json" if out is not None else None, meta, self.columns)
+
+
+def run_scenario(scenario: Any, out_dir: Path | str | None, *,
+                 resolve_fmu: FmuResolver | None = None, progress: bool = True,
+                 stop: StopRequest | None = None,
+                 observers: Iterable[Observer] = ()) -> RunResult:
+    """Load, check, initialise, run and record a scenario; write ``result.csv`` and ``meta.json``.
+
+    Raises :class:`~wmr_fmu.errors.WmrFmuError` for bad input (nothing is run),
+    :class:`SimulationFailedError` when an FMU fails, :class:`~wmr_fmu.stop.Interrupted` when
+    ``stop`` was requested and :class:`~wmr_fmu.stop.RunStoppedError` when an observer stopped the run
+    (partial results and meta are written in every case).
+    """
+    system = load_system(scenario, resolve_fmu)
+    try:
+        master = Master(system, Path(out_dir) if out_dir is not None else None,
+                        progress=progress, stop=stop, observers=observers)
+    except BaseException:
+        system.cleanup()
+        raise
+    return master.run()
+
