@@ -57,9 +57,9 @@ from lxml import etree
 
 from .archive_safety import CheckedArchive, extraction_dir, open_archive
 from .errors import WmrFmuError
+from .master.checks import check_scenario
 from .master.fmu import LoadedFmu, Variable
 from .master.timebase import fraction_gcd
-from .parameter_use import check_parameter_use
 from .scenario import ParameterValue, Scenario, parse_scenario
 
 log = logging.getLogger(__name__)
@@ -250,10 +250,11 @@ def _checked_connections(
     return checked
 
 
-def _check_parameter_use(scenario: Scenario, fmus: dict[str, ResolvedFmu]) -> None:
-    """Parameters our FMUs would ignore are an error, default estimates a logged warning
-    (:mod:`wmr_fmu.parameter_use`), as for ``wmr-fmu run``."""
-    check_parameter_use(scenario, {n: f.loaded for n, f in fmus.items()})  # warnings logged
+def _check(scenario: Scenario, fmus: dict[str, ResolvedFmu]) -> None:
+    """Every check ``wmr-fmu run`` makes (:func:`wmr_fmu.master.checks.check_scenario`:
+    connections with types and units, parameters, parameter use, recorded signals, algebraic
+    loops): an export accepts exactly what a run accepts."""
+    check_scenario(scenario, {n: f.loaded for n, f in fmus.items()})  # warnings logged
 
 
 def base_step(scenario: Scenario) -> Fraction:
@@ -449,8 +450,8 @@ def export_ssp(
     if out.suffix.lower() != ".ssp":
         raise WmrFmuError(f"{out}: an SSP archive must end in .ssp")
     fmus = resolve_fmus(scenario, resolve_fmu)
+    _check(scenario, fmus)
     bound = _bound_parameters(scenario, fmus)
-    _check_parameter_use(scenario, fmus)
     sources = {name: f"resources/{name}.ssv" for name, values in bound.items() if values}
     ssd = system_structure_xml(scenario, fmus, parameter_sources=sources)
 
@@ -508,8 +509,8 @@ def export_osp(
     """Write ``out_dir/OspSystemStructure.xml`` and copies of the FMUs; the XML's path."""
     out_dir = Path(out_dir)
     fmus = resolve_fmus(scenario, resolve_fmu)
+    _check(scenario, fmus)
     xml = osp_system_structure_xml(scenario, fmus)
-    _check_parameter_use(scenario, fmus)
     out_dir.mkdir(parents=True, exist_ok=True)
     copied: set[str] = set()
     for fmu in fmus.values():
