@@ -1,4 +1,10 @@
-"""Recording into preallocated arrays, written to ``result.csv`` in chunks, atomically.
+"""The recorders — observers of a run (:mod:`.observers`) that keep its rows — and the
+``result.csv`` / ``meta.json`` file helpers.
+
+:class:`CsvRecorder` (the runner makes one when it has an output folder) records into
+preallocated arrays written to ``result.csv`` in chunks, atomically; :class:`MemoryRecorder`
+keeps the rows in memory (a sweep's metrics) and formats them as the same ``result.csv`` bytes on
+request.
 
 Rows are collected in a fixed-size numpy chunk; a full chunk is appended to a temporary file
 next to the destination, so memory stays bounded for long runs. :meth:`CsvRecorder.finish`
