@@ -18,10 +18,15 @@ the image coordinate).
   but only as good as N̂ and ẑ.
 - ``finite_difference``: ẏ̂ = (y_k − y_{k−1}) / frame_period over consecutive frames, held
   between frames: no model, about half a frame of delay, amplifies pixel noise.
+- ``fused``: like ``model`` (frame resets, encoder dead-reckoning between frames), but through
+  the *fixed* nominal camera model of the initial estimates φ̂_a(0), φ̂_b(0) instead of the
+  adapting N̂, ẑ, plus a velocity bias learnt from each frame's prediction error
+  (``wmr_fmu.model.avsdc.FusedImageVelocityEstimator``). At the paper's Φ_b = 1e4 the adapting
+  estimates move fast in the first few hundred ms; this estimator does not depend on them.
 
-At the paper's gains the loop needs a controller step below ≈ 0.3 ms whatever the source of ẏ
-(see ``docs`` / math notes): run this FMU at that rate with a slower camera and the ``model``
-estimator, or lower ``beta_y`` for a realistic rate.
+The held torque makes the loop stable only for controller steps below ≈ 0.3 ms at β_y = 10
+whatever the source of ẏ (the velocity feedback −N̂ᵀβ_y ẑ r_y is stiff): run this FMU at that
+rate with a slower camera; ``docs/fidelity.md`` gives the camera-rate × estimator table.
 """
 
 from pythonfmu import DefaultExperiment

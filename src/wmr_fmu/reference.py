@@ -61,7 +61,7 @@ class ReferenceScenario:
 def _paper_scenarios() -> dict[str, ReferenceScenario]:
     pcc, upcc = camera_from_preset("pcc"), camera_from_preset("upcc")
     circle = Circle()
-    # UPCC with the printed Φ_b = 1e4 diverges within ~10 ms; 1e8 converges (math notes).
+    # The AVSKC on UPCC with the printed Φ_b = 1e4 diverges within ~10 ms; 1e8 converges.
     working_b = 1e8
     return {
         "pcc": ReferenceScenario(
@@ -75,14 +75,23 @@ def _paper_scenarios() -> dict[str, ReferenceScenario]:
             "upcc-printed", "avskc", upcc, circle, stop_time=0.1, output_interval=0.0005,
             description="AVSKC, tilted camera, the printed Φ_b = 1e4: diverges (N̂ turns singular)",
         ),
+        # The AVSDC at the printed gains (Φ_b = 1e4) converges in continuous time.
         "tlc": ReferenceScenario(
-            "tlc", "avsdc", upcc, Line(), avsdc_gains=AvsdcGains(adaptation_gain_b=working_b),
-            description="AVSDC, tilted camera, line (57)",
+            "tlc", "avsdc", upcc, Line(), description="AVSDC, tilted camera, line (57)",
         ),
         "tcc": ReferenceScenario(
-            "tcc", "avsdc", upcc, circle, avsdc_gains=AvsdcGains(adaptation_gain_b=working_b),
-            disturbance_amplitude=3.0,
+            "tcc", "avsdc", upcc, circle, disturbance_amplitude=3.0,
             description="AVSDC, tilted camera, circle (56), disturbance (58)",
+        ),
+        "tlc-phi-b-1e8": ReferenceScenario(
+            "tlc-phi-b-1e8", "avsdc", upcc, Line(),
+            avsdc_gains=AvsdcGains(adaptation_gain_b=working_b),
+            description="AVSDC, tilted camera, line (57), Φ_b = 1e8 (the pre-issue-15 setting)",
+        ),
+        "tcc-phi-b-1e8": ReferenceScenario(
+            "tcc-phi-b-1e8", "avsdc", upcc, circle,
+            avsdc_gains=AvsdcGains(adaptation_gain_b=working_b), disturbance_amplitude=3.0,
+            description="AVSDC, tilted camera, circle (56), disturbance (58), Φ_b = 1e8",
         ),
     }
 
@@ -303,14 +312,23 @@ def _signals(sc: ReferenceScenario, est: EstimateSettings, times: np.ndarray,
 
 def summarize(result: ReferenceResult) -> dict[str, object]:
     """Image-error norm at t = 1, 2.5, 5, 10 s, settling time below 1 px, peak commands."""
-    t = result.time
-    err = result.image_error_norm()
+    sc = result.scenario
+    return summarize_columns(sc.name, sc.description, sc.controller, result.status,
+                             result.message, result.time, result.columns)
+
+
+def summarize_columns(
+    name: str, description: str, controller: str, status: str, message: str, t: np.ndarray,
+    columns: dict[str, np.ndarray],
+) -> dict[str, object]:
+    """The summary of :func:`summarize` for any result given as time and columns."""
+    err = columns.get("controller.image_error_norm", np.zeros(0))
     summary: dict[str, object] = {
-        "scenario": result.scenario.name,
-        "description": result.scenario.description,
-        "controller": result.scenario.controller,
-        "status": result.status,
-        "message": result.message,
+        "scenario": name,
+        "description": description,
+        "controller": controller,
+        "status": status,
+        "message": message,
         "stop_time": float(t[-1]) if len(t) else 0.0,
     }
     at = {}
@@ -320,10 +338,10 @@ def summarize(result: ReferenceResult) -> dict[str, object]:
     summary["image_error_norm_at"] = at
     summary["settling_time_1px"] = settling_time(t, err, 1.0)
     peaks = {}
-    for name in ("controller.v_cmd", "controller.omega_cmd", "controller.force_cmd",
-                 "controller.torque_cmd"):
-        if name in result.columns and len(result.columns[name]):
-            peaks[name] = float(np.max(np.abs(result.columns[name])))
+    for col in ("controller.v_cmd", "controller.omega_cmd", "controller.force_cmd",
+                "controller.torque_cmd"):
+        if col in columns and len(columns[col]):
+            peaks[col] = float(np.max(np.abs(columns[col])))
     summary["peak_commands"] = peaks
     summary["final_image_error_norm"] = float(err[-1]) if len(err) else None
     return summary

@@ -27,7 +27,7 @@ from .projection import ParameterBox, integrate_projected, project_rates
 
 Vec = Sequence[float]
 
-VELOCITY_ESTIMATORS: tuple[str, ...] = ("model", "finite_difference")
+VELOCITY_ESTIMATORS: tuple[str, ...] = ("model", "finite_difference", "fused")
 
 
 @dataclass(frozen=True)
@@ -167,12 +167,17 @@ class ImageVelocityEstimator:
       available at the controller rate with no frame delay, but is only as good as N̂ and ẑ.
     - ``finite_difference``: ẏ̂ = (y_k − y_{k−1}) / frame_period, held between frames: uses no
       model, but lags by about half a frame and amplifies pixel noise.
+
+    The third, ``fused``, is :class:`FusedImageVelocityEstimator`.
     """
 
     __slots__ = ("frame_period", "has_frame", "last_frame", "method", "next_frame_time",
                  "time", "y_dot", "y_est")
 
     def __init__(self, method: str = "model", frame_period: float = 0.0) -> None:
+        if method == "fused":
+            raise ValueError("velocity_estimator 'fused' needs a nominal camera model: use "
+                             "FusedImageVelocityEstimator")
         if method not in VELOCITY_ESTIMATORS:
             raise ValueError(
                 f"velocity_estimator must be one of {list(VELOCITY_ESTIMATORS)}, got {method!r}"
@@ -252,6 +257,86 @@ class ImageVelocityEstimator:
         self.y_dot = (float(state[7]), float(state[8]))
 
 
+class FusedImageVelocityEstimator(ImageVelocityEstimator):
+    """``fused``: frames fused with the wheel encoders through a *fixed* nominal camera model.
+
+    Design (ours, docs/fidelity.md). The ``model`` estimator propagates ŷ between frames with
+    the controller's own, adapting N̂ and ẑ. At the paper's Φ_b = 1e4 those move fast during the
+    first few hundred milliseconds (and not towards N/z: adaptation needs no parameter
+    convergence), so its ẏ̂ is wrong exactly while the loop needs it most. This estimator does
+    not trust the adapting estimates at all:
+
+        ẏ̂(t) = N̂₀(ŷ, θ) τ_K / ẑ₀ + b_k,     t ∈ [t_k, t_k+1)                        (8)
+        ŷ(t_k) = y_k,  ŷ̇ = ẏ̂ between frames                     (dead-reckoning, as ``model``)
+        b_k = b_k−1 + κ (y_k − ŷ⁻(t_k)) / T,   κ = 0.5                  (frame innovation)
+
+    with N̂₀, ẑ₀ the interaction matrix and depth (8), (7) of the controller's *initial*
+    estimates φ̂_a(0), φ̂_b(0) — the user's nominal, uncalibrated camera model, which never
+    moves — τ_K = (v, ω) from the encoders, T the frame period and ŷ⁻(t_k) the prediction at a
+    frame before it is replaced by the measurement. The encoders give ẏ at the controller rate
+    with no frame delay (as ``model``); the frames remove, through the innovation b, the part of
+    the nominal model's error that persists from frame to frame (a complementary filter: low
+    frequencies from the camera, high frequencies from the encoders). With the paper's uniform
+    0.8 estimates N̂₀/ẑ₀ = N/z exactly (degenerate, b stays ≈ 0); with per-element errors b
+    carries the correction.
+    """
+
+    __slots__ = ("bias", "phi_a_nominal", "phi_b_nominal")
+
+    #: κ: share of each frame's innovation added to the velocity bias.
+    BIAS_GAIN = 0.5
+
+    def __init__(self, frame_period: float, phi_a_nominal: Vec, phi_b_nominal: Vec) -> None:
+        self.phi_a_nominal = tuple(float(x) for x in phi_a_nominal)
+        self.phi_b_nominal = tuple(float(x) for x in phi_b_nominal)
+        if len(self.phi_a_nominal) != 8 or len(self.phi_b_nominal) != 5:
+            raise ValueError("the fused estimator needs 8 phi_a and 5 phi_b nominal values")
+        ImageVelocityEstimator.__init__(self, "model", frame_period)
+        self.method = "fused"
+
+    def reset(self) -> None:
+        ImageVelocityEstimator.reset(self)
+        self.bias = (0.0, 0.0)
+
+    def _bias_at(self, y: tuple[float, float], frame: bool) -> tuple[float, float]:
+        """b after the frame ``y`` (unchanged between frames and at the first frame)."""
+        if frame and self.has_frame and self.frame_period > 0.0:
+            k = self.BIAS_GAIN / self.frame_period
+            return (self.bias[0] + k * (y[0] - self.y_est[0]),
+                    self.bias[1] + k * (y[1] - self.y_est[1]))
+        return self.bias
+
+    def peek(
+        self, y_measured: Vec, theta: float, v: float, omega: float, phi_a: Vec, phi_b: Vec,
+        xb: float, yb: float,
+    ) -> tuple[tuple[float, float], tuple[float, float], bool]:
+        """(ŷ, ẏ̂, is_frame) now; ``phi_a``, ``phi_b`` (the adapting estimates) are ignored."""
+        frame = self.is_frame_time()
+        y = (float(y_measured[0]), float(y_measured[1])) if frame else self.y_est
+        b = self._bias_at(y, frame)
+        m = model_image_velocity(y, theta, v, omega, self.phi_a_nominal, self.phi_b_nominal,
+                                 xb, yb)
+        return y, (m[0] + b[0], m[1] + b[1]), frame
+
+    def commit(self, y: tuple[float, float], y_dot: tuple[float, float], frame: bool) -> None:
+        self.bias = self._bias_at(y, frame)
+        ImageVelocityEstimator.commit(self, y, y_dot, frame)
+
+    def advance(self, dt: float) -> None:
+        """Move time forward by dt, propagating ŷ with ẏ̂ between frames."""
+        self.y_est = (self.y_est[0] + dt * self.y_dot[0], self.y_est[1] + dt * self.y_dot[1])
+        self.time += dt
+
+    def get_state(self) -> list[float]:
+        return [*ImageVelocityEstimator.get_state(self), *self.bias]
+
+    def set_state(self, state: Vec) -> None:
+        if len(state) != 11:
+            raise ValueError(f"fused velocity estimator state has 11 values, got {len(state)}")
+        ImageVelocityEstimator.set_state(self, state[:9])
+        self.bias = (float(state[9]), float(state[10]))
+
+
 def model_image_velocity(
     y: Vec, theta: float, v: float, omega: float, phi_a: Vec, phi_b: Vec, xb: float, yb: float
 ) -> tuple[float, float]:
@@ -304,7 +389,11 @@ class AvsdcController:
         self.phi_a_initial = tuple(float(x) for x in phi_a_initial)
         self.phi_b_initial = tuple(float(x) for x in phi_b_initial)
         self.phi_d_initial = tuple(float(x) for x in phi_d_initial)
-        self.estimator = ImageVelocityEstimator(velocity_estimator, frame_period)
+        if velocity_estimator == "fused":
+            self.estimator: ImageVelocityEstimator = FusedImageVelocityEstimator(
+                frame_period, phi_a_initial, phi_b_initial)
+        else:
+            self.estimator = ImageVelocityEstimator(velocity_estimator, frame_period)
         self.reset()
 
     def reset(self) -> None:
@@ -365,7 +454,7 @@ class AvsdcController:
         return t.force, t.torque
 
     def get_state(self) -> list[float]:
-        """[φ̂_a (8), φ̂_b (5), φ̂_d (5), F, T, ẑ, Δu, Δv, u̇, v̇, active, estimator (9)]."""
+        """[φ̂_a (8), φ̂_b (5), φ̂_d (5), F, T, ẑ, Δu, Δv, u̇, v̇, active, estimator (9, fused 11)]."""
         return [
             *self.phi_a, *self.phi_b, *self.phi_d, *self.command, self.depth_estimate,
             *self.image_error, *self.image_velocity, 1.0 if self.projection_active else 0.0,
@@ -373,8 +462,9 @@ class AvsdcController:
         ]
 
     def set_state(self, state: Vec) -> None:
-        if len(state) != 35:
-            raise ValueError(f"AVSDC state has 35 values, got {len(state)}")
+        n = 26 + len(self.estimator.get_state())
+        if len(state) != n:
+            raise ValueError(f"AVSDC state has {n} values, got {len(state)}")
         self.phi_a = [float(x) for x in state[:8]]
         self.phi_b = [float(x) for x in state[8:13]]
         self.phi_d = [float(x) for x in state[13:18]]
@@ -383,5 +473,5 @@ class AvsdcController:
         self.image_error = (float(state[21]), float(state[22]))
         self.image_velocity = (float(state[23]), float(state[24]))
         self.projection_active = bool(state[25])
-        self.estimator.set_state(state[26:35])
+        self.estimator.set_state(state[26:])
         self._cache = None
