@@ -27,7 +27,13 @@ from .errors import WmrFmuError
 from .model.avsdc import AvsdcGains, avsdc_terms
 from .model.avskc import AvskcGains, SingularInteractionError, avskc_rhs
 from .model.camera import Camera, camera_from_preset
-from .model.robot import RobotParameters, feature_point, sinusoidal_disturbance
+from .model.robot import (
+    ActuatorLimits,
+    PlantModel,
+    RobotParameters,
+    feature_point,
+    sinusoidal_disturbance,
+)
 from .model.settings import EstimateSettings, estimates_with_factors
 from .model.trajectory import Circle, Line, Trajectory
 
@@ -45,6 +51,8 @@ class ReferenceScenario:
     avsdc_gains: AvsdcGains = field(default_factory=AvsdcGains)
     estimates: EstimateSettings | None = None
     disturbance_amplitude: float = 0.0
+    max_force: float = 0.0  # actuator limits of the dynamic plant (0 = unlimited, the paper)
+    max_torque: float = 0.0
     x0: float = 0.1
     y0: float = 0.1
     theta0: float = 0.0
@@ -149,6 +157,8 @@ def _avsdc_rhs_factory(sc: ReferenceScenario, est: EstimateSettings):
     d = robot.feature_offset
     ma = robot.mass * robot.com_offset
     amp = sc.disturbance_amplitude
+    saturate = PlantModel(robot, "dynamic", limits=ActuatorLimits(
+        max_force=sc.max_force, max_torque=sc.max_torque)).saturated_inputs
 
     def rhs(t: float, x: np.ndarray) -> np.ndarray:
         xb, yb, theta, v, w = x[0], x[1], x[2], x[3], x[4]
@@ -161,12 +171,13 @@ def _avsdc_rhs_factory(sc: ReferenceScenario, est: EstimateSettings):
         terms = avsdc_terms(pa, pb, pd, (u, vv), y_dot, yd, ydd, yddd, theta, xb, yb, v, w,
                             gains, est.box_a, est.box_b)
         f1, f2 = sinusoidal_disturbance(t, amp) if amp else (0.0, 0.0)
+        force, torque = saturate(terms.force, terms.torque)
         out = np.empty(23)
         out[0] = v * math.cos(theta)
         out[1] = v * math.sin(theta)
         out[2] = w
-        out[3] = (terms.force + f1 + ma * w * w - robot.friction_linear * v) / robot.mass
-        out[4] = (terms.torque + f2 - ma * w * v - robot.friction_angular * w) / robot.rotational_inertia
+        out[3] = (force + f1 + ma * w * w - robot.friction_linear * v) / robot.mass
+        out[4] = (torque + f2 - ma * w * v - robot.friction_angular * w) / robot.rotational_inertia
         out[5:13] = terms.rates_a
         out[13:18] = terms.rates_b
         out[18:23] = terms.rates_d

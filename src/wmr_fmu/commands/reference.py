@@ -1,4 +1,9 @@
-"""``wmr-fmu reference NAME --out DIR``: the monolithic ground-truth simulation."""
+"""``wmr-fmu reference NAME --out DIR [--sampled]``: the monolithic reference simulations.
+
+Continuous (default): the paper's closed loop in continuous time (solve_ivp). ``--sampled``: the
+shipped scenario NAME (or a scenario file) as a sampled-data loop at its own rates, without FMI
+(``wmr_fmu.sampled``).
+"""
 
 from __future__ import annotations
 
@@ -18,13 +23,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "DIR/summary.json. Scenarios: "
         + ", ".join(f"{k} ({v.description})" for k, v in REFERENCE_SCENARIOS.items()),
     )
-    p.add_argument("name", choices=sorted(REFERENCE_SCENARIOS), metavar="NAME",
-                   help="scenario: " + ", ".join(sorted(REFERENCE_SCENARIOS)))
+    p.add_argument("name", metavar="NAME",
+                   help="scenario: " + ", ".join(sorted(REFERENCE_SCENARIOS))
+                   + "; with --sampled any shipped scenario name or scenario file")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--stop-time", type=float, default=None, help="override the stop time [s]")
     p.add_argument("--output-interval", type=float, default=None, help="output grid step [s]")
     p.add_argument("--rtol", type=float, default=1e-9, help="solve_ivp relative tolerance")
     p.add_argument("--atol", type=float, default=1e-9, help="solve_ivp absolute tolerance")
+    p.add_argument("--sampled", action="store_true",
+                   help="sampled-data reference: the scenario's camera and controller sampled and "
+                   "held at its rates, the plant integrated between samples, one program, no FMI")
+    p.add_argument("--plant-refine", type=int, default=1, metavar="N",
+                   help="with --sampled: N times the plant's RK4 sub-steps (default 1 = the "
+                   "plant FMU's own integration)")
     p.set_defaults(func=run)
 
 
@@ -33,6 +45,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.stop_time is not None and not args.stop_time > 0:
         raise WmrFmuError(f"--stop-time must be > 0, got {args.stop_time!r}")
+    if args.sampled:
+        return _run_sampled(args)
+    if args.plant_refine != 1:
+        raise WmrFmuError("--plant-refine needs --sampled")
     result = simulate(get_scenario(args.name), stop_time=args.stop_time,
                       output_interval=args.output_interval, rtol=args.rtol, atol=args.atol)
     summary = write_result(result, args.out)
@@ -42,5 +58,38 @@ def run(args: argparse.Namespace) -> int:
           f"wrote {args.out / 'result.csv'} and {args.out / 'summary.json'}")
     if result.status != "ok":
         print(f"reference {args.name}: {result.message}")
+        return 1
+    return 0
+
+
+def _run_sampled(args: argparse.Namespace) -> int:
+    from ..reference import summarize_columns, write_csv_atomic, write_json_atomic
+    from ..sampled import simulate_sampled
+    from ..scenario import load_scenario, with_overrides
+    from .run import find_scenario
+
+    if args.plant_refine < 1:
+        raise WmrFmuError(f"--plant-refine must be >= 1, got {args.plant_refine!r}")
+    if args.output_interval is not None or args.rtol != 1e-9 or args.atol != 1e-9:
+        raise WmrFmuError("--output-interval, --rtol and --atol are for the continuous reference; "
+                          "the sampled one writes the scenario's output interval")
+    scenario = load_scenario(find_scenario(args.name))
+    if args.stop_time is not None:
+        scenario = with_overrides(scenario, stop_time=repr(args.stop_time))
+    result = simulate_sampled(scenario, plant_refine=args.plant_refine)
+    out = args.out
+    write_csv_atomic(out / "result.csv", result.time, result.columns)
+    controller = scenario.instances["controller"].fmu
+    summary = summarize_columns(scenario.name, scenario.description, controller, result.status,
+                                result.message, result.time, result.columns)
+    summary["kind"] = "sampled"
+    summary.update(result.meta)
+    write_json_atomic(out / "summary.json", summary)
+    settle = summary["settling_time_1px"]
+    print(f"sampled reference {scenario.name}: status {result.status}, {len(result.time)} points, "
+          f"|Δy| < 1 px from t = {settle if settle is not None else 'never'} s; "
+          f"wrote {out / 'result.csv'} and {out / 'summary.json'}")
+    if result.status != "ok":
+        print(f"sampled reference {scenario.name}: {result.message}")
         return 1
     return 0
