@@ -1,13 +1,14 @@
 """Accuracy of the co-simulation against the monolithic reference, per paper scenario.
 
-For pcc, upcc, tlc and tcc: run the shipped scenario at its default rates and
-``wmr_fmu.reference`` (solve_ivp, rtol = atol = 1e-9) on the same horizon, and print the max and
-RMS image-point difference after the first 0.5 s. Then every step divided by 4 and the ratio
+For pcc, upcc, tlc-phi-b-1e8 and tcc-phi-b-1e8 (the AVSDC without actuator limits, as
+the reference; the shipped tlc/tcc are in benchmarks/error_budget.py): run the scenario at its
+default rates and ``wmr_fmu.reference`` (solve_ivp, rtol = atol = 1e-9) on the same horizon, and print the max
+and RMS image-point difference after the first 0.5 s. Then every step divided by 4 and the ratio
 (4 = first order). For the AVSDC the convergence runs use frames at the controller rate and the
 ``finite_difference`` ẏ estimator (the default ``model`` estimator's ẏ comes from the estimated
 model, an error no step size removes; see docs/master.md), and are also reported at the
 default estimator. Run: ``.venv/bin/python benchmarks/accuracy_vs_reference.py [--stop-time T]``
-(default 20 s for pcc/upcc, 3 s for tlc/tcc, whose 5 kHz controllers make ÷4 runs slow).
+(default 20 s for pcc/upcc, 3 s for the AVSDC, whose 5 kHz controllers make ÷4 runs slow).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def difference(sc: Scenario, ref: ReferenceResult, after: float = 0.5) -> ImageP
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stop-time", type=float, default=None)
-    ap.add_argument("names", nargs="*", default=["pcc", "upcc", "tlc", "tcc"])
+    ap.add_argument("names", nargs="*", default=["pcc", "upcc", "tlc-phi-b-1e8", "tcc-phi-b-1e8"])
     args = ap.parse_args()
     print(f"{'scenario':22s} {'T [s]':>6s} {'max':>8s} {'rms':>8s} {'max ÷4':>8s} "
           f"{'rms ÷4':>8s} {'ratio':>6s}   (image point, px, t >= 0.5 s)")

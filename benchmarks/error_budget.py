@@ -77,11 +77,15 @@ def main() -> None:
         gs_t, gs, gs_note = cosim(sc)
         ja_t, ja, ja_note = cosim(replace(sc, coupling="jacobi", order=None))
         print(f"\n{name} (sampled reference {s1.status})")
-        print(f"  continuous vs sampled reference       {fmt(distance(s1.time, s1.columns, ref.time, ref.columns))}")
-        print(f"  sampled: plant RK4 x10 vs as shipped   {fmt(distance(s1.time, s1.columns, s10.time, s10.columns))}")
-        print(f"  sampled vs co-simulation (GS derived)  {fmt(distance(gs_t, gs, s1.time, s1.columns))} {gs_note}")
-        print(f"  sampled vs co-simulation (Jacobi)      {fmt(distance(ja_t, ja, s1.time, s1.columns))} {ja_note}",
-              flush=True)
+        rows = (
+            ("continuous vs sampled reference", distance(s1.time, s1.columns, ref.time, ref.columns), ""),
+            ("sampled: plant RK4 x10 vs as shipped",
+             distance(s1.time, s1.columns, s10.time, s10.columns), ""),
+            ("sampled vs co-simulation (GS derived)", distance(gs_t, gs, s1.time, s1.columns), gs_note),
+            ("sampled vs co-simulation (Jacobi)", distance(ja_t, ja, s1.time, s1.columns), ja_note),
+        )
+        for label, figures, note in rows:
+            print(f"  {label:38s} {fmt(figures)} {note}", flush=True)
 
 
 if __name__ == "__main__":

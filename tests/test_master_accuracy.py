@@ -4,7 +4,10 @@ At the default rates the image point is within 0.5 px of the reference after the
 The difference shrinks linearly (first order: sample-and-hold) when every step is divided by 4:
 the ratio is ≈ 4 (measured 3.8–4.9); the test asks for ≥ 3.5.
 
-For the AVSDC (tlc, tcc) the default difference is tiny (≈ 0.002 px) and mostly *not* a
+For the AVSDC this runs tlc-phi-b-1e8 and tcc-phi-b-1e8 (Φ_b = 1e8, no actuator limits, the
+``model`` estimator): the shipped tlc/tcc have actuator limits the continuous reference lacks, so
+their first second differs by design (docs/fidelity.md; tests/test_fidelity.py checks them).
+There the default difference is tiny (≈ 0.002 px) and mostly *not* a
 discretisation error: between frames the controller's image velocity comes from the estimated
 model (N̂ τ_K / ẑ, the ``model`` estimator), while the reference uses the true ẏ, so the two
 systems differ by a model error that no step size removes. The convergence check therefore
@@ -37,7 +40,7 @@ def difference(sc: Scenario, ref: ReferenceResult, out: Path, fmus: dict[str, Pa
     return image_point_difference(cols, ref.time, ref.columns, after=after)
 
 
-@pytest.mark.parametrize("name", ["pcc", "upcc", "tlc", "tcc"])
+@pytest.mark.parametrize("name", ["pcc", "upcc", "tlc-phi-b-1e8", "tcc-phi-b-1e8"])
 def test_matches_reference_and_converges_linearly(
     name: str, built_fmus: dict[str, Path], tmp_path: Path
 ) -> None:
