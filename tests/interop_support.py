@@ -22,8 +22,9 @@ from wmr_fmu.scenario import Scenario, load_scenario, with_overrides
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"
-#: The paper's four scenarios (Section 5).
-PAPER_SCENARIOS = ("pcc", "upcc", "tlc", "tcc")
+#: The paper's four scenarios (Section 5); the AVSDC as before issue 15 (no actuator limits):
+#: fast enough to move within 0.05 s, and diverging under Jacobi at its own rates.
+PAPER_SCENARIOS = ("pcc", "upcc", "tlc-phi-b-1e8", "tcc-phi-b-1e8")
 
 
 def resolver(built: dict[str, Path]):

@@ -52,8 +52,8 @@ SCHEME_DIFFERENCE_PX = 1e-3
 SYSTEMS: dict[str, tuple[str, str, str] | None] = {
     "pcc": None,
     "upcc": None,
-    "tlc": ("0.0001", "0.05", "0.001"),
-    "tcc": ("0.0001", "0.05", "0.001"),
+    "tlc-phi-b-1e8": ("0.0001", "0.05", "0.001"),
+    "tcc-phi-b-1e8": ("0.0001", "0.05", "0.001"),
 }
 
 
@@ -132,7 +132,7 @@ def test_libcosim_reports_a_failing_fmu(built_fmus: dict[str, Path], tmp_path: P
     assert not (tmp_path / "out" / "result.csv").exists()
 
 
-@pytest.mark.parametrize("name", ["tlc", "tcc"])
+@pytest.mark.parametrize("name", ["tlc-phi-b-1e8", "tcc-phi-b-1e8"])
 def test_at_their_own_rates_libcosim_and_our_jacobi_agree_on_tlc_tcc(
     name: str, built_fmus: dict[str, Path], tmp_path: Path
 ) -> None:

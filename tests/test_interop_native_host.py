@@ -64,7 +64,7 @@ IMAGE_TOLERANCE_PX = 1e-9
 SYSTEMS: dict[str, tuple[str, tuple[str, str] | None, str]] = {
     "upcc": ("upcc", None, "1"),
     "upcc-baseline": ("upcc-baseline", None, "1"),
-    "tlc-0.1ms": ("tlc", ("0.0001", "0.001"), "0.05"),
+    "tlc-0.1ms": ("tlc-phi-b-1e8", ("0.0001", "0.001"), "0.05"),
 }
 #: (system, how libcosim reads it)
 CASES = [("upcc", "ssp"), ("upcc", "osp"), ("upcc-baseline", "ssp"), ("tlc-0.1ms", "ssp")]
@@ -181,7 +181,7 @@ def test_an_fmu_error_while_stepping_ends_the_c_program_with_its_message(
     (test_interop_libcosim.py). libcosimc returns -1 from simulate_until with the FMU's message;
     the program prints it on one line and exits 1, after the rows before the failure — the same
     rows and the same message as libcosim from Python."""
-    system = with_overrides(replace(load("tlc", "0.1"), output_interval=Fraction(1, 1000)))
+    system = with_overrides(replace(load("tlc-phi-b-1e8", "0.1"), output_interval=Fraction(1, 1000)))
     config = _export(system, "ssp", tmp_path, built_fmus)
     completed = _run_host(libcosim_host, "ssp", config, system, tmp_path / "native.csv",
                           scrubbed_environment())
