@@ -1,12 +1,16 @@
 """Which camera rate and which image-velocity estimator does the AVSDC need at the printed gains?
 
-For tlc and tcc as shipped (Φ_b = 1e4, actuator limits ±300 N / ±30 N·m, controller 5 kHz) and
+For tlc and tcc as shipped (Φ_b = 1e4, actuator limits ±300 N / ±30 N·m, φ̂_d projected,
+controller 5 kHz) and
 each camera rate (100 Hz, 1 kHz, the controller's 5 kHz; ``frame_period`` follows the camera) ×
 each ẏ estimator (``model``, ``finite_difference``, ``fused``): converged or not (final
 |Δy| < 1 px), the largest image-point distance to the *unlimited continuous* reference
 (``wmr-fmu reference``, Φ_b = 1e4) over t ∈ [1.5 s, T], and the peak commanded force and torque
 (the controller's output; the plant applies at most the limits). Then the shipped setting
-(100 Hz, ``fused``) for other actuator limits: how sensitive convergence is to them.
+(100 Hz, ``fused``) for other actuator limits, with φ̂_d projected and free as in (48): how
+sensitive convergence is to them. Last, per-element initial estimates (the paper's uniform 0.8
+makes the nominal model of ``fused`` exact): ``--draws`` random factors f_i ~ U(0.65, 1.25),
+the continuous reference started from the same estimates.
 
 Runs through ``wmr_fmu.sampled`` (the scenario's loop without FMI; bit-identical to the
 co-simulation, ``tests/test_sampled_reference.py``), so the whole table takes about a minute.
@@ -16,10 +20,14 @@ Run: ``.venv/bin/python benchmarks/avsdc_estimators.py [--stop-time 6]``
 from __future__ import annotations
 
 import argparse
+import random
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from wmr_fmu.model import RobotParameters, camera_from_preset
+from wmr_fmu.model.settings import estimates_with_factors
 from wmr_fmu.reference import get_scenario, simulate
 from wmr_fmu.sampled import simulate_sampled
 from wmr_fmu.scenario import Scenario, load_scenario, with_overrides, with_steps
@@ -31,10 +39,10 @@ LIMITS = ((150, 15), (200, 20), (250, 25), (300, 30), (500, 50), (1000, 100))
 
 
 def variant(name: str, stop: float, camera: str, estimator: str,
-            limits: tuple[float, float] | None = None) -> Scenario:
+            limits: tuple[float, float] | None = None, extra: tuple[str, ...] = ()) -> Scenario:
     sc = with_steps(load_scenario(REPO / "scenarios" / f"{name}.toml"), {"camera": camera})
     sets = [f"controller.frame_period={float(camera)!r}",
-            f"controller.velocity_estimator={estimator}"]
+            f"controller.velocity_estimator={estimator}", *extra]
     if limits is not None:
         sets += [f"plant.max_force={float(limits[0])!r}", f"plant.max_torque={float(limits[1])!r}"]
     return with_overrides(sc, sets, stop_time=stop)
@@ -58,6 +66,7 @@ def row(sc: Scenario, ref_time: np.ndarray, ref: dict[str, np.ndarray]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stop-time", type=float, default=6.0)
+    ap.add_argument("--draws", type=int, default=5)
     ap.add_argument("names", nargs="*", default=["tlc", "tcc"])
     args = ap.parse_args()
     stop = args.stop_time
@@ -73,9 +82,27 @@ def main() -> None:
                       f"{row(variant(name, stop, camera, est), ref.time, ref.columns)}", flush=True)
         print(f"{name}, camera 100 Hz, fused, other actuator limits:")
         for lim in LIMITS:
-            sc = variant(name, stop, "0.01", "fused", lim)
-            print(f"  ±{lim[0]:5g} N, ±{lim[1]:4g} N·m {'':17s} {row(sc, ref.time, ref.columns)}",
-                  flush=True)
+            for label, extra in (("φ̂_d projected", ()),
+                                 ("φ̂_d free (48)", ("controller.phi_d_bounded=false",))):
+                sc = variant(name, stop, "0.01", "fused", lim, extra)
+                print(f"  ±{lim[0]:5g} N, ±{lim[1]:4g} N·m {label:16s} "
+                      f"{row(sc, ref.time, ref.columns)}", flush=True)
+        print(f"{name}, per-element initial estimates f ~ U(0.65, 1.25):")
+        for draw in range(args.draws):
+            rng = random.Random(draw + 1)
+            fa = [rng.uniform(0.65, 1.25) for _ in range(8)]
+            fb = [rng.uniform(0.65, 1.25) for _ in range(5)]
+            est = estimates_with_factors(camera_from_preset("upcc"), 0.3, fa, fb,
+                                         robot=RobotParameters())
+            dref = simulate(replace(get_scenario(name), estimates=est), stop_time=stop)
+            sets = tuple(f"controller.phi_a_initial_{i}={x!r}"
+                         for i, x in enumerate(est.phi_a_initial, 1)) + tuple(
+                f"controller.phi_b_initial_{i}={x!r}" for i, x in enumerate(est.phi_b_initial, 1))
+            for label, camera in CAMERAS[:2]:
+                for e in ("model", "fused"):
+                    sc = variant(name, stop, camera, e, extra=sets)
+                    print(f"  draw {draw + 1} camera {label:7s} {e:17s} "
+                          f"{row(sc, dref.time, dref.columns)}", flush=True)
 
 
 if __name__ == "__main__":

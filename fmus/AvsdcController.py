@@ -1,8 +1,9 @@
 """AvsdcController FMU: the adaptive visual servoing dynamic controller (39)-(51).
 
 A sampled controller like the AVSKC FMU (command from the inputs at each communication point,
-direct feedthrough, held over the step; estimates φ̂_a, φ̂_b (projected) and φ̂_d (free, (48))
-advanced by ``fmi2DoStep``; last command held and adaptation frozen while ``visible`` is false).
+direct feedthrough, held over the step; estimates φ̂_a, φ̂_b (projected) and φ̂_d (free, (48),
+or projected with ``phi_d_bounded``) advanced by ``fmi2DoStep``; last command held and
+adaptation frozen while ``visible`` is false).
 
 **Image velocity ẏ.** The law needs ẏ, which no sensor gives. The controller estimates it only
 from what it receives (``wmr_fmu.model.avsdc.ImageVelocityEstimator``), selected by
@@ -43,6 +44,10 @@ from wmr_fmu.fmu_contract import (
 from wmr_fmu.model.avsdc import VELOCITY_ESTIMATORS, AvsdcGains
 from wmr_fmu.model.avsdc import AvsdcController as AvsdcLaw
 from wmr_fmu.model.projection import ParameterBox
+from wmr_fmu.model.robot import RobotParameters
+
+#: φ_d of the default (true) robot: the default φ̂_d box is [0.6 φ_d, 1.3 φ_d], as for φ_a, φ_b.
+_TRUE_PHI_D = RobotParameters().phi_d_values()
 
 
 class AvsdcController(WmrSlave):
@@ -78,7 +83,14 @@ class AvsdcController(WmrSlave):
         declare_estimate_parameters(self)
         for i, unit in enumerate(PHI_D_UNITS, 1):
             self.parameter(f"phi_d_initial_{i}", DEFAULT_ESTIMATES.phi_d_initial[i - 1],
-                           f"initial estimate of φ_d element {i} (not projected)", unit)
+                           f"initial estimate of φ_d element {i}", unit)
+        self.parameter("phi_d_bounded", False,
+                       "project φ̂_d onto [phi_d_lower, phi_d_upper] (beyond the paper; false = "
+                       "free, as (48))", kind="Boolean")
+        for kind, factor in (("lower", 0.6), ("upper", 1.3)):
+            for i, unit in enumerate(PHI_D_UNITS, 1):
+                self.parameter(f"phi_d_{kind}_{i}", factor * _TRUE_PHI_D[i - 1],
+                               f"{kind} bound of φ_d element {i} (with phi_d_bounded)", unit)
         declare_kinematic_inputs(self)
         # Not "v"/"omega": "v" is already the image coordinate of the kinematic contract.
         self.input("v_measured", 0.0, "measured linear velocity v (wheel encoders)", "m/s")
@@ -100,10 +112,13 @@ class AvsdcController(WmrSlave):
                              tuple(self.vector("phi_a_upper_", 8)), name="phi_a")
         box_b = ParameterBox(tuple(self.vector("phi_b_lower_", 5)),
                              tuple(self.vector("phi_b_upper_", 5)), name="phi_b")
+        box_d = (ParameterBox(tuple(self.vector("phi_d_lower_", 5)),
+                              tuple(self.vector("phi_d_upper_", 5)), name="phi_d")
+                 if p["phi_d_bounded"] else None)
         self.law = AvsdcLaw(
             gains, box_a, box_b, self.vector("phi_a_initial_", 8), self.vector("phi_b_initial_", 5),
             self.vector("phi_d_initial_", 5), velocity_estimator=p["velocity_estimator"],
-            frame_period=p["frame_period"],
+            frame_period=p["frame_period"], box_d=box_d,
         )
         self.held_command = (0.0, 0.0)
         self.held_error = (0.0, 0.0)

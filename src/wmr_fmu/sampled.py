@@ -88,7 +88,9 @@ _AVSKC_PARAMS = frozenset(("alpha", "adaptation_gain_a", "adaptation_gain_b")) |
 _AVSDC_PARAMS = (frozenset(("gamma", "beta_tau", "beta_y", "adaptation_gain_a",
                             "adaptation_gain_b", "adaptation_gain_d", "velocity_estimator",
                             "frame_period"))
-                 | _ESTIMATE_PARAMS | frozenset(f"phi_d_initial_{i}" for i in range(1, 6)))
+                 | _ESTIMATE_PARAMS | frozenset(("phi_d_bounded",))
+                 | frozenset(f"phi_d_{kind}_{i}" for kind in ("initial", "lower", "upper")
+                             for i in range(1, 6)))
 
 
 @dataclass
@@ -197,6 +199,12 @@ def build_controller(p: dict[str, Any], fmu: str) -> AvskcController | AvsdcCont
     a0 = _vector(p, "phi_a_initial_", tuple(est.phi_a_initial))
     b0 = _vector(p, "phi_b_initial_", tuple(est.phi_b_initial))
     if fmu == "AvsdcController":
+        d0 = RobotParameters().phi_d_values()
+        box_d = None
+        if bool(p.get("phi_d_bounded", False)):
+            box_d = ParameterBox(tuple(_vector(p, "phi_d_lower_", tuple(0.6 * x for x in d0))),
+                                 tuple(_vector(p, "phi_d_upper_", tuple(1.3 * x for x in d0))),
+                                 name="phi_d")
         g = AvsdcGains()
         gains = AvsdcGains(_f(p, "gamma", g.gamma), _f(p, "beta_tau", g.beta_tau),
                            _f(p, "beta_y", g.beta_y), _f(p, "adaptation_gain_a", g.adaptation_gain_a),
@@ -205,7 +213,7 @@ def build_controller(p: dict[str, Any], fmu: str) -> AvskcController | AvsdcCont
         return AvsdcController(gains, box_a, box_b, a0, b0,
                                _vector(p, "phi_d_initial_", tuple(est.phi_d_initial)),
                                velocity_estimator=str(p.get("velocity_estimator", "model")),
-                               frame_period=_f(p, "frame_period", 0.0))
+                               frame_period=_f(p, "frame_period", 0.0), box_d=box_d)
     k = AvskcGains()
     gains_k = AvskcGains(_f(p, "alpha", k.alpha), _f(p, "adaptation_gain_a", k.adaptation_gain_a),
                          _f(p, "adaptation_gain_b", k.adaptation_gain_b))

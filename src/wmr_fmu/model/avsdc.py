@@ -359,7 +359,10 @@ class AvsdcController:
     ẏ comes from an :class:`ImageVelocityEstimator` fed with the held image point and the
     measured (v, ω); with the ``model`` estimator the image point used in Δy is also the
     propagated ŷ between frames. Estimates advance by explicit Euler (φ̂_a, φ̂_b projected and
-    clipped to their boxes, φ̂_d free, as in (48)).
+    clipped to their boxes; φ̂_d free, as in (48), or — with ``box_d``, beyond the paper —
+    projected the same way: with actuator limits the plant cannot follow τ_D, r_τ stays large and
+    the free φ̂_d of (48) winds up (mass and inertia estimates of ±1e5…1e8, negative inertia
+    within 5 ms at the printed gains; docs/fidelity.md).
     """
 
     def __init__(
@@ -373,6 +376,7 @@ class AvsdcController:
         *,
         velocity_estimator: str = "model",
         frame_period: float = 0.0,
+        box_d: ParameterBox | None = None,
     ) -> None:
         if len(box_a) != 8 or len(box_b) != 5:
             raise ValueError(f"phi_a needs 8 bounds and phi_b 5, got {len(box_a)} and {len(box_b)}")
@@ -383,9 +387,14 @@ class AvsdcController:
         for i, x in enumerate(phi_d_initial, 1):
             if not math.isfinite(x):
                 raise ValueError(f"phi_d_initial_{i} must be finite, got {x!r}")
+        if box_d is not None:
+            if len(box_d) != 5:
+                raise ValueError(f"phi_d needs 5 bounds, got {len(box_d)}")
+            box_d.check_inside(phi_d_initial)
         self.gains = gains
         self.box_a = box_a
         self.box_b = box_b
+        self.box_d = box_d
         self.phi_a_initial = tuple(float(x) for x in phi_a_initial)
         self.phi_b_initial = tuple(float(x) for x in phi_b_initial)
         self.phi_d_initial = tuple(float(x) for x in phi_d_initial)
@@ -447,8 +456,11 @@ class AvsdcController:
         act_a = integrate_projected(self.phi_a, t.rates_a, self.box_a, dt)
         act_b = integrate_projected(self.phi_b, t.rates_b, self.box_b, dt)
         self.projection_active = t.projection_active or act_a or act_b
-        for i in range(5):
-            self.phi_d[i] += dt * t.rates_d[i]
+        if self.box_d is None:  # (48) as printed: free
+            for i in range(5):
+                self.phi_d[i] += dt * t.rates_d[i]
+        elif integrate_projected(self.phi_d, t.rates_d, self.box_d, dt):
+            self.projection_active = True
         self.estimator.advance(dt)
         self._cache = None
         return t.force, t.torque
