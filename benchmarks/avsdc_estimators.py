@@ -9,8 +9,9 @@ each ẏ estimator (``model``, ``finite_difference``, ``fused``): converged or n
 (the controller's output; the plant applies at most the limits). Then the shipped setting
 (100 Hz, ``fused``) for other actuator limits, with φ̂_d projected and free as in (48): how
 sensitive convergence is to them. Last, per-element initial estimates (the paper's uniform 0.8
-makes the nominal model of ``fused`` exact): ``--draws`` random factors f_i ~ U(0.65, 1.25),
-the continuous reference started from the same estimates.
+makes the nominal model of ``fused`` exact): ``--draws`` random factors f_i ~ U(0.65, 1.25);
+there the image error itself (max |Δy| over [1.5 s, T], final |Δy|) is reported — the
+continuous reference from such estimates takes minutes per draw (stiff).
 
 Runs through ``wmr_fmu.sampled`` (the scenario's loop without FMI; bit-identical to the
 co-simulation, ``tests/test_sampled_reference.py``), so the whole table takes about a minute.
@@ -21,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import random
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -63,15 +63,41 @@ def row(sc: Scenario, ref_time: np.ndarray, ref: dict[str, np.ndarray]) -> str:
             + ("" if r.status == "ok" else f"  ({r.message[:50]})"))
 
 
+def draws(name: str, stop: float, count: int) -> None:
+    print(f"{name}, per-element initial estimates f ~ U(0.65, 1.25):")
+    for draw in range(count):
+        rng = random.Random(draw + 1)
+        fa = [rng.uniform(0.65, 1.25) for _ in range(8)]
+        fb = [rng.uniform(0.65, 1.25) for _ in range(5)]
+        est = estimates_with_factors(camera_from_preset("upcc"), 0.3, fa, fb,
+                                     robot=RobotParameters())
+        sets = tuple(f"controller.phi_a_initial_{i}={x!r}"
+                     for i, x in enumerate(est.phi_a_initial, 1)) + tuple(
+            f"controller.phi_b_initial_{i}={x!r}" for i, x in enumerate(est.phi_b_initial, 1))
+        for label, camera in CAMERAS[:2]:
+            for e in ESTIMATORS:
+                r = simulate_sampled(variant(name, stop, camera, e, extra=sets))
+                err = r.columns["controller.image_error_norm"]
+                late = r.time >= 1.5 - 1e-9
+                ok = r.status == "ok" and bool(err[-1] < 1.0)
+                print(f"  draw {draw + 1} camera {label:7s} {e:17s} {'yes' if ok else 'NO':4s} "
+                      f"max |Δy| after 1.5 s {float(err[late].max()):9.3g} px, final "
+                      f"{float(err[-1]):9.3g} px", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stop-time", type=float, default=6.0)
     ap.add_argument("--draws", type=int, default=5)
+    ap.add_argument("--draws-only", action="store_true", help="only the per-element draws")
     ap.add_argument("names", nargs="*", default=["tlc", "tcc"])
     args = ap.parse_args()
     stop = args.stop_time
     head = f"{'':34s} {'conv':4s} {'max|y−y_ref|':>10s} {'peak F':>10s} {'peak T':>10s}"
     for name in args.names:
+        if args.draws_only:
+            draws(name, stop, args.draws)
+            continue
         ref = simulate(get_scenario(name), stop_time=stop)
         print(f"\n{name}: T = {stop:g} s, distance to the continuous reference over [1.5 s, T] [px], "
               f"peak commands [N, N·m]; reference {ref.status}")
@@ -87,22 +113,7 @@ def main() -> None:
                 sc = variant(name, stop, "0.01", "fused", lim, extra)
                 print(f"  ±{lim[0]:5g} N, ±{lim[1]:4g} N·m {label:16s} "
                       f"{row(sc, ref.time, ref.columns)}", flush=True)
-        print(f"{name}, per-element initial estimates f ~ U(0.65, 1.25):")
-        for draw in range(args.draws):
-            rng = random.Random(draw + 1)
-            fa = [rng.uniform(0.65, 1.25) for _ in range(8)]
-            fb = [rng.uniform(0.65, 1.25) for _ in range(5)]
-            est = estimates_with_factors(camera_from_preset("upcc"), 0.3, fa, fb,
-                                         robot=RobotParameters())
-            dref = simulate(replace(get_scenario(name), estimates=est), stop_time=stop)
-            sets = tuple(f"controller.phi_a_initial_{i}={x!r}"
-                         for i, x in enumerate(est.phi_a_initial, 1)) + tuple(
-                f"controller.phi_b_initial_{i}={x!r}" for i, x in enumerate(est.phi_b_initial, 1))
-            for label, camera in CAMERAS[:2]:
-                for e in ("model", "fused"):
-                    sc = variant(name, stop, camera, e, extra=sets)
-                    print(f"  draw {draw + 1} camera {label:7s} {e:17s} "
-                          f"{row(sc, dref.time, dref.columns)}", flush=True)
+        draws(name, stop, args.draws)
 
 
 if __name__ == "__main__":
