@@ -23,6 +23,8 @@ import pytest
 from wmr_fmu.master import run_scenario
 from wmr_fmu.master.recorder import read_result_csv
 from wmr_fmu.model.avsdc import AvsdcController, AvsdcGains, FusedImageVelocityEstimator
+from wmr_fmu.model.projection import ParameterBox
+from wmr_fmu.model.robot import RobotParameters
 from wmr_fmu.reference import get_scenario, simulate
 from wmr_fmu.sampled import simulate_sampled
 from wmr_fmu.scenario import load_scenario, with_overrides, with_steps
@@ -75,7 +77,10 @@ def test_avsdc_at_the_printed_gains_converges_with_actuator_limits(
 
 def test_sampled_avsdc_approaches_the_continuous_one_as_the_step_shrinks() -> None:
     stop = 0.1
-    ref = simulate(replace(get_scenario("tlc"), max_force=300.0, max_torque=30.0),
+    d0 = RobotParameters().phi_d_values()
+    box_d = ParameterBox(tuple(0.6 * x for x in d0), tuple(1.3 * x for x in d0), name="phi_d")
+    # the continuous loop with the scenario's limits and φ̂_d box: the limit of the sampled one
+    ref = simulate(replace(get_scenario("tlc"), max_force=300.0, max_torque=30.0, phi_d_box=box_d),
                    stop_time=stop, rtol=1e-8, atol=1e-8)
     assert ref.status == "ok"
     far = {}

@@ -27,6 +27,7 @@ from .errors import WmrFmuError
 from .model.avsdc import AvsdcGains, avsdc_terms
 from .model.avskc import AvskcGains, SingularInteractionError, avskc_rhs
 from .model.camera import Camera, camera_from_preset
+from .model.projection import ParameterBox, project_rates
 from .model.robot import (
     ActuatorLimits,
     PlantModel,
@@ -53,6 +54,7 @@ class ReferenceScenario:
     disturbance_amplitude: float = 0.0
     max_force: float = 0.0  # actuator limits of the dynamic plant (0 = unlimited, the paper)
     max_torque: float = 0.0
+    phi_d_box: ParameterBox | None = None  # project φ̂_d (beyond the paper; None = free, (48))
     x0: float = 0.1
     y0: float = 0.1
     theta0: float = 0.0
@@ -157,6 +159,7 @@ def _avsdc_rhs_factory(sc: ReferenceScenario, est: EstimateSettings):
     d = robot.feature_offset
     ma = robot.mass * robot.com_offset
     amp = sc.disturbance_amplitude
+    box_d = sc.phi_d_box
     saturate = PlantModel(robot, "dynamic", limits=ActuatorLimits(
         max_force=sc.max_force, max_torque=sc.max_torque)).saturated_inputs
 
@@ -180,7 +183,10 @@ def _avsdc_rhs_factory(sc: ReferenceScenario, est: EstimateSettings):
         out[4] = (torque + f2 - ma * w * v - robot.friction_angular * w) / robot.rotational_inertia
         out[5:13] = terms.rates_a
         out[13:18] = terms.rates_b
-        out[18:23] = terms.rates_d
+        if box_d is None:
+            out[18:23] = terms.rates_d
+        else:
+            out[18:23] = project_rates(pd, terms.rates_d, box_d)[0]
         return out
 
     x0 = np.concatenate([[sc.x0, sc.y0, sc.theta0, 0.0, 0.0], est.phi_a_initial,
