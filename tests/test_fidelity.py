@@ -1,10 +1,10 @@
 """Paper fidelity (issue 15): the AVSDC at the printed gains, and the sampled-data reference.
 
 - The shipped tlc/tcc run the printed Φ_b = 1e4 with actuator limits and the ``fused`` ẏ
-  estimator, through the real FMUs, and converge to within 0.1 px of the unlimited continuous
-  reference after 1.5 s (measured 0.034 / 0.047 px over 6 s, docs/fidelity.md).
-- The sampled AVSDC approaches the continuous one (with the same limits) as the controller
-  step shrinks: 0.19 px at 0.2 ms, 0.0021 px at 0.05 ms over [0.05, 0.1] s (ratio ≈ 90).
+  estimator (and φ̂_d projected), through the real FMUs, and converge to within 0.1 px of the
+  unlimited continuous reference after 1.5 s (measured 0.037 / 0.044 px, docs/fidelity.md).
+- The sampled AVSDC approaches the continuous one (with the same limits and φ̂_d box) as the
+  controller step shrinks: 0.049 px at 0.2 ms, 0.0052 px at 0.05 ms over [0.05, 0.1] s (9.3×).
 - ``wmr-fmu reference NAME --sampled`` is the co-simulation's loop without FMI: the derived
   Gauss–Seidel master adds nothing to it (measured 0 px on pcc/upcc, goal ≤ 1e-6 px).
 """
