@@ -1,7 +1,8 @@
 """The price of FMI: the same closed loop monolithic (``wmr_fmu.model`` called directly) and
 through the FMUs and our master.
 
-(i) **monolithic** — one Python loop over the model objects the FMUs wrap (``PlantModel``,
+(i) **monolithic** — one Python loop over the model objects the FMUs wrap, built as
+    ``wmr_fmu.sampled`` builds them (``PlantModel``,
     ``Camera``, the trajectory, ``AvskcController`` / ``AvsdcController``, the disturbance (58) —
     a source instance, or built into the plant when the scenario says so),
     with the scenario's own step sizes and exactly the master's derived Gauss–Seidel schedule:
@@ -9,7 +10,8 @@ through the FMUs and our master.
     from that frame, the desired point and the odometry at that point and advances its
     estimates, then the plant integrates over its step with the command held. A row of the
     same recorded signals is written at every output interval with the master's chunked CSV
-    recorder.
+    recorder. (``wmr_fmu.sampled.simulate_sampled`` is the same loop recording every signal;
+    this one stays inline as a lean timing kernel.)
 (ii) **FMI** — the scenario through the FMUs and our master (``Master.run``), recording the same
     signals.
 
@@ -37,49 +39,17 @@ from _systems import fmu_steps, load
 from wmr_fmu import fmubuild
 from wmr_fmu.master import Master, load_system
 from wmr_fmu.master.recorder import CsvRecorder
-from wmr_fmu.model import (
-    ActuatorLimits,
-    AvsdcController,
-    AvsdcGains,
-    AvskcController,
-    AvskcGains,
-    ParameterBox,
-    PlantModel,
-    RobotParameters,
-    camera_from_preset,
-    trajectory_from_shape,
-)
+from wmr_fmu.model import PlantModel, camera_from_preset, trajectory_from_shape
+from wmr_fmu.sampled import build_controller, build_plant
 from wmr_fmu.scenario import PortRef, Scenario
 
 RECORD = ("camera.u", "camera.v", "plant.x_b", "plant.y_b", "plant.theta")
 
 
-def _vector(p: dict[str, Any], prefix: str, n: int) -> list[float]:
-    return [float(p[f"{prefix}{i}"]) for i in range(1, n + 1)]
-
-
-def _boxes(p: dict[str, Any]) -> tuple[ParameterBox, ParameterBox]:
-    return (ParameterBox(tuple(_vector(p, "phi_a_lower_", 8)), tuple(_vector(p, "phi_a_upper_", 8)),
-                         name="phi_a"),
-            ParameterBox(tuple(_vector(p, "phi_b_lower_", 5)), tuple(_vector(p, "phi_b_upper_", 5)),
-                         name="phi_b"))
-
-
 def _plant(p: dict[str, Any]) -> tuple[PlantModel, bool]:
-    """The plant as the WmrPlant FMU builds it; True when it has a built-in disturbance (58)
-    (``disturbance_amplitude`` ≠ 0: evaluated at the RK4 stage times from the step's start)."""
-    robot = RobotParameters(feature_offset=float(p.get("feature_offset", 0.3)))
-    extra: dict[str, Any] = {}
-    amplitude = float(p.get("disturbance_amplitude", 0.0))
-    if amplitude:
-        from wmr_fmu.model import robot as robot_module
-
-        extra["disturbance"] = robot_module.SinusoidalDisturbance(
-            amplitude, float(p.get("disturbance_rate", 1.0)), float(p.get("disturbance_phase", 0.0)))
-    plant = PlantModel(robot, str(p.get("mode", "kinematic")), x0=float(p["x0"]),
-                       y0=float(p["y0"]), theta0=float(p["theta0"]), v0=0.0, omega0=0.0,
-                       actuator_time_constant=0.0, limits=ActuatorLimits(), **extra)
-    return plant, bool(amplitude)
+    """The plant as the WmrPlant FMU builds it (``wmr_fmu.sampled.build_plant``); True when it
+    has a built-in disturbance (58) (evaluated at the RK4 stage times from the step's start)."""
+    return build_plant(p), bool(float(p.get("disturbance_amplitude", 0.0)))
 
 
 def _ticks(sc: Scenario) -> tuple[dict[str, int], int, int, Fraction]:
@@ -100,21 +70,8 @@ def monolithic(sc: Scenario, out: Path) -> tuple[float, float]:
     tp = inst["trajectory"]
     traj = trajectory_from_shape(str(tp.get("shape", "circle")), **{
         k: float(v) for k, v in tp.items() if k != "shape"})
-    c = inst["controller"]
-    box_a, box_b = _boxes(c)
     dynamic = sc.instances["controller"].fmu == "AvsdcController"
-    if dynamic:
-        law: Any = AvsdcController(
-            AvsdcGains(c["gamma"], c["beta_tau"], c["beta_y"], c["adaptation_gain_a"],
-                       c["adaptation_gain_b"], c["adaptation_gain_d"]),
-            box_a, box_b, _vector(c, "phi_a_initial_", 8), _vector(c, "phi_b_initial_", 5),
-            _vector(c, "phi_d_initial_", 5), velocity_estimator=str(c["velocity_estimator"]),
-            frame_period=float(c["frame_period"]))
-    else:
-        law = AvskcController(AvskcGains(c["alpha"], c["adaptation_gain_a"],
-                                         c["adaptation_gain_b"]),
-                              box_a, box_b, _vector(c, "phi_a_initial_", 8),
-                              _vector(c, "phi_b_initial_", 5))
+    law: Any = build_controller(inst["controller"], sc.instances["controller"].fmu)
     d = inst.get("disturbance", {})
     amp, rate, phase = (float(d.get("amplitude", 0.0)), float(d.get("rate", 1.0)),
                         float(d.get("phase", 0.0)))
