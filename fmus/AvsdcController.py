@@ -112,9 +112,12 @@ class AvsdcController(WmrSlave):
                              tuple(self.vector("phi_a_upper_", 8)), name="phi_a")
         box_b = ParameterBox(tuple(self.vector("phi_b_lower_", 5)),
                              tuple(self.vector("phi_b_upper_", 5)), name="phi_b")
-        box_d = (ParameterBox(tuple(self.vector("phi_d_lower_", 5)),
-                              tuple(self.vector("phi_d_upper_", 5)), name="phi_d")
-                 if p["phi_d_bounded"] else None)
+        # the φ̂_d bounds are checked (finite, lower ≤ upper) even when unused
+        box_d: ParameterBox | None = ParameterBox(tuple(self.vector("phi_d_lower_", 5)),
+                                                  tuple(self.vector("phi_d_upper_", 5)),
+                                                  name="phi_d")
+        if not p["phi_d_bounded"]:
+            box_d = None
         self.law = AvsdcLaw(
             gains, box_a, box_b, self.vector("phi_a_initial_", 8), self.vector("phi_b_initial_", 5),
             self.vector("phi_d_initial_", 5), velocity_estimator=p["velocity_estimator"],

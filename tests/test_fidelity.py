@@ -73,6 +73,15 @@ def test_avsdc_at_the_printed_gains_converges_with_actuator_limits(
     assert np.max(dv) <= (f_max + 3.0 + 0.5 * omega**2) / 10.0 * 1.01
     dw = np.abs(np.diff(cols["plant.omega"])) / np.diff(t)
     assert np.max(dw) <= (t_max + 3.0 + 0.5 * omega * np.max(np.abs(cols["plant.v"]))) / 0.525 * 1.01
+    # φ̂_d stays in its box (projected, beyond the paper) and moves
+    for i in range(1, 6):
+        est = cols[f"controller.phi_d_{i}"]
+        assert ctl[f"phi_d_lower_{i}"] <= est.min() and est.max() <= ctl[f"phi_d_upper_{i}"]
+    assert np.ptp(cols["controller.phi_d_1"]) > 0.0
+    # the monolithic sampled-data loop is the same system: the master adds nothing
+    sampled = simulate_sampled(with_overrides(sc, stop_time=stop))
+    assert sampled.status == "ok"
+    assert np.max(image_distance(cols, sampled.columns)) <= 1e-9
 
 
 def test_sampled_avsdc_approaches_the_continuous_one_as_the_step_shrinks() -> None:
