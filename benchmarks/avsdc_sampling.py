@@ -3,7 +3,9 @@ values that work with a realistic camera (math notes, "Sampling").
 
 A discrete AVSDC (torque held over its step, image velocity from the ``model`` estimator: image
 point from the camera at ``frame_period``, propagated between frames with the measured v, ω
-through the estimated model) drives the dynamic plant (RK4, 0.1 ms) on TCC (circle + disturbance).
+through the estimated model) drives the dynamic plant (RK4, 0.1 ms) on TCC (circle + disturbance),
+with Φ_b = 1e8 and no actuator limits (the pre-issue-15 setting; the printed Φ_b = 1e4 needs limits
+and the ``fused`` estimator: ``benchmarks/avsdc_estimators.py``, docs/fidelity.md).
 A run counts as stable when the image error stays finite and ends below 1 px.
 Run: ``.venv/bin/python benchmarks/avsdc_sampling.py``
 """
