@@ -145,6 +145,12 @@ def _numeric_paths(doc: dict) -> list[tuple]:
             and not isinstance(_get_parent(doc, p)[p[-1]], bool)]
 
 
+def _instances(doc: dict) -> dict:
+    """The ``instances`` table, or {} when an earlier mutation replaced it by a non-table."""
+    inst = doc.get("instances")
+    return inst if isinstance(inst, dict) else {}
+
+
 def _instance_names(doc: dict) -> list[str]:
     inst = doc.get("instances")
     return list(inst) if isinstance(inst, dict) and inst else ["plant"]
@@ -221,7 +227,7 @@ def mutate(data: st.DataObject, doc: dict, op: str, fixtures: dict[str, Path]) -
             _get_parent(doc, path)[path[-1]] = draw(st.sampled_from(EXTREMES))
     elif op == "parameter_value":
         names = _instance_names(doc)
-        inst = doc.get("instances", {}).get(draw(st.sampled_from(names)))
+        inst = _instances(doc).get(draw(st.sampled_from(names)))
         if isinstance(inst, dict):
             params = inst.setdefault("parameters", {})
             if isinstance(params, dict) and params:
@@ -229,7 +235,7 @@ def mutate(data: st.DataObject, doc: dict, op: str, fixtures: dict[str, Path]) -
                 params[key] = draw(st.sampled_from([*EXTREMES, *ODD_VALUES]))
     elif op == "step":
         names = _instance_names(doc)
-        inst = doc.get("instances", {}).get(draw(st.sampled_from(names)))
+        inst = _instances(doc).get(draw(st.sampled_from(names)))
         if isinstance(inst, dict):
             inst["step"] = draw(st.sampled_from(STEPS))
     elif op == "times":
