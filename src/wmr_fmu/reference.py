@@ -28,7 +28,14 @@ from .errors import WmrFmuError
 from .model.avsdc import AvsdcGains, avsdc_terms
 from .model.avskc import AvskcGains, SingularInteractionError, avskc_rhs
 from .model.camera import Camera
-from .model.robot import RobotParameters, feature_point, sinusoidal_disturbance
+from .model.projection import ParameterBox, project_rates
+from .model.robot import (
+    ActuatorLimits,
+    PlantModel,
+    RobotParameters,
+    feature_point,
+    sinusoidal_disturbance,
+)
 from .model.settings import EstimateSettings, estimates_with_factors
 from .model.trajectory import Trajectory
 
@@ -48,6 +55,9 @@ class ReferenceScenario:
     disturbance_amplitude: float = 0.0
     disturbance_rate: float = 1.0
     disturbance_phase: float = 0.0
+    max_force: float = 0.0  # actuator limits of the dynamic plant (0 = unlimited, the paper)
+    max_torque: float = 0.0
+    phi_d_box: ParameterBox | None = None  # project φ̂_d (beyond the paper; None = free, (48))
     x0: float = 0.1
     y0: float = 0.1
     theta0: float = 0.0
@@ -134,6 +144,9 @@ def _avsdc_rhs_factory(sc: ReferenceScenario, est: EstimateSettings):
     d = robot.feature_offset
     ma = robot.mass * robot.com_offset
     amp, rate, phase = sc.disturbance_amplitude, sc.disturbance_rate, sc.disturbance_phase
+    box_d = sc.phi_d_box
+    saturate = PlantModel(robot, "dynamic", limits=ActuatorLimits(
+        max_force=sc.max_force, max_torque=sc.max_torque)).saturated_inputs
 
     def rhs(t: float, x: np.ndarray) -> np.ndarray:
         xb, yb, theta, v, w = x[0], x[1], x[2], x[3], x[4]
@@ -146,15 +159,19 @@ def _avsdc_rhs_factory(sc: ReferenceScenario, est: EstimateSettings):
         terms = avsdc_terms(pa, pb, pd, (u, vv), y_dot, yd, ydd, yddd, theta, xb, yb, v, w,
                             gains, est.box_a, est.box_b)
         f1, f2 = sinusoidal_disturbance(t, amp, rate, phase) if amp else (0.0, 0.0)
+        force, torque = saturate(terms.force, terms.torque)
         out = np.empty(23)
         out[0] = v * math.cos(theta)
         out[1] = v * math.sin(theta)
         out[2] = w
-        out[3] = (terms.force + f1 + ma * w * w - robot.friction_linear * v) / robot.mass
-        out[4] = (terms.torque + f2 - ma * w * v - robot.friction_angular * w) / robot.rotational_inertia
+        out[3] = (force + f1 + ma * w * w - robot.friction_linear * v) / robot.mass
+        out[4] = (torque + f2 - ma * w * v - robot.friction_angular * w) / robot.rotational_inertia
         out[5:13] = terms.rates_a
         out[13:18] = terms.rates_b
-        out[18:23] = terms.rates_d
+        if box_d is None:
+            out[18:23] = terms.rates_d
+        else:
+            out[18:23] = project_rates(pd, terms.rates_d, box_d)[0]
         return out
 
     x0 = np.concatenate([[sc.x0, sc.y0, sc.theta0, 0.0, 0.0], est.phi_a_initial,
@@ -305,14 +322,23 @@ def _signals(sc: ReferenceScenario, est: EstimateSettings, times: np.ndarray,
 
 def summarize(result: ReferenceResult) -> dict[str, object]:
     """Image-error norm at t = 1, 2.5, 5, 10 s, settling time below 1 px, peak commands."""
-    t = result.time
-    err = result.image_error_norm()
+    sc = result.scenario
+    return summarize_columns(sc.name, sc.description, sc.controller, result.status,
+                             result.message, result.time, result.columns)
+
+
+def summarize_columns(
+    name: str, description: str, controller: str, status: str, message: str, t: np.ndarray,
+    columns: dict[str, np.ndarray],
+) -> dict[str, object]:
+    """The summary of :func:`summarize` for any result given as time and columns."""
+    err = columns.get("controller.image_error_norm", np.zeros(0))
     summary: dict[str, object] = {
-        "scenario": result.scenario.name,
-        "description": result.scenario.description,
-        "controller": result.scenario.controller,
-        "status": result.status,
-        "message": result.message,
+        "scenario": name,
+        "description": description,
+        "controller": controller,
+        "status": status,
+        "message": message,
         "stop_time": float(t[-1]) if len(t) else 0.0,
     }
     at = {}
@@ -322,10 +348,10 @@ def summarize(result: ReferenceResult) -> dict[str, object]:
     summary["image_error_norm_at"] = at
     summary["settling_time_1px"] = settling_time(t, err, 1.0)
     peaks = {}
-    for name in ("controller.v_cmd", "controller.omega_cmd", "controller.force_cmd",
-                 "controller.torque_cmd"):
-        if name in result.columns and len(result.columns[name]):
-            peaks[name] = float(np.max(np.abs(result.columns[name])))
+    for col in ("controller.v_cmd", "controller.omega_cmd", "controller.force_cmd",
+                "controller.torque_cmd"):
+        if col in columns and len(columns[col]):
+            peaks[col] = float(np.max(np.abs(columns[col])))
     summary["peak_commands"] = peaks
     summary["final_image_error_norm"] = float(err[-1]) if len(err) else None
     return summary

@@ -4,11 +4,14 @@
 or any scenario file, and takes the whole experiment from it: the camera (``CameraSensor``
 parameters), the robot, its initial pose and the disturbance (``WmrPlant``), the trajectory
 (``ImageTrajectory``), the gains and the initial estimates and boxes (the controller's parameters,
-its estimates rule expanded). What the continuous reference cannot represent is refused with a
-one-line error naming the parameter: a sensor with noise, quantisation or latency, actuator lag or
-limits, a plant not at rest, a controller without adaptation. Rates, the ``velocity_estimator``
-and ``frame_period`` of the sampled AVSDC do not apply: the reference is the continuous loop with
-the true image velocity. Only the time grid of a case may differ from its file
+its estimates rule expanded), the force/torque limits of a dynamic plant and a projected φ̂_d
+(``phi_d_bounded``). What the continuous reference cannot represent is refused with a one-line
+error naming the parameter: a sensor with noise, quantisation or latency, actuator lag or
+velocity limits, a plant not at rest, a controller without adaptation. The shipped AVSDC cases
+``tlc`` and ``tcc`` are the paper's continuous loop: their reference drops the scenario's actuator
+limits and φ̂_d box (:attr:`ReferenceCase.paper_loop`), which only the sampled loop needs.
+Rates, the ``velocity_estimator`` and ``frame_period`` of the sampled AVSDC do not apply: the
+reference is the continuous loop with the true image velocity. Only the time grid of a case may differ from its file
 (:data:`REFERENCE_CASES`: the printed-gain UPCC diverges within 10 ms, so its reference
 integrates 0.1 s at a 0.5 ms output interval).
 """
@@ -39,6 +42,8 @@ class ReferenceCase:
     description: str
     stop_time: float | None = None
     output_interval: float | None = None
+    #: the paper's loop: no actuator limits and a free φ̂_d (48), whatever the scenario sets
+    paper_loop: bool = False
 
 
 #: ``wmr-fmu reference NAME`` for the shipped scenarios ``scenarios/NAME.toml``.
@@ -49,15 +54,20 @@ REFERENCE_CASES: dict[str, ReferenceCase] = {
     "upcc-printed": ReferenceCase(
         "AVSKC, tilted camera, the printed Φ_b = 1e4: diverges (N̂ turns singular)",
         stop_time=0.1, output_interval=0.0005),
-    "tlc": ReferenceCase("AVSDC, tilted camera, line (57)"),
-    "tcc": ReferenceCase("AVSDC, tilted camera, circle (56), disturbance (58)"),
+    "tlc": ReferenceCase("AVSDC, tilted camera, line (57), printed gains, unlimited",
+                         paper_loop=True),
+    "tcc": ReferenceCase("AVSDC, tilted camera, circle (56), disturbance (58), printed gains, "
+                         "unlimited", paper_loop=True),
+    "tlc-phi-b-1e8": ReferenceCase("AVSDC, tilted camera, line (57), Φ_b = 1e8 (the setting "
+                                   "before the printed gains ran)"),
+    "tcc-phi-b-1e8": ReferenceCase("AVSDC, tilted camera, circle (56), disturbance (58), "
+                                   "Φ_b = 1e8"),
 }
 
 #: Parameters whose non-default values the continuous reference cannot represent.
 _UNSUPPORTED = {
-    "WmrPlant": {"actuator_time_constant": 0.0, "max_force": 0.0, "max_torque": 0.0,
-                 "max_linear_velocity": 0.0, "max_angular_velocity": 0.0, "v0": 0.0,
-                 "omega0": 0.0},
+    "WmrPlant": {"actuator_time_constant": 0.0, "max_linear_velocity": 0.0,
+                 "max_angular_velocity": 0.0, "v0": 0.0, "omega0": 0.0},
     "CameraSensor": {"noise_std": 0.0, "quantization": 0.0, "latency_frames": 0},
 }
 _CONTROLLERS = {"AvskcController": ("avskc", "kinematic"), "AvsdcController": ("avsdc", "dynamic")}
@@ -159,10 +169,25 @@ def reference_from_scenario(sc: Scenario, case: ReferenceCase | None = None) -> 
         raise _fail(sc, "instances", str(exc)) from None
     disturbance = _float(sc, plant, "disturbance_amplitude", 0.0) if mode == "dynamic" else 0.0
     case = case or ReferenceCase(sc.description.strip().splitlines()[0] if sc.description else "")
+    limits = {"max_force": 0.0, "max_torque": 0.0}
+    if not case.paper_loop:
+        limits = {n: _float(sc, plant, n, 0.0) for n in limits}
+        if mode == "kinematic" and any(limits.values()):
+            raise _fail(sc, f"instances.{plant.name}.parameters", "force/torque limits of a "
+                        "kinematic plant: the reference has no actuator model for them")
+    phi_d_box = None
+    if kind == "avsdc" and not case.paper_loop and ctrl.parameters.get("phi_d_bounded", False):
+        try:
+            phi_d_box = ParameterBox(
+                tuple(_float(sc, ctrl, f"phi_d_lower_{i}", 0.0) for i in range(1, 6)),
+                tuple(_float(sc, ctrl, f"phi_d_upper_{i}", 0.0) for i in range(1, 6)),
+                name="phi_d")
+        except ValueError as exc:
+            raise _fail(sc, f"instances.{ctrl.name}.parameters", str(exc)) from None
     return ReferenceScenario(
         name=sc.reference or sc.name, controller=kind, camera=camera, trajectory=trajectory,
         robot=robot, estimates=_estimates(sc, ctrl, kind == "avsdc"),
-        disturbance_amplitude=disturbance,
+        disturbance_amplitude=disturbance, phi_d_box=phi_d_box, **limits,
         disturbance_rate=_float(sc, plant, "disturbance_rate", 1.0),
         disturbance_phase=_float(sc, plant, "disturbance_phase", 0.0),
         x0=_float(sc, plant, "x0", 0.1), y0=_float(sc, plant, "y0", 0.1),
