@@ -34,11 +34,14 @@ def bits(x: object) -> object:
 @pytest.mark.parametrize("name", sorted(LITERALS))
 def test_shipped_rule_expands_to_the_old_literals(name: str) -> None:
     path = SCENARIOS / f"{name}.toml"
-    assert not re.search(r"^phi_[abd]_", path.read_text(encoding="utf-8"), re.MULTILINE), \
+    # the rule sets φ̂_a, φ̂_b with their boxes and φ̂_d(0); the φ̂_d box of tlc/tcc (beyond the
+    # paper, with phi_d_bounded) stays explicit
+    assert not re.search(r"^phi_(a|b|d_initial)_", path.read_text(encoding="utf-8"), re.MULTILINE), \
         f"{name}: estimate literals pasted instead of the rule"
     controller = load_scenario(path).instances["controller"]
     assert controller.estimates is not None
-    expanded = {k: v for k, v in controller.parameters.items() if k.startswith("phi_")}
+    expanded = {k: v for k, v in controller.parameters.items()
+                if k.startswith(("phi_a_", "phi_b_", "phi_d_initial_"))}
     assert list(expanded) == list(LITERALS[name])  # same names, same order
     assert {k: bits(v) for k, v in expanded.items()} == \
         {k: bits(float(v)) for k, v in LITERALS[name].items()}

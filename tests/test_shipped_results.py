@@ -3,9 +3,11 @@ single digit (the brief's rule; an issue that changes a result on purpose update
 ``tests/data/shipped_results.json`` in the same commit and says why).
 
 The reference hashes were recorded from the CLI (``wmr-fmu run scenarios/X.toml --no-plots``,
-for tlc and tcc with ``--stop-time 2``: their 5 kHz controllers take ≈ 10 s per 20 s) on the
+for the AVSDC at 5 kHz with ``--stop-time 2``: their 5 kHz controllers take ≈ 10 s per 20 s) on the
 commit before the native FMU runtime, the first refactor they guard. Each entry holds the stop
-time, the number of rows, the size and the SHA-256 of the file.
+time, the number of rows, the size and the SHA-256 of the file. Changed on purpose once: issue 15
+moved ``tlc``/``tcc`` to the printed gains (new hashes, recorded from the issue's branch); their
+old settings live on as ``tlc-phi-b-1e8``/``tcc-phi-b-1e8`` with the old hashes, unchanged.
 """
 
 from __future__ import annotations

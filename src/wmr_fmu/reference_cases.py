@@ -11,9 +11,9 @@ velocity limits, a plant not at rest, a controller without adaptation. The shipp
 ``tlc`` and ``tcc`` are the paper's continuous loop: their reference drops the scenario's actuator
 limits and φ̂_d box (:attr:`ReferenceCase.paper_loop`), which only the sampled loop needs.
 Rates, the ``velocity_estimator`` and ``frame_period`` of the sampled AVSDC do not apply: the
-reference is the continuous loop with the true image velocity. Only the time grid of a case may differ from its file
-(:data:`REFERENCE_CASES`: the printed-gain UPCC diverges within 10 ms, so its reference
-integrates 0.1 s at a 0.5 ms output interval).
+reference is the continuous loop with the true image velocity. Only the time grid of a case may
+differ from its file (:data:`REFERENCE_CASES`: the printed-gain UPCC diverges within 10 ms, so its
+reference integrates 0.1 s at a 0.5 ms output interval).
 """
 
 from __future__ import annotations
