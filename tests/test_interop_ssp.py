@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import zipfile
 from collections.abc import Callable
 from fractions import Fraction
@@ -329,6 +331,56 @@ def test_bad_ssp_gives_a_one_line_error_naming_it(
     assert "\n" not in message
     assert expected in message, message
     assert str(archive) in message
+
+
+def _connector(root: etree._Element, component: str, name: str) -> etree._Element:
+    """The type element (``ssc:Real`` …) of one connector of one component."""
+    return root.find(f".//ssd:Component[@name='{component}']/ssd:Connectors/"
+                     f"ssd:Connector[@name='{name}']/ssc:Real", NS)
+
+
+def _retyped(component: str, name: str, tag: str) -> Callable[[etree._Element], None]:
+    def mutate(root: etree._Element) -> None:
+        element = _connector(root, component, name)
+        element.tag = f"{{{ssp.SSC_NS}}}{tag}"
+        element.attrib.pop("unit", None)  # only ssc:Real has a unit (schema-valid SSD)
+    return mutate
+
+
+#: connectors whose declared unit or type disagrees with the FMU variable: before, the SSD's
+#: declaration was ignored and ``wmr-fmu run`` ran (exit 0) as if the connector said what the FMU
+#: says; now the master's type and unit rule is applied to each connector.
+CONNECTOR_DISAGREES_CASES = {
+    "px-declared-as-m": (
+        lambda r: _connector(r, "camera", "u").set("unit", "m"),
+        "connector 'camera.u' is declared in [m] but the FMU variable is in [px]: unit "
+        "conversion is not supported"),
+    "rad-declared-as-deg": (
+        lambda r: _connector(r, "controller", "theta").set("unit", "deg"),
+        "connector 'controller.theta' is declared in [deg] but the FMU variable is in [rad]"),
+    "real-declared-as-integer": (
+        _retyped("plant", "x_p", "Integer"),
+        "connector 'plant.x_p' is declared Integer but the FMU variable is Real"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CONNECTOR_DISAGREES_CASES))
+def test_cli_run_refuses_a_connector_that_disagrees_with_its_fmu(
+    case: str, upcc_ssp: Path, tmp_path: Path
+) -> None:
+    mutate, expected = CONNECTOR_DISAGREES_CASES[case]
+    archive = _mutated(upcc_ssp, tmp_path / f"{case}.ssp", mutate)
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-m", "wmr_fmu.cli", "run", str(archive), "--out", str(out),
+         "--no-plots", "--no-progress", "--stop-time", "0.05"],
+        capture_output=True, text=True, timeout=300, check=False)
+    err = proc.stderr.strip()
+    assert proc.returncode == 2, (proc.returncode, err)
+    assert len(err.splitlines()) == 1, err
+    assert expected in err, err
+    assert str(archive) in err and "SystemStructure.ssd: line " in err, err
+    assert not (out / "result.csv").exists()
 
 
 def test_cli_run_of_a_bad_ssp_exits_2_with_one_line(

@@ -23,6 +23,7 @@ scenario then goes through the master's checks like any other (``wmr-fmu run``:
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import posixpath
 import re
@@ -36,8 +37,8 @@ from lxml import etree
 
 from ..archive_safety import CheckedArchive, extraction_dir, open_archive
 from ..errors import WmrFmuError
-from ..master.checks import resolve_fmus
-from ..master.fmu import LoadedFmu
+from ..master.checks import resolve_fmus, units_compatible
+from ..master.fmu import LoadedFmu, Variable
 from ..scenario import ParameterValue, Scenario, parse_scenario
 from .model import (
     FMU_COMPONENT_TYPE,
@@ -443,8 +444,9 @@ def _read_connections(
 def _check_against_fmus(
     components: dict[str, _Component], instance_fmu: dict[str, LoadedFmu], where: str
 ) -> None:
-    """What only the SSD declares: connectors name FMU variables of their kind's causality,
-    parameter units are the FMU's (connections, parameter values and the rest: the master)."""
+    """What only the SSD declares: connectors name FMU variables of their kind's causality, type
+    and a unit the master's rule accepts (:func:`wmr_fmu.master.checks.units_compatible`);
+    parameter units are the FMU's. Connections, parameter values and the rest: the master."""
     for name, comp in components.items():
         fmu = instance_fmu[name]
         for connector in comp.connectors.values():
@@ -460,6 +462,8 @@ def _check_against_fmus(
                     f"kind '{connector.kind}' but the FMU variable's causality is "
                     f"'{var.causality}'"
                 )
+            _check_connector_type(connector, var, fmu, f"{where}: line {connector.line}: "
+                                  f"connector '{name}.{connector.name}'")
         for pname, _value, unit in comp.parameters:
             var = fmu.variables.get(pname)
             if var is not None and unit is not None and var.unit is not None and unit != var.unit:
@@ -467,6 +471,21 @@ def _check_against_fmus(
                     f"{where}: component '{name}': parameter '{pname}' is given in [{unit}] but "
                     f"the FMU uses [{var.unit}]: unit conversion is not supported"
                 )
+
+
+def _check_connector_type(connector: Connector, var: Variable, fmu: LoadedFmu, where: str) -> None:
+    """A connector's declared type and unit against its FMU variable, as the master compares the
+    two ends of a connection: the same type, compatible units (the values are passed unconverted,
+    so a connector in [deg] on a variable in [rad] would be a silent wrong result)."""
+    if connector.type is None:
+        return  # no type element: the FMU's type is used
+    if connector.type != var.type:
+        raise WmrFmuError(f"{where} is declared {connector.type} but the FMU variable is "
+                          f"{var.type}")
+    declared = dataclasses.replace(var, unit=connector.unit)
+    if not units_compatible(fmu, declared, fmu, var):
+        raise WmrFmuError(f"{where} is declared in [{connector.unit}] but the FMU variable is in "
+                          f"[{var.unit}]: unit conversion is not supported")
 
 
 _EXTRACT_DIRS: list[Path] = []
