@@ -271,13 +271,28 @@ def load_ssp(path: Path | str, *, extract_dir: Path | None = None) -> Scenario:
         scenario = parse_scenario(data, ssp)
     except WmrFmuError as exc:
         raise WmrFmuError(f"{exc} (read from {SSD_FILE})") from None
-    fmus, instance_fmu = resolve_fmus(scenario)  # the master's lookup: each file read once
+    try:  # the master's lookup and checks of each FMU file, each file read once
+        fmus, instance_fmu = resolve_fmus(scenario)
+    except WmrFmuError as exc:
+        raise _as_component_error(exc, scenario, components, where) from None
     try:
         _check_against_fmus(components, instance_fmu, where)
     finally:
         for fmu in fmus.values():
             fmu.cleanup()
     return scenario
+
+
+def _as_component_error(exc: WmrFmuError, scenario: Scenario,
+                        components: dict[str, _Component], where: str) -> WmrFmuError:
+    """An FMU error of the master's lookup, naming the SSD component and archive member."""
+    text = str(exc)
+    for name, comp in components.items():
+        prefix = scenario.where(f"instances.{name}.fmu")
+        if text.startswith(prefix):
+            return WmrFmuError(f"{where}: component '{name}' ({comp.fmu_member})"
+                               f"{text[len(prefix):]}")
+    return exc
 
 
 def _extract_fmus(zf: CheckedArchive, ssp: Path, components: dict[str, _Component],
