@@ -42,8 +42,6 @@ from ..master.fmu import LoadedFmu, Variable
 from ..scenario import ParameterValue, Scenario, parse_scenario
 from .model import (
     FMU_COMPONENT_TYPE,
-    OSP_ANNOTATION_NS,
-    OSP_ANNOTATION_TYPE,
     OSP_FILE,
     PARAMETER_SET_TYPE,
     SSB_NS,
@@ -52,11 +50,8 @@ from .model import (
     SSD_NS,
     SSM_NS,
     SSV_NS,
-    WMR_ANNOTATION_TYPE,
-    WMR_NS,
     Connector,
     Experiment,
-    annotation_child,
     experiment_of,
     format_seconds_exact,
     parse_xml,
@@ -64,7 +59,6 @@ from .model import (
     read_connectors,
     read_parameter_set,
     schema_errors,
-    seconds_attr,
 )
 from .osp import read_osp_experiment
 
@@ -198,7 +192,6 @@ class _Component:
     name: str
     fmu_member: str
     connectors: dict[str, Connector]
-    step: Fraction | None
     parameters: list[tuple[str, ParameterValue, str | None]]
     description: str
 
@@ -256,8 +249,8 @@ def load_ssp(path: Path | str, *, extract_dir: Path | None = None) -> Scenario:
         if experiment.stop is None:
             raise WmrFmuError(f"{where}: ssd:DefaultExperiment has no stopTime")
         steps: dict[str, Fraction] = {}
-        for name, comp in components.items():
-            step = comp.step or experiment.base_step or experiment.master_step
+        for name in components:
+            step = experiment.step_of(name)
             if step is None:
                 raise WmrFmuError(
                     f"{where}: no step size for component '{name}' (give osp:StepSizeHint, "
@@ -396,14 +389,8 @@ def _read_components(
         if member not in members:
             raise WmrFmuError(f"{c_where}: missing FMU '{source}' (not in {ssp})")
         connectors = read_connectors(element)
-        step = seconds_attr(
-            annotation_child(element, WMR_ANNOTATION_TYPE, q(WMR_NS, "Step")), "value", c_where)
-        if step is None:
-            step = seconds_attr(
-                annotation_child(element, OSP_ANNOTATION_TYPE,
-                                  q(OSP_ANNOTATION_NS, "StepSizeHint")), "value", c_where)
         components[name] = _Component(
-            name=name, fmu_member=member, connectors=connectors, step=step,
+            name=name, fmu_member=member, connectors=connectors,
             parameters=_read_bindings(element, zf, ssp, c_where),
             description=element.get("description", ""),
         )

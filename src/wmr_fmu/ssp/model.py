@@ -10,7 +10,7 @@ experiment (:func:`experiment_of`: start, stop, steps and output interval from
 from __future__ import annotations
 
 import decimal
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
 
@@ -265,6 +265,8 @@ class Experiment:
     base_step: Fraction | None
     #: OMSimulator's ``oms:FixedStepMaster stepSize`` on the system
     master_step: Fraction | None
+    #: component → its own step: ours (``wmr:Step``, exact), else its ``osp:StepSizeHint``
+    component_steps: dict[str, Fraction | None] = field(default_factory=dict)
     #: ``wmr:Experiment``: coupling, order, reference, recorded signals (``None``: not ours)
     coupling: str | None = None
     order: list[str] | None = None
@@ -273,15 +275,32 @@ class Experiment:
     #: whether the SSD has an ``ssd:DefaultExperiment`` at all
     declared: bool = True
 
+    def step_of(self, component: str) -> Fraction | None:
+        """A component's step: its own, else the OSP base step, else OMSimulator's."""
+        return self.component_steps.get(component) or self.base_step or self.master_step
+
 
 def experiment_of(root: etree._Element, where: str) -> Experiment:
-    """The experiment of an SSD (``ssd:SystemStructureDescription`` root): the one reader."""
+    """The experiment of an SSD (``ssd:SystemStructureDescription`` root): the one reader of
+    start, stop, output interval, coupling and every component's step (``load_ssp`` and
+    ``read_experiment`` both use it)."""
     experiment = root.find(q(SSD_NS, "DefaultExperiment"))
     system = root.find(q(SSD_NS, "System"))
     oms_master = annotation_child(system, OMS_ANNOTATION_TYPE, q(OMS_NS, "FixedStepMaster"))
     master_step = seconds_attr(oms_master, "stepSize", where)
+    steps = {}
+    for component in (system.iterfind(f"{{{SSD_NS}}}Elements/{{{SSD_NS}}}Component")
+                      if system is not None else ()):
+        c_where = f"{where}: line {component.sourceline}: component '{component.get('name', '')}'"
+        step = seconds_attr(annotation_child(component, WMR_ANNOTATION_TYPE, q(WMR_NS, "Step")),
+                            "value", c_where)
+        if step is None:
+            step = seconds_attr(annotation_child(component, OSP_ANNOTATION_TYPE,
+                                                 q(OSP_ANNOTATION_NS, "StepSizeHint")),
+                                "value", c_where)
+        steps[component.get("name", "")] = step
     if experiment is None:
-        return Experiment(Fraction(0), None, None, None, master_step, declared=False)
+        return Experiment(Fraction(0), None, None, None, master_step, steps, declared=False)
     start = seconds_attr(experiment, "startTime", where) or Fraction(0)
     stop = seconds_attr(experiment, "stopTime", where)
     osp_alg = annotation_child(experiment, OSP_ANNOTATION_TYPE,
@@ -296,9 +315,9 @@ def experiment_of(root: etree._Element, where: str) -> Experiment:
         if logging_interval is not None and logging_interval > 0:
             output = logging_interval
     if wmr is None:
-        return Experiment(start, stop, output, base, master_step)
+        return Experiment(start, stop, output, base, master_step, steps)
     records = [r.get("variable", "") for r in wmr.iterfind(q(WMR_NS, "Record"))]
-    return Experiment(start, stop, output, base, master_step,
+    return Experiment(start, stop, output, base, master_step, steps,
                       coupling=wmr.get("coupling", "jacobi"),
                       order=wmr.get("order", "").split() or None,
                       reference=wmr.get("reference") or None,
