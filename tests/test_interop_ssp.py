@@ -383,6 +383,31 @@ def test_cli_run_refuses_a_connector_that_disagrees_with_its_fmu(
     assert not (out / "result.csv").exists()
 
 
+def test_cli_run_never_builds_a_script_component_of_an_ssp(upcc_ssp: Path, tmp_path: Path) -> None:
+    """A component whose source is a ``.py`` member is read as an FMU (and refused), never built
+    as a scenario-local script: building imports the script, i.e. runs code from the archive."""
+    marker = tmp_path / "script-ran"
+    archive = tmp_path / "script.ssp"
+    with zipfile.ZipFile(upcc_ssp) as src, zipfile.ZipFile(archive, "w") as dst:
+        for info in src.infolist():
+            data = src.read(info.filename)
+            if info.filename == "SystemStructure.ssd":
+                data = data.replace(b'source="resources/CameraSensor.fmu"',
+                                    b'source="resources/camera.py"')
+            dst.writestr(info, data)
+        dst.writestr("resources/camera.py", f"open({str(marker)!r}, 'w').write('ran')\n"
+                     "from pythonfmu import Fmi2Slave\n\nclass Camera(Fmi2Slave):\n    pass\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "wmr_fmu.cli", "run", str(archive), "--out", str(tmp_path / "o"),
+         "--no-plots", "--no-progress", "--stop-time", "0.05"],
+        capture_output=True, text=True, timeout=300, check=False)
+    err = proc.stderr.strip()
+    assert proc.returncode == 2, (proc.returncode, err)
+    assert len(err.splitlines()) == 1, err
+    assert "component 'camera' (resources/camera.py)" in err and "not a zip archive" in err, err
+    assert not marker.exists()
+
+
 def test_cli_run_of_a_bad_ssp_exits_2_with_one_line(
     upcc_ssp: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

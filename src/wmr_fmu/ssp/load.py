@@ -297,7 +297,10 @@ def _extract_fmus(zf: CheckedArchive, ssp: Path, components: dict[str, _Componen
     for comp in components.values():
         if comp.fmu_member in fmu_paths:
             continue
-        target = fmu_dir / f"{len(fmu_paths):02d}_{PurePosixPath(comp.fmu_member).name}"
+        name = PurePosixPath(comp.fmu_member).name
+        # always a .fmu file: a member named e.g. camera.py must be read as an FMU (and fail),
+        # never built as a scenario-local script (which would run code from the archive)
+        target = fmu_dir / f"{len(fmu_paths):02d}_{name}{'' if name.endswith('.fmu') else '.fmu'}"
         try:
             zf.copy_to(comp.fmu_member, target)  # streamed, bounded (archive_safety)
         except OSError as exc:
