@@ -269,7 +269,7 @@ def load_ssp(path: Path | str, *, extract_dir: Path | None = None) -> Scenario:
     except WmrFmuError as exc:
         raise _as_component_error(exc, scenario, components, where) from None
     try:
-        _check_against_fmus(components, instance_fmu, where)
+        _check_declarations(components, instance_fmu, where)
     finally:
         for fmu in fmus.values():
             fmu.cleanup()
@@ -446,7 +446,7 @@ def _read_connections(
     return result
 
 
-def _check_against_fmus(
+def _check_declarations(
     components: dict[str, _Component], instance_fmu: dict[str, LoadedFmu], where: str
 ) -> None:
     """What only the SSD declares: connectors name FMU variables of their kind's causality, type
