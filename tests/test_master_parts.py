@@ -25,7 +25,7 @@ from wmr_fmu.sweep.metrics import bounds_hit, run_metrics
 from wmr_fmu.sweep.worker import RunGuard
 
 #: result.csv of upcc (1 s) and tlc (0.1 s) under every scheme, recorded on commit 3913054 (the
-#: master before it was split into parts)
+#: master before it was split into parts); tlc's settings of then are tlc-phi-b-1e8 now (issue 15)
 RECORDED = json.loads((Path(__file__).parent / "data" / "coupling_results.json")
                       .read_text(encoding="utf-8"))
 
@@ -110,8 +110,8 @@ def same(a: object, b: object) -> bool:
                       and math.isnan(a) and math.isnan(b))
 
 
-@pytest.mark.parametrize(("key", "window"), [("upcc/derived", 0.3), ("tlc/derived", 0.02),
-                                             ("tlc/jacobi", 0.02)])
+@pytest.mark.parametrize(("key", "window"), [("upcc/derived", 0.3), ("tlc-phi-b-1e8/derived", 0.02),
+                                             ("tlc-phi-b-1e8/jacobi", 0.02)])
 def test_metrics_in_memory_are_those_from_the_csv(key: str, window: float,
                                                   built_fmus: dict[str, Path],
                                                   tmp_path: Path) -> None:

@@ -19,7 +19,7 @@ import logging
 import math
 import re
 import zipfile
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -144,11 +144,6 @@ def warn_nanoseconds(scenario: Scenario) -> None:
                 "%s: step of '%s' (%s s) is not a whole number of nanoseconds: libcosim rounds "
                 "it", scenario.path, name, format_seconds_exact(spec.step),
             )
-
-
-def write_atomic(target: Path, write: Callable[[Path], None]) -> None:
-    with replacing(target) as tmp:
-        write(tmp)
 
 
 # --------------------------------------------------------------------------- SystemStructure.ssd
@@ -294,15 +289,12 @@ def export_ssp(
                    if values}
         ssd = system_structure_xml(system, sources)
 
-        def write(tmp: Path) -> None:
-            with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-                zf.writestr(SSD_FILE, ssd)
-                for member, path in system.distinct_fmus().items():
-                    zf.write(path, f"resources/{member}")
-                for name, member in sources.items():
-                    zf.writestr(member, parameter_set_xml(name, system.bound[name]))
-
-        write_atomic(out, write)
+        with replacing(out) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr(SSD_FILE, ssd)
+            for member, path in system.distinct_fmus().items():
+                zf.write(path, f"resources/{member}")
+            for name, member in sources.items():
+                zf.writestr(member, parameter_set_xml(name, system.bound[name]))
     finally:
         system.cleanup()
     return out

@@ -13,10 +13,11 @@ from pathlib import Path
 
 from lxml import etree
 
+from ..atomic import replacing, write_atomic
 from ..errors import WmrFmuError
 from ..master.checks import FmuResolver
 from ..scenario import Scenario
-from .export import ExportedSystem, base_step, checked_export, warn_nanoseconds, write_atomic
+from .export import ExportedSystem, base_step, checked_export, warn_nanoseconds
 from .model import OSP_FILE, OSP_SYSTEM_NS, format_seconds_decimal, parse_xml, q, to_bytes
 
 
@@ -64,11 +65,12 @@ def export_osp(
         for member, path in system.distinct_fmus().items():
             target = out_dir / member
             if target.resolve() != path:
-                write_atomic(target, lambda tmp, src=path: shutil.copyfile(src, tmp))
+                with replacing(target) as tmp:
+                    shutil.copyfile(path, tmp)
     finally:
         system.cleanup()
     target = out_dir / OSP_FILE
-    write_atomic(target, lambda tmp: tmp.write_bytes(xml))
+    write_atomic(target, xml)
     return target
 
 
