@@ -53,14 +53,7 @@ def run(args: argparse.Namespace) -> int:
     result = simulate(get_scenario(args.name), stop_time=args.stop_time,
                       output_interval=args.output_interval, rtol=args.rtol, atol=args.atol)
     summary = write_result(result, args.out)
-    settle = summary["settling_time_1px"]
-    print(f"reference {args.name}: status {result.status}, {len(result.time)} points, "
-          f"|Δy| < 1 px from t = {settle if settle is not None else 'never'} s; "
-          f"wrote {args.out / 'result.csv'} and {args.out / 'summary.json'}")
-    if result.status != "ok":
-        print(f"reference {args.name}: {result.message}")
-        return 1
-    return 0
+    return _report(f"reference {args.name}", summary, len(result.time), args.out)
 
 
 def _run_sampled(args: argparse.Namespace) -> int:
@@ -86,11 +79,16 @@ def _run_sampled(args: argparse.Namespace) -> int:
     summary["kind"] = "sampled"
     summary.update(result.meta)
     write_json_atomic(out / "summary.json", summary)
+    return _report(f"sampled reference {scenario.name}", summary, len(result.time), out)
+
+
+def _report(label: str, summary: dict, points: int, out: Path) -> int:
+    """The command's lines for a written reference; exit 1 if it did not run to the end."""
     settle = summary["settling_time_1px"]
-    print(f"sampled reference {scenario.name}: status {result.status}, {len(result.time)} points, "
+    print(f"{label}: status {summary['status']}, {points} points, "
           f"|Δy| < 1 px from t = {settle if settle is not None else 'never'} s; "
           f"wrote {out / 'result.csv'} and {out / 'summary.json'}")
-    if result.status != "ok":
-        print(f"sampled reference {scenario.name}: {result.message}")
+    if summary["status"] != "ok":
+        print(f"{label}: {summary['message']}")
         return 1
     return 0
