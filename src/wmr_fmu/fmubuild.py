@@ -379,6 +379,22 @@ def _post_process_xml(xml: bytes, name: str, ports: dict, cls: type, digest: str
         raise WmrFmuError(f"{name}: modelDescription.xml: {exc}") from None
 
 
+def _bytecode(arcname: str, source: bytes) -> tuple[str, bytes]:
+    """``(member name, contents)`` of the checked-hash ``.pyc`` of one bundled source.
+
+    An FMU is extracted afresh for every run, so without these its Python would be compiled
+    from source every time (≈ 0.1 s of a upcc run). Checked-hash pycs stay valid whatever the
+    extracted files' mtimes, and Python ignores them (compiling the source) if they do not match
+    it or were made by another Python version (``__pycache__/<name>.<cache tag>.pyc``).
+    """
+    import importlib.util
+    from importlib._bootstrap_external import _code_to_hash_pyc  # type: ignore[attr-defined]
+
+    code = compile(source, arcname, "exec", dont_inherit=True)
+    data = _code_to_hash_pyc(code, importlib.util.source_hash(source), checked=True)
+    return importlib.util.cache_from_source(arcname), bytes(data)
+
+
 def _rewrite_archive(
     built: Path, target: Path, *, name: str, module: str, package: str, digest: str,
     ports: dict, cls: type, runtime: Path | None, staged: tuple[str, str],
@@ -417,6 +433,12 @@ def _rewrite_archive(
             out_info.external_attr = info.external_attr
             out_info.compress_type = zipfile.ZIP_DEFLATED
             dst.writestr(out_info, data)
+            if arcname.startswith("resources/") and arcname.endswith(".py"):
+                pyc = _bytecode(arcname, data)
+                pyc_info = zipfile.ZipInfo(pyc[0], date_time=info.date_time)
+                pyc_info.external_attr = info.external_attr
+                pyc_info.compress_type = zipfile.ZIP_DEFLATED
+                dst.writestr(pyc_info, pyc[1])
         dst.writestr("resources/requirements.txt",
                      "# none: the bundled code needs only the Python >= 3.11 standard library\n")
         if runtime is not None:

@@ -8,6 +8,9 @@ calls only overridden ones, so an unused hook costs nothing on the hot path.
 
 Hooks, in the order they are called:
 
+* :meth:`Observer.watched_outputs` — before the instances are created: outputs the observer
+  reads from the signal table that are neither connected nor recorded (only used outputs are
+  read);
 * :meth:`Observer.wrap_call` — once per instance and raw FMI function of the hot path
   (``fmi2DoStep``, ``fmi2Get/Set{Real,Integer,Boolean}``) when the instance is created: return
   the function itself or a wrapper (timing, a watchdog). Named explicitly: no guessing from
@@ -33,7 +36,8 @@ reason. No FMU is blamed and no FMI status is invented.
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -53,6 +57,11 @@ class Observer:
 
     def wrap_call(self, instance: str, function: str, call: RawCall) -> RawCall:
         return call
+
+    def watched_outputs(self) -> Iterable[tuple[str, str]]:
+        """``(instance, output)`` pairs this observer reads from :attr:`~.runner.Master.table`
+        though they are neither connected nor recorded (the master reads only used outputs)."""
+        return ()
 
     def run_started(self, run: Master) -> None:
         pass
@@ -97,20 +106,28 @@ class ProgressBar(Observer):
     def __init__(self) -> None:
         self._bar: Any = None
 
-    def initialized(self, run: Master) -> None:
-        from tqdm import tqdm
+    #: wall-clock seconds before the bar appears (tqdm is not even imported before)
+    DELAY_S = 1.0
 
+    def initialized(self, run: Master) -> None:
         tb = run.tb
         self._t0 = tb.seconds(tb.start_ticks)
-        total = tb.seconds(tb.stop_ticks) - self._t0
-        self._every = total / 200
+        self._total = tb.seconds(tb.stop_ticks) - self._t0
+        self._every = self._total / 200
         self._next = self._t0 + self._every
         self._shown = 0.0
-        self._bar = tqdm(total=total, delay=1.0, unit="s", leave=False, file=sys.stderr,
-                         bar_format="{l_bar}{bar}| {elapsed}<{remaining}")
+        self._wall0 = time.perf_counter()
 
     def step_finished(self, t: float) -> None:
-        if t >= self._next and self._bar is not None:
+        if t >= self._next:
+            if self._bar is None:
+                if time.perf_counter() - self._wall0 < self.DELAY_S:
+                    self._next = t + self._every
+                    return
+                from tqdm import tqdm
+
+                self._bar = tqdm(total=self._total, unit="s", leave=False, file=sys.stderr,
+                                 bar_format="{l_bar}{bar}| {elapsed}<{remaining}")
             self._bar.update(t - self._t0 - self._shown)
             self._shown = t - self._t0
             self._next = t + self._every

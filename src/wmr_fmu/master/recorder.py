@@ -45,15 +45,29 @@ def csv_header(columns: Sequence[str]) -> str:
     return ",".join('"' + c.replace('"', '""') + '"' for c in ["time", *columns])
 
 
+def _integer_text(v: float) -> str:
+    return str(int(v)) if v == v else repr(v)  # NaN stays "nan"
+
+
 def format_rows(rows: np.ndarray, integer_columns: np.ndarray) -> str:
-    """CSV text of rows: shortest round-trip decimals, integer columns without a fraction."""
-    lines = []
+    """CSV text of rows: shortest round-trip decimals, integer columns without a fraction.
+
+    Column by column: a column whose values are all the same bits (a flag, a fixed estimate) is
+    formatted once; the others with a C-level ``map`` of ``repr`` (the shortest round-trip
+    decimal). The same text as formatting value by value.
+    """
+    n = rows.shape[0]
+    if n == 0:
+        return "\n"
     cols = set(integer_columns.tolist())
-    for row in rows.tolist():
-        lines.append(",".join(
-            str(int(v)) if (i in cols and v == v) else repr(v) for i, v in enumerate(row)
-        ))
-    return "\n".join(lines) + "\n"
+    bits = np.ascontiguousarray(rows).view(np.int64)
+    constant = (bits == bits[0]).all(axis=0).tolist()
+    first = rows[0].tolist()
+    texts = []
+    for k, column in enumerate(rows.T):
+        fmt = _integer_text if k in cols else repr
+        texts.append([fmt(first[k])] * n if constant[k] else list(map(fmt, column.tolist())))
+    return "\n".join(map(",".join, zip(*texts, strict=True))) + "\n"
 
 
 class CsvRecorder(Observer):

@@ -75,8 +75,11 @@ class Master:
 
     def __init__(self, system: LoadedSystem, out_dir: Path | None, progress: bool = True,
                  observers: Iterable[Observer] = (), chunk_rows: int | None = None,
-                 stop: StopRequest | None = None) -> None:
+                 stop: StopRequest | None = None, lean: bool = True) -> None:
+        """``lean=False`` reads every output and sets every input at every point, as before
+        issue 14 (the benchmarks' "before"; the results are the same)."""
         assert system.scheme is not None
+        self.lean = lean
         self.system = system
         self.scenario = system.scenario
         self.scheme = system.scheme
@@ -122,14 +125,18 @@ class Master:
             self.instances[name] = inst
             inst.instantiate()
         names = list(self.scenario.instances)
+        # only the outputs somebody uses are read: connected, recorded, watched by an observer
+        used = ({(e.source_instance, e.source_var) for e in self.system.edges}
+                | {w for o in self.observers for w in o.watched_outputs()}) if self.lean else None
         self.table = SignalTable(names, {n: self.system.instance_fmu[n].outputs() for n in names},
-                                 self.system.recorded)
+                                 self.system.recorded, used)
         incoming: dict[str, list[Edge]] = {n: [] for n in names}
         for e in self.system.edges:
             incoming[e.target_instance].append(e)
         for name, inst in self.instances.items():
             self.calls[name] = InstanceCalls(inst, self.table, incoming[name],
-                                             float(self.scenario.instances[name].step))
+                                             float(self.scenario.instances[name].step),
+                                             every_write=not self.lean)
 
     def _initialize(self) -> bool:
         start, stop = self.tb.seconds(self.tb.start_ticks), self.tb.seconds(self.tb.stop_ticks)
@@ -147,36 +154,37 @@ class Master:
                 return False
             inst.initialized = True
 
-        def moved(c: InstanceCalls, *calls: Call) -> bool:
-            return all(self._ok(c.inst, c.failed, call(0.0)) for call in calls)
+        def moved(c: InstanceCalls, *actions: str) -> bool:
+            return all(self._ok(c.inst, c.failed, c.run(a)) for a in actions)
 
         # read every output once, then propagate in dependency order (in initialisation mode)
-        if not all(moved(c, c.read) for c in self.calls.values()):
+        if not all(moved(c, "read") for c in self.calls.values()):
             return False
         for group in self.system.init_groups:
             for _ in range(len(group)):
-                if not all(moved(self.calls[n], self.calls[n].write, self.calls[n].read)
-                           for n in group):
+                if not all(moved(self.calls[n], "write", "read") for n in group):
                     return False
         # leave initialisation mode in the same order, reading the outputs again
         for group in self.system.init_groups:
             for name in group:
                 c = self.calls[name]
-                if not (moved(c, c.write)
+                if not (moved(c, "write")
                         and self._ok(c.inst, "fmi2ExitInitializationMode",
                                      c.inst.raw_exit_init(c.inst.component))
-                        and moved(c, c.read)):
+                        and moved(c, "read")):
                     return False
         for c in self.calls.values():
-            c.keep(0.0)
+            c.run("keep")
         return True
 
     # -- the step loop --------------------------------------------------------------------------
 
     def _bind(self, actions: Iterable[tuple[str, int]]) -> BoundActions:
+        """The prepared calls of ``actions``, leaving out those with nothing to do."""
         calls = [self.calls[n] for n in self.scheme.names]
         verbs = {READ: "read", WRITE: "write", STEP: "step", KEEP: "keep"}
-        return tuple((getattr(calls[i], verbs[verb]), i) for verb, i in actions)
+        bound = ((getattr(calls[i], verbs[verb]), i) for verb, i in actions)
+        return tuple((call, i) for call, i in bound if call is not None)
 
     def _step_loop(self) -> bool:
         """Every communication point from the start to the stop time; ``False`` if it stopped

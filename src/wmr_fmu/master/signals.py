@@ -4,22 +4,32 @@
 output of every instance: Reals in one, Integers/Enumerations/Booleans in the other, each
 instance's outputs contiguous. Reading an instance's outputs (``fmi2GetReal`` & co.) writes
 straight into the table; setting an instance's inputs gathers its sources' entries with one
-``numpy.take`` per type. Next to it, ``held`` is what each instance reported at its last
+C-level ``itemgetter`` per type. Only the outputs somebody uses are in the table and read: the
+sources of connections, the recorded signals and what observers ask for
+(:meth:`~.observers.Observer.watched_outputs`). Next to it, ``held`` is what each instance reported at its last
 communication point ≤ t that is to be recorded (its :data:`~.coupling.KEEP` action copies into
 it), and ``rec_index`` picks the recorded columns out of ``held``.
 
 :class:`InstanceCalls` are one instance's four actions as closures built once per run with every
-lookup bound (the hot loop makes no attribute lookups and allocates nothing): ``read(t)``,
-``write(t)``, ``step(t)``, ``keep(t)``. Each returns the FMI status; on a status above Warning
-the failing function's name is left in :attr:`InstanceCalls.failed`. Initialisation and the
-step loop use the same calls.
+lookup bound (the hot loop makes no attribute lookups): ``read(t)``, ``write(t)``,
+``step(t)``, ``keep(t)``. Each returns the FMI status; on a status above Warning the failing
+function's name is left in :attr:`InstanceCalls.failed`. Initialisation and the step loop use
+the same calls. An action with nothing to do is ``None`` (no outputs used: no ``read``; no
+inputs: no ``write``; nothing recorded: no ``keep``) and the runner leaves it out of its plan.
+
+``write`` sets only what may have changed: FMI 2.0 keeps input values between calls, and the
+table entries of an instance's inputs change only when one of its sources is read. Every ``read``
+stamps its instance with a new count (:attr:`SignalTable.stamps`); a ``write`` whose sources
+carry no newer stamp than its own last ``write`` makes no FMI call. (Exact, not a comparison of
+values: a read that returns the same values still counts as a change.)
 """
 
 from __future__ import annotations
 
 import ctypes
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -40,24 +50,36 @@ class _Inputs:
     vrs: Any
     count: int
     values: Any
-    np_values: np.ndarray | None
-    src_index: np.ndarray
+    gather: Callable[[Any], Any]  # the source entries out of the table (one C-level call)
 
 
 def _inputs(vrs: list[int], sources: list[int], ctype: type) -> _Inputs:
     values = (ctype * len(vrs))()
-    dtype = np.float64 if ctype is ctypes.c_double else np.int32
-    return _Inputs((ctypes.c_uint * len(vrs))(*vrs), len(vrs), values,
-                   np.frombuffer(values, dtype=dtype) if vrs else None,
-                   np.array(sources, dtype=np.intp))
+    if len(sources) == 1:
+        only = sources[0]
+
+        def gather(table: Any) -> tuple[Any]:
+            return (table[only],)
+    elif sources:
+        gather = itemgetter(*sources)
+    else:
+        def gather(table: Any) -> tuple[()]:
+            return ()
+    return _Inputs((ctypes.c_uint * len(vrs))(*vrs), len(vrs), values, gather)
 
 
 class SignalTable:
     """Every output of every instance, the held (recorded) values and the recorded columns."""
 
     def __init__(self, names: Sequence[str], outputs: Mapping[str, list[Variable]],
-                 recorded: Sequence[Port]) -> None:
+                 recorded: Sequence[Port],
+                 used: Collection[tuple[str, str]] | None = None) -> None:
         self.names = list(names)
+        if used is not None:  # only these outputs (and the recorded ones) are kept and read
+            used = set(used) | {(p.instance, p.var.name) for p in recorded}
+            outputs = {n: [v for v in outputs[n] if (n, v.name) in used] for n in self.names}
+        #: per instance (in :attr:`names` order), the count of its last ``read`` (see the module)
+        self.stamps = [0] * (len(self.names) + 1)  # the last entry: the running count
         real_pos: dict[tuple[str, str], int] = {}
         int_pos: dict[tuple[str, str], int] = {}
         #: instance → (its Real outputs, Integer/Enumeration outputs, Boolean outputs)
@@ -92,7 +114,8 @@ class SignalTable:
         self.rec_index = np.array(rec_index, dtype=np.intp)
 
     def position(self, instance: str, variable: str) -> int | None:
-        """Index of a Real output in :attr:`real` (``None`` if there is no such Real output)."""
+        """Index of a Real output in :attr:`real` (``None`` if there is no such Real output, or
+        nobody uses it: ask for it with :meth:`~.observers.Observer.watched_outputs`)."""
         return self.real_pos.get((instance, variable))
 
     def output_views(self, name: str) -> list[tuple[str, list[Variable], Any]]:
@@ -117,16 +140,23 @@ class SignalTable:
         return (slice(r0, r0 + len(r)), slice(i0, i0 + len(ints)),
                 slice(self.n_real + i0, self.n_real + i0 + len(ints)))
 
+    def recorded_from(self, name: str) -> bool:
+        """Whether any recorded column is an output of instance ``name``."""
+        rs, _, held_ints = self.held_slices(name)
+        return any(rs.start <= k < rs.stop or held_ints.start <= k < held_ints.stop
+                   for k in self.rec_index.tolist())
+
 
 class InstanceCalls:
     """One instance's prepared ``read``, ``write``, ``step`` and ``keep`` (see the module)."""
 
     def __init__(self, inst: FmuInstance, table: SignalTable, incoming: Sequence[Edge],
-                 step_seconds: float) -> None:
+                 step_seconds: float, every_write: bool = False) -> None:
+        """``every_write``: set the inputs at every ``write``, changed or not (the old way;
+        benchmarks compare the two)."""
         self.inst = inst
         self.failed = ""  # the FMI function that last returned a status above Warning
         comp = inst.component
-        take = np.take
 
         getters = []
         raw_get = {"Real": inst.raw_get_real, "Integer": inst.raw_get_integer,
@@ -146,13 +176,13 @@ class InstanceCalls:
             groups[kind][1].append(table.real_pos[src] if kind == "Real" else table.int_pos[src])
         setters = []
         for kind, raw_set, source, ctype in (
-                ("Real", inst.raw_set_real, table.real, ctypes.c_double),
-                ("Integer", inst.raw_set_integer, table.int, ctypes.c_int),
-                ("Boolean", inst.raw_set_boolean, table.int, ctypes.c_int)):
+                ("Real", inst.raw_set_real, table.real_c, ctypes.c_double),
+                ("Integer", inst.raw_set_integer, table.int_c, ctypes.c_int),
+                ("Boolean", inst.raw_set_boolean, table.int_c, ctypes.c_int)):
             g = _inputs(*groups[kind], ctype)
             if g.count:
-                setters.append((source, g.src_index, g.np_values, raw_set, g.vrs, g.count,
-                                g.values, f"fmi2Set{kind}"))
+                setters.append((g.gather, source, raw_set, g.vrs, g.count, g.values,
+                                f"fmi2Set{kind}"))
         getters_t, setters_t = tuple(getters), tuple(setters)
         do_step = inst.raw_do_step
         h = step_seconds
@@ -160,6 +190,13 @@ class InstanceCalls:
         real_np, int_np = table.real, table.int
         rs, ints, held_ints = table.held_slices(inst.name)
         has_ints = ints.stop > ints.start
+        stamps = table.stamps
+        me, count = table.names.index(inst.name), len(table.names)
+        source_index = sorted({table.names.index(e.source_instance) for e in incoming})
+        newest: Callable[[list[int]], Any] = (
+            itemgetter(*source_index) if len(source_index) > 1
+            else (lambda st, k=source_index[0] if source_index else count: (st[k],)))
+        written = -1  # the count at this instance's last write (-1: never written)
 
         def read(t: float = 0.0) -> int:
             for fn, vrs, n, vals, name in getters_t:
@@ -167,14 +204,21 @@ class InstanceCalls:
                 if st > 1:
                     self.failed = name
                     return st
+            stamps[count] += 1
+            stamps[me] = stamps[count]
             return 0
 
         def write(t: float = 0.0) -> int:
-            for src, idx, out, fn, vrs, n, vals, name in setters_t:
-                take(src, idx, out=out, mode="clip")  # indices valid; skips checks
+            nonlocal written
+            if max(newest(stamps)) <= written and not every_write:
+                return 0  # no source read since the last write: the FMU holds these values
+            written = stamps[count]
+            for gather, src, fn, vrs, n, vals, name in setters_t:
+                vals[:] = gather(src)
                 st = fn(comp, vrs, n, vals)
                 if st > 1:
                     self.failed = name
+                    written = -1
                     return st
             return 0
 
@@ -198,9 +242,15 @@ class InstanceCalls:
                 held[held_ints] = int_np[ints]
             return 0
 
-        self.read: Call = read
-        self.write: Call = write
+        #: ``None``: nothing to do (see the module); initialisation calls :meth:`run` instead
+        self.read: Call | None = read if getters_t else None
+        self.write: Call | None = write if setters_t else None
         self.step: Call = step
-        self.keep: Call = keep
+        self.keep: Call | None = keep if table.recorded_from(inst.name) else None
         #: completed ``fmi2DoStep`` calls
         self.steps_done: Callable[[], int] = steps_done
+
+    def run(self, action: str, t: float = 0.0) -> int:
+        """Call ``read``, ``write`` or ``keep`` if there is anything to do (status 0 if not)."""
+        call = getattr(self, action)
+        return call(t) if call is not None else 0

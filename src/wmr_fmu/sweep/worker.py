@@ -278,6 +278,9 @@ class RunGuard(Observer):
         self._pos = -1
         self._next_poll = 0.0
 
+    def watched_outputs(self) -> tuple[tuple[str, str], ...]:
+        return ((self.controller, "image_error_norm"),)
+
     def run_started(self, run: Master) -> None:
         self.run = run
         self._next_poll = time.perf_counter() + self.POLL_S
