@@ -6,9 +6,10 @@ instance's outputs contiguous. Reading an instance's outputs (``fmi2GetReal`` & 
 straight into the table; setting an instance's inputs gathers its sources' entries with one
 C-level ``itemgetter`` per type. Only the outputs somebody uses are in the table and read: the
 sources of connections, the recorded signals and what observers ask for
-(:meth:`~.observers.Observer.watched_outputs`). Next to it, ``held`` is what each instance reported at its last
-communication point ≤ t that is to be recorded (its :data:`~.coupling.KEEP` action copies into
-it), and ``rec_index`` picks the recorded columns out of ``held``.
+(:meth:`~.observers.Observer.watched_outputs`). Next to it, ``held`` is what each instance
+reported at its last communication point ≤ t that is to be recorded (its
+:data:`~.coupling.KEEP` action copies into it), and ``rec_index`` picks the recorded columns out
+of ``held``.
 
 :class:`InstanceCalls` are one instance's four actions as closures built once per run with every
 lookup bound (the hot loop makes no attribute lookups): ``read(t)``, ``write(t)``,
