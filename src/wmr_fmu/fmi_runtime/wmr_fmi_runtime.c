@@ -1462,12 +1462,10 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     END();
 }
 
-fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
-                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
-    (void)noSetFMUStatePriorToCurrentPoint;
-    BEGIN(c);
-    PyObject *args[2] = {py.FloatFromDouble(currentCommunicationPoint),
-                         py.FloatFromDouble(communicationStepSize)};
+/* do_step(t, h); GIL held */
+static fmi2Status step_values(Instance *s, fmi2Real t, fmi2Real h) {
+    fmi2Status status = fmi2OK;
+    PyObject *args[2] = {py.FloatFromDouble(t), py.FloatFromDouble(h)};
     PyObject *result = args[0] && args[1] ? py.Vectorcall(s->do_step, args, 2, NULL) : NULL;
     if (args[0]) py.DecRef(args[0]);
     if (args[1]) py.DecRef(args[1]);
@@ -1479,6 +1477,82 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         if (done < 0) status = python_failure(s, "fmi2DoStep");
         else if (!done) status = fmi2Discard; /* pythonfmu: do_step returned False */
     }
+    return status;
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
+                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    BEGIN(c);
+    status = step_values(s, currentCommunicationPoint, communicationStepSize);
+    END();
+}
+
+/* ------------------------------------------------------------------------ batched calls
+ * wmrFmi2Batch (not part of FMI; a host that knows this runtime may look it up with dlsym):
+ * the calls ops[0..n) in order in one entry, each exactly as its fmi2 function would do it
+ * (fmi2Set/GetReal, Integer, Boolean with op->vr, op->nvr, op->values; fmi2DoStep(t, h)), with
+ * the messages each logs forwarded after it. It stops after the first call whose status (its own
+ * or the worst it logged) is above fmi2Warning, stores that call's index in *failed (else n)
+ * and returns that status; otherwise the worst status of all. One GIL acquisition and one
+ * foreign call instead of n: the master sets an instance's inputs, steps it and reads its
+ * outputs with one call when nothing else happens in between. */
+enum { WMR_SET_REAL, WMR_SET_INTEGER, WMR_SET_BOOLEAN, WMR_GET_REAL, WMR_GET_INTEGER,
+       WMR_GET_BOOLEAN, WMR_DO_STEP };
+
+typedef struct {
+    int op;
+    const fmi2ValueReference *vr;
+    size_t nvr;
+    void *values;
+} WmrFmi2Call;
+
+fmi2Status wmrFmi2Batch(fmi2Component c, const WmrFmi2Call ops[], size_t n, fmi2Real t,
+                        fmi2Real h, size_t *failed) {
+    BEGIN(c);
+    size_t k = 0;
+    fmi2Status worst = fmi2OK;
+    for (; k < n; k++) {
+        const WmrFmi2Call *o = &ops[k];
+        fmi2Status st;
+        switch (o->op) {
+        case WMR_SET_REAL:
+            st = set_values(s, KIND_REAL, o->vr, o->nvr, o->values, make_real, "fmi2SetReal");
+            break;
+        case WMR_SET_INTEGER:
+            st = set_values(s, KIND_INTEGER, o->vr, o->nvr, o->values, make_integer,
+                            "fmi2SetInteger");
+            break;
+        case WMR_SET_BOOLEAN:
+            st = set_values(s, KIND_BOOLEAN, o->vr, o->nvr, o->values, make_boolean,
+                            "fmi2SetBoolean");
+            break;
+        case WMR_GET_REAL:
+            st = get_values(s, KIND_REAL, o->vr, o->nvr, o->values, store_real, "fmi2GetReal");
+            break;
+        case WMR_GET_INTEGER:
+            st = get_values(s, KIND_INTEGER, o->vr, o->nvr, o->values, store_integer,
+                            "fmi2GetInteger");
+            break;
+        case WMR_GET_BOOLEAN:
+            st = get_values(s, KIND_BOOLEAN, o->vr, o->nvr, o->values, store_boolean,
+                            "fmi2GetBoolean");
+            break;
+        case WMR_DO_STEP:
+            st = step_values(s, t, h);
+            break;
+        default:
+            report(s, fmi2Error, "wmrFmi2Batch: unknown call");
+            st = fmi2Error;
+        }
+        drain_log(s); /* as after the separate call: its messages, and the worst of them */
+        if (s->worst > st) st = s->worst;
+        s->worst = fmi2OK;
+        if (st > worst) worst = st;
+        if (st > fmi2Warning || s->dead) break;
+    }
+    if (failed != NULL) *failed = k;
+    status = worst;
     END();
 }
 

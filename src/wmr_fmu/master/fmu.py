@@ -63,6 +63,22 @@ _LOG_LEVELS = (logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, l
                logging.INFO)
 
 
+#: Our C runtime's batched entry point (``fmi_runtime/wmr_fmi_runtime.c``): the listed
+#: fmi2Set*/fmi2Get*/fmi2DoStep calls of one instance in one foreign call.
+BATCH_FUNCTION = "wmrFmi2Batch"
+#: its call codes
+BATCH_SET = {"Real": 0, "Integer": 1, "Boolean": 2}
+BATCH_GET = {"Real": 3, "Integer": 4, "Boolean": 5}
+BATCH_STEP = 6
+
+
+class BatchCall(ctypes.Structure):
+    """One call of a ``wmrFmi2Batch`` (``WmrFmi2Call`` in the C runtime)."""
+
+    _fields_ = [("op", ctypes.c_int), ("vr", ctypes.POINTER(ctypes.c_uint)),
+                ("nvr", ctypes.c_size_t), ("values", ctypes.c_void_p)]
+
+
 def status_name(status: int) -> str:
     return STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"status {status}"
 
@@ -204,7 +220,8 @@ class FmuInstance:
 
     # -- life cycle --------------------------------------------------------------------------
 
-    def instantiate(self) -> None:
+    def instantiate(self, batching: bool = True) -> None:
+        """``batching``: use the runtime's ``wmrFmi2Batch`` when the binary has it."""
         from fmpy.logging import addLoggerProxy
 
         unzip = self.fmu.unzip_dir
@@ -266,6 +283,14 @@ class FmuInstance:
         self.raw_get_boolean = self._wrap(f, "fmi2GetBoolean")
         self.raw_set_boolean = self._wrap(f, "fmi2SetBoolean")
         self.raw_set_string = f["fmi2SetString"]
+        #: our runtime's ``wmrFmi2Batch`` (several calls in one; see :mod:`.signals`), or None
+        self.raw_batch: Callable[..., int] | None = None
+        batch = getattr(self.slave.dll, BATCH_FUNCTION, None) if batching else None
+        if batch is not None:
+            batch.argtypes = [ctypes.c_void_p, ctypes.POINTER(BatchCall), ctypes.c_size_t,
+                              ctypes.c_double, ctypes.c_double, ctypes.POINTER(ctypes.c_size_t)]
+            batch.restype = ctypes.c_int
+            self.raw_batch = self._wrap({BATCH_FUNCTION: batch}, BATCH_FUNCTION)
         self.raw_setup = f["fmi2SetupExperiment"]
         self.raw_enter_init = f["fmi2EnterInitializationMode"]
         self.raw_exit_init = f["fmi2ExitInitializationMode"]

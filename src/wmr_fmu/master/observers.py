@@ -54,6 +54,10 @@ class Observer:
 
     #: who asked for a stop, in ``meta.json``
     name = "observer"
+    #: an observer that overrides :meth:`wrap_call` sees the separate fmi2 functions unless it
+    #: sets this: then an instance's calls between two points may come as one ``wmrFmi2Batch``
+    #: (``function`` names it; see :mod:`.signals`)
+    wraps_batches = False
 
     def wrap_call(self, instance: str, function: str, call: RawCall) -> RawCall:
         return call

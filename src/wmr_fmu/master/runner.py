@@ -76,8 +76,9 @@ class Master:
     def __init__(self, system: LoadedSystem, out_dir: Path | None, progress: bool = True,
                  observers: Iterable[Observer] = (), chunk_rows: int | None = None,
                  stop: StopRequest | None = None, lean: bool = True) -> None:
-        """``lean=False`` reads every output and sets every input at every point, as before
-        issue 14 (the benchmarks' "before"; the results are the same)."""
+        """``lean=False`` reads every output, sets every input at every point and makes one
+        foreign call per FMI function, as before issue 14 (the benchmarks' "before"; the
+        results are the same)."""
         assert system.scheme is not None
         self.lean = lean
         self.system = system
@@ -87,6 +88,10 @@ class Master:
         #: polled after every communication point (see :mod:`wmr_fmu.stop`)
         self.stop = stop if stop is not None else StopRequest()
         self.observers: list[Observer] = [*observers, *([ProgressBar()] if progress else [])]
+        #: one ``wmrFmi2Batch`` call for an instance's calls in a row, where the FMU's runtime
+        #: has it (ours) and no observer wraps the separate functions
+        self.batching = lean and all(o.wraps_batches for o in self.observers
+                                     if overrides(o, "wrap_call"))
         self.chunk_rows = chunk_rows
         self.tb = self.scenario.time_base
         self.columns, self.integer_columns = recorded_columns(system)
@@ -123,7 +128,7 @@ class Master:
         for name in self.scenario.instances:
             inst = FmuInstance(name, self.system.instance_fmu[name], wrap=wrap)
             self.instances[name] = inst
-            inst.instantiate()
+            inst.instantiate(batching=self.batching)
         names = list(self.scenario.instances)
         # only the outputs somebody uses are read: connected, recorded, watched by an observer
         used = ({(e.source_instance, e.source_var) for e in self.system.edges}
@@ -180,11 +185,88 @@ class Master:
     # -- the step loop --------------------------------------------------------------------------
 
     def _bind(self, actions: Iterable[tuple[str, int]]) -> BoundActions:
-        """The prepared calls of ``actions``, leaving out those with nothing to do."""
+        """The prepared calls of ``actions``, leaving out those with nothing to do, with an
+        instance's calls batched where the runtime allows it (:meth:`_batched`)."""
         calls = [self.calls[n] for n in self.scheme.names]
         verbs = {READ: "read", WRITE: "write", STEP: "step", KEEP: "keep"}
-        bound = ((getattr(calls[i], verbs[verb]), i) for verb, i in actions)
-        return tuple((call, i) for call, i in bound if call is not None)
+        kept = [(verb, i) for verb, i in actions if getattr(calls[i], verbs[verb]) is not None]
+        bound: list[tuple[Call, int]] = []
+        for group in self._batched(kept):
+            i = group[0][1]
+            if len(group) == 1:
+                bound.append((getattr(calls[i], verbs[group[0][0]]), i))
+            else:
+                batch = calls[i].batch
+                assert batch is not None
+                bound.append((batch([verbs[v] for v, _ in group]), i))
+        return tuple(bound)
+
+    def _batched(self, actions: list[tuple[str, int]]) -> list[list[tuple[str, int]]]:
+        """``actions`` in groups executed in this order: one instance's reads, writes and steps
+        come together as one ``wmrFmi2Batch`` call when moving them next to each other changes
+        nothing — no action passed over depends on them. A read changes the instance's
+        outputs in the signal table: it cannot pass a write of an instance it feeds or its own
+        keep; a write takes its sources' entries: it cannot pass a read of one of them; a step
+        touches only its FMU. A group keeps its members' order and runs at its last member's
+        place or, failing that, at its first; the result is checked: any two actions whose
+        order changed commute, or this list is not batched at all."""
+        sources: dict[int, set[int]] = {k: set() for k in range(len(self.scheme.names))}
+        index = {n: k for k, n in enumerate(self.scheme.names)}
+        for e in self.system.edges:
+            sources[index[e.target_instance]].add(index[e.source_instance])
+        if not self.batching or any(self.calls[n].batch is None for n in self.scheme.names):
+            return [[a] for a in actions]
+
+        def conflicts(member: tuple[str, int], other: tuple[str, int]) -> bool:
+            """Whether the two actions' order matters."""
+            (verb, i), (o_verb, j) = member, other
+            if i == j:  # one instance: its keep (a copy out of the table) passes its step/write
+                return not ({verb, o_verb} <= {STEP, KEEP} or {verb, o_verb} <= {WRITE, KEEP})
+            if verb == READ:
+                return o_verb == WRITE and i in sources[j]
+            if verb == WRITE:
+                return o_verb == READ and j in sources[i]
+            return False  # a step touches its own FMU only; a keep copies its own outputs
+
+        def movable(members: list[int], anchor: int) -> bool:
+            for m in members:
+                lo, hi = (m + 1, anchor) if m < anchor else (anchor + 1, m)
+                if any(conflicts(actions[m], actions[x]) for x in range(lo, hi)
+                       if x not in members):
+                    return False
+            return True
+
+        batchable = (READ, WRITE, STEP)
+        groups: dict[int, tuple[list[int], int]] = {}  # first member -> (members, anchor)
+        open_group: dict[int, int] = {}  # instance -> first member of its open group
+        for pos, (verb, i) in enumerate(actions):
+            if verb not in batchable:
+                continue
+            first = open_group.get(i)
+            if first is not None:
+                members = [*groups[first][0], pos]
+                anchor = next((a for a in (members[-1], members[0]) if movable(members, a)), None)
+                if anchor is not None:
+                    groups[first] = (members, anchor)
+                    continue
+            groups[pos] = ([pos], pos)
+            open_group[i] = pos
+        placed = {anchor for _, anchor in groups.values()}
+        order: list[list[int]] = []
+        for pos, action in enumerate(actions):
+            if action[0] not in batchable:
+                order.append([pos])
+            elif pos in placed:
+                order.append(next(m for m, a in groups.values() if a == pos))
+        # the guarantee: every two actions that changed order commute (else: no batching here)
+        flat = [pos for group in order for pos in group]
+        rank = {pos: k for k, pos in enumerate(flat)}
+        for p in range(len(actions)):
+            for q in range(p + 1, len(actions)):
+                if rank[p] > rank[q] and (conflicts(actions[p], actions[q])
+                                          or conflicts(actions[q], actions[p])):
+                    return [[a] for a in actions]
+        return [[actions[pos] for pos in group] for group in order]
 
     def _step_loop(self) -> bool:
         """Every communication point from the start to the stop time; ``False`` if it stopped

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from .checks import Port
-from .fmu import FmuInstance, Variable
+from .fmu import BATCH_GET, BATCH_SET, BATCH_STEP, BatchCall, FmuInstance, Variable
 from .graph import Edge
 
 Call = Callable[[float], int]
@@ -243,6 +243,77 @@ class InstanceCalls:
                 held[held_ints] = int_np[ints]
             return 0
 
+        def batch(verbs: Sequence[str]) -> Call:
+            """The actions ``verbs`` (``read``, ``write``, ``step``, in that order) as one
+            ``wmrFmi2Batch`` call (``inst.raw_batch``), with their effects exactly as one after
+            the other: the inputs set only if a source was read since the last write, the
+            table stamped after the read, the step counted."""
+            assert inst.raw_batch is not None
+            raw = inst.raw_batch
+            entries: list[tuple[int, Any, int, Any, str]] = []  # (op, vrs, n, values, name)
+            for verb in verbs:
+                if verb == "write":
+                    entries += [(BATCH_SET[name[7:]], vrs, n, vals, name)
+                                for gather, src, fn, vrs, n, vals, name in setters_t]
+                elif verb == "read":
+                    entries += [(BATCH_GET[name[7:]], vrs, n, vals, name)
+                                for fn, vrs, n, vals, name in getters_t]
+                else:
+                    entries.append((BATCH_STEP, None, 0, None, "fmi2DoStep"))
+            with_sets = entries
+            plain = [e for e in entries if e[0] not in BATCH_SET.values()]  # inputs unchanged
+
+            def ops(calls: list[tuple[int, Any, int, Any, str]]) -> tuple[Any, int, tuple[str, ...]]:
+                arr = (BatchCall * max(len(calls), 1))()
+                for k, (op, vrs, n, vals, _) in enumerate(calls):
+                    arr[k].op, arr[k].nvr = op, n
+                    if vrs is not None:
+                        arr[k].vr = ctypes.cast(vrs, ctypes.POINTER(ctypes.c_uint))
+                        arr[k].values = ctypes.cast(vals, ctypes.c_void_p)
+                return arr, len(calls), tuple(c[4] for c in calls)
+
+            full, n_full, full_names = ops(with_sets)
+            short, n_short, short_names = ops(plain)
+            reads, writes, steps_in = "read" in verbs, "write" in verbs, "step" in verbs
+            failed_at = ctypes.c_size_t(0)
+            gathers = tuple((setter[0], setter[1], setter[5]) for setter in setters_t)
+            failed_ref = ctypes.byref(failed_at)
+
+            def batched(t: float = 0.0) -> int:
+                nonlocal written, steps
+                arr, n, names = short, n_short, short_names
+                if writes and (every_write or max(newest(stamps)) > written):
+                    written = stamps[count]
+                    for gather, src, vals in gathers:
+                        vals[:] = gather(src)
+                    arr, n, names = full, n_full, full_names
+                st = raw(comp, arr, n, t, h, failed_ref)
+                if st > 1:
+                    k = failed_at.value
+                    self.failed = names[k] if k < n else "wmrFmi2Batch"
+                    if any(x.startswith("fmi2Set") for x in names[:k + 1]):
+                        written = -1  # (as a failed write: set them again, should it go on)
+                    # the calls before the failing one took place
+                    done = names[:k]
+                    if reads and any(x.startswith("fmi2Get") for x in done):
+                        stamps[count] += 1
+                        stamps[me] = stamps[count]
+                    if steps_in and "fmi2DoStep" in done:
+                        steps += 1
+                    return st
+                if reads:
+                    stamps[count] += 1
+                    stamps[me] = stamps[count]
+                if steps_in:
+                    steps += 1
+                return st
+
+            return batched
+
+        #: ``batch(verbs)``: several actions as one foreign call (``None`` without the runtime's
+        #: ``wmrFmi2Batch``)
+        self.batch: Callable[[Sequence[str]], Call] | None = (
+            batch if inst.raw_batch is not None else None)
         #: ``None``: nothing to do (see the module); initialisation calls :meth:`run` instead
         self.read: Call | None = read if getters_t else None
         self.write: Call | None = write if setters_t else None
