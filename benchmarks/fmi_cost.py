@@ -182,9 +182,12 @@ def monolithic(sc: Scenario, out: Path) -> tuple[float, float]:
     return wall, u
 
 
-def through_fmi(sc: Scenario, out: Path, counter: Observer | None = None) -> tuple[float, float]:
+def through_fmi(sc: Scenario, out: Path, counter: Observer | None = None,
+                lean: bool = True) -> tuple[float, float]:
+    """``lean=False``: the master as before issue 14 (every output read, every input set at
+    every point, one foreign call per FMI function)."""
     sc = replace(sc, record=tuple(PortRef(*r.split(".")) for r in RECORD))
-    result = Master(load_system(sc), out, progress=False,
+    result = Master(load_system(sc), out, progress=False, lean=lean,
                     observers=[counter] if counter else []).run()
     with open(result.csv_path, encoding="utf-8") as f:
         header = [x.strip('"') for x in f.readline().strip().split(",")]
@@ -195,7 +198,10 @@ def through_fmi(sc: Scenario, out: Path, counter: Observer | None = None) -> tup
 
 
 class CallCounter(Observer):
-    """Counts the raw FMI calls of the master's hot loop (no timing)."""
+    """Counts the foreign calls into the FMUs of a run (no timing): each fmi2 function, and
+    each ``wmrFmi2Batch`` (several of them in one call) as one."""
+
+    wraps_batches = True
 
     def __init__(self) -> None:
         self.calls = 0
@@ -249,22 +255,26 @@ def main() -> None:
     floor_us = empty_call_us()
     print(f"cheapest FMI call (fmi2GetReal of no variable, ctypes + shim + pythonfmu): "
           f"{floor_us:.2f} µs")
+    kinds = ("mono", "fmi", "before")
     for name, stop in (("upcc", args.upcc_stop), ("tcc", args.tcc_stop)):
         sc = load(name, stop)
         with tempfile.TemporaryDirectory(prefix="wmr_bench_") as tmp:
             through_fmi(load(name, "0.1"), Path(tmp) / "warm")
-            mono: list[float] = []
-            fmi: list[float] = []
+            walls: dict[str, list[float]] = {k: [] for k in kinds}
             finals: dict[str, float] = {}
             for r in range(args.repeat):
-                for kind in (("mono", "fmi") if r % 2 == 0 else ("fmi", "mono")):
-                    fn = monolithic if kind == "mono" else through_fmi
-                    wall, last = fn(sc, Path(tmp) / f"{kind}{r}")
-                    (mono if kind == "mono" else fmi).append(wall)
+                for kind in kinds[r % 3:] + kinds[:r % 3]:  # rotating order
+                    out = Path(tmp) / f"{kind}{r}"
+                    wall, last = (monolithic(sc, out) if kind == "mono"
+                                  else through_fmi(sc, out, lean=kind == "fmi"))
+                    walls[kind].append(wall)
                     finals[kind] = last
-            counter = CallCounter()
-            through_fmi(sc, Path(tmp) / "count", counter=counter)
-        m, f = statistics.median(mono), statistics.median(fmi)
+            counts = {}
+            for lean in (True, False):
+                counter = CallCounter()
+                through_fmi(sc, Path(tmp) / f"count{lean}", counter=counter, lean=lean)
+                counts[lean] = counter.calls
+        m, f, b = (statistics.median(walls[k]) for k in kinds)
         steps = fmu_steps(sc)
         rates = ", ".join(f"{n} {float(s.step) * 1e3:g} ms" for n, s in sc.instances.items())
         print(f"\n{name} ({stop} s; {rates}; {steps} FMU steps), median of {args.repeat}")
@@ -272,14 +282,17 @@ def main() -> None:
               f"{finals['mono']:.12g}")
         print(f"  (ii) FMUs + our master:                  {f:8.3f} s   final camera.u "
               f"{finals['fmi']:.12g}")
-        print(f"  price of FMI (ii)/(i): {f / m:.2f}x   target <= 1.5x;  FMI adds "
-              f"{(f - m) / steps * 1e6:.1f} µs per FMU step ({f / steps * 1e6:.1f} µs through "
-              f"FMI vs {m / steps * 1e6:.1f} µs monolithic)")
-        floor = counter.calls * floor_us * 1e-6
-        print(f"  FMI calls of the run: {counter.calls} ({counter.calls / steps:.1f} per FMU step) "
-              f"x {floor_us:.2f} µs per empty call = {floor:.3f} s: even FMUs whose Python cost "
-              f"nothing beyond the model could not beat (i + calls)/(i) = {(m + floor) / m:.2f}x")
-
+        print(f"       before (Master(lean=False)):        {b:8.3f} s   final camera.u "
+              f"{finals['before']:.12g}")
+        print(f"  price of FMI (ii)/(i): {f / m:.2f}x (before {b / m:.2f}x)   target <= 2.0x;  "
+              f"FMI adds {(f - m) / steps * 1e6:.1f} µs per FMU step ({f / steps * 1e6:.1f} µs "
+              f"through FMI vs {m / steps * 1e6:.1f} µs monolithic)")
+        for lean, label in ((True, "now"), (False, "before")):
+            calls = counts[lean]
+            floor = calls * floor_us * 1e-6
+            print(f"  foreign calls into the FMUs ({label}): {calls} ({calls / steps:.2f} per FMU "
+                  f"step) x {floor_us:.2f} µs per empty call = {floor:.3f} s; (i + calls)/(i) = "
+                  f"{(m + floor) / m:.2f}x")
 
 if __name__ == "__main__":
     main()

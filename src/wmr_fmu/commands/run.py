@@ -66,10 +66,12 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, stop: StopRequest) -> int:
     from ..master import run_scenario
     from ..scenario import load_scenario, with_overrides
-    from ..ssp import is_ssp_path, load_ssp  # SSP archives (wmr_fmu.ssp, issue 5)
     from ..stop import Interrupted
 
-    if is_ssp_path(args.scenario):
+    # wmr_fmu.ssp.is_ssp_path, without importing the SSP code (and lxml) for a TOML scenario
+    if str(args.scenario).lower().endswith(".ssp"):
+        from ..ssp import load_ssp  # SSP archives (wmr_fmu.ssp, issue 5)
+
         scenario = load_ssp(args.scenario)
     else:
         scenario = load_scenario(find_scenario(args.scenario))

@@ -42,10 +42,10 @@ def tool_versions() -> dict[str, str]:
 
     versions = {"python": platform.python_version(), "wmr_fmu": __version__,
                 "fmpy": getattr(fmpy, "__version__", "?"), "numpy": np.__version__}
-    try:
-        from importlib.metadata import version
+    try:  # (its module attribute: importlib.metadata alone costs ≈ 10 ms of start-up)
+        import pythonfmu
 
-        versions["pythonfmu"] = version("pythonfmu")
+        versions["pythonfmu"] = str(pythonfmu.__version__)
     except Exception:  # pragma: no cover
         versions["pythonfmu"] = "?"
     return versions
