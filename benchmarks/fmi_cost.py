@@ -159,10 +159,7 @@ def monolithic(sc: Scenario, out: Path) -> tuple[float, float]:
             else:
                 visible = False
         if k % out_every == 0:
-            row = recorder.row()
-            row[0] = t
-            row[1], row[2], row[3], row[4], row[5] = u, v, xb, yb, theta
-            recorder.commit()
+            recorder.append((t, u, v, xb, yb, theta))
         if k == n:
             break
         if k % n_ctl == 0 and visible:

@@ -1,5 +1,8 @@
 """``wmr-fmu run --no-plots`` imports nothing the run does not use: no scipy (the reference's
-solver), no matplotlib (plots), no Dask (sweeps) — they cost ≈ 0.4 s, 0.3 s and 0.5 s of start-up."""
+solver), no matplotlib (plots), no Dask (sweeps) — they cost ≈ 0.4 s, 0.3 s and 0.5 s of start-up
+— nor tqdm while the run is shorter than the progress bar's delay, the SSP code for a TOML
+scenario, or importlib.metadata. (numpy is imported: FMPy's ``__init__`` imports it; the master
+itself works on ctypes arrays and tuples.)"""
 
 from __future__ import annotations
 
@@ -10,7 +13,8 @@ from pathlib import Path
 
 from interop_support import SCENARIOS
 
-UNUSED_BY_A_RUN = ("scipy", "matplotlib", "dask", "distributed", "pandas")
+UNUSED_BY_A_RUN = ("scipy", "matplotlib", "dask", "distributed", "pandas", "tqdm",
+                   "wmr_fmu.ssp", "importlib.metadata")
 
 PROBE = f"""
 import json, sys
@@ -28,7 +32,7 @@ def test_run_imports_only_what_it_uses(built_fmus: dict[str, Path], tmp_path: Pa
     scenario.write_text(text, encoding="utf-8")
     done = subprocess.run(
         [sys.executable, "-c", PROBE, "run", str(scenario), "--out", str(tmp_path / "out"),
-         "--no-plots", "--no-progress", "--stop-time", "0.2"],
+         "--no-plots", "--stop-time", "0.2"],
         capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout.strip().splitlines()[-1])

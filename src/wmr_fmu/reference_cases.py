@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import WmrFmuError
 from .model.avsdc import AvsdcGains
@@ -27,8 +28,10 @@ from .model.projection import ParameterBox
 from .model.robot import RobotParameters
 from .model.settings import EstimateSettings, estimates_with_factors
 from .model.trajectory import trajectory_from_shape
-from .reference import ReferenceScenario
 from .scenario import SCENARIO_DIR, InstanceSpec, Scenario, is_fmu_path, load_scenario
+
+if TYPE_CHECKING:  # (imported where used: the CLI lists the cases without loading numpy)
+    from .reference import ReferenceScenario
 
 
 @dataclass(frozen=True)
@@ -159,6 +162,8 @@ def reference_from_scenario(sc: Scenario, case: ReferenceCase | None = None) -> 
         raise _fail(sc, "instances", str(exc)) from None
     disturbance = _float(sc, plant, "disturbance_amplitude", 0.0) if mode == "dynamic" else 0.0
     case = case or ReferenceCase(sc.description.strip().splitlines()[0] if sc.description else "")
+    from .reference import ReferenceScenario
+
     return ReferenceScenario(
         name=sc.reference or sc.name, controller=kind, camera=camera, trajectory=trajectory,
         robot=robot, estimates=_estimates(sc, ctrl, kind == "avsdc"),

@@ -40,9 +40,9 @@ import time
 from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 if TYPE_CHECKING:
+    import numpy as np
+
     from .runner import Master
 
 #: A raw FMI function as the master calls it (``fn(component, ...) -> status``).

@@ -10,12 +10,13 @@ the watchdog, :mod:`wmr_fmu.watchdog`).
 
 from __future__ import annotations
 
+import importlib.util
 import platform
+import re
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
-
-import numpy as np
 
 from .. import __version__
 from .fmu import FATAL
@@ -37,11 +38,27 @@ class RunResult:
     columns: list[str]
 
 
+def _numpy_version() -> str:
+    """numpy's version without importing it (a run uses no numpy; the import costs ≈ 0.1 s)."""
+    numpy = sys.modules.get("numpy")
+    if numpy is not None:
+        return str(numpy.__version__)
+    spec = importlib.util.find_spec("numpy")
+    if spec is None or not spec.submodule_search_locations:
+        return "?"
+    try:
+        text = (Path(spec.submodule_search_locations[0]) / "version.py").read_text(encoding="utf-8")
+    except OSError:
+        return "?"
+    found = re.search(r"^(?:__version__|version)\s*(?::\s*str)?\s*=\s*['\"]([^'\"]+)['\"]", text, re.M)
+    return found.group(1) if found else "?"
+
+
 def tool_versions() -> dict[str, str]:
     import fmpy
 
     versions = {"python": platform.python_version(), "wmr_fmu": __version__,
-                "fmpy": getattr(fmpy, "__version__", "?"), "numpy": np.__version__}
+                "fmpy": getattr(fmpy, "__version__", "?"), "numpy": _numpy_version()}
     try:  # (its module attribute: importlib.metadata alone costs ≈ 10 ms of start-up)
         import pythonfmu
 

@@ -6,8 +6,9 @@ preallocated arrays written to ``result.csv`` in chunks, atomically; :class:`Mem
 keeps the rows in memory (a sweep's metrics) and formats them as the same ``result.csv`` bytes on
 request.
 
-Rows are collected in a fixed-size numpy chunk; a full chunk is appended to a temporary file
-next to the destination, so memory stays bounded for long runs. :meth:`CsvRecorder.finish`
+Rows are collected as tuples in a chunk of bounded size (:data:`CHUNK_VALUES` values, whatever
+the number of columns); a full chunk is appended to a temporary file next to the destination,
+so memory stays bounded for long runs. No numpy: a run imports none. :meth:`CsvRecorder.finish`
 flushes the last rows and renames the temporary file to ``result.csv`` (also after a failed
 run: the rows up to the last good communication point are kept).
 
@@ -24,20 +25,21 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
-
-import numpy as np
 
 from ..atomic import commit, discard, temporary_path, write_atomic
 from ..outdir import OutputError, output_error
 from .observers import Observer
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from .runner import Master
 
-DEFAULT_CHUNK_ROWS = 8192
+#: values per chunk of the CSV recorder (rows = this / columns): ≈ 8 MB of Python floats
+CHUNK_VALUES = 1 << 18
 
 
 def csv_header(columns: Sequence[str]) -> str:
@@ -49,25 +51,35 @@ def _integer_text(v: float) -> str:
     return str(int(v)) if v == v else repr(v)  # NaN stays "nan"
 
 
-def format_rows(rows: np.ndarray, integer_columns: np.ndarray) -> str:
-    """CSV text of rows: shortest round-trip decimals, integer columns without a fraction.
-
-    Column by column: a column whose values are all the same bits (a flag, a fixed estimate) is
-    formatted once; the others with a C-level ``map`` of ``repr`` (the shortest round-trip
-    decimal). The same text as formatting value by value.
-    """
-    n = rows.shape[0]
-    if n == 0:
+def format_row_tuples(rows: Sequence[Sequence[float]], integer_columns: Iterable[int]) -> str:
+    """CSV text of rows: shortest round-trip decimals (``repr``), integer columns without a
+    fraction. Column by column with C-level ``map``s (a column that holds one value throughout
+    is formatted once), then joined row by row: the same text as value by value."""
+    if not rows:
         return "\n"
-    cols = set(integer_columns.tolist())
-    bits = np.ascontiguousarray(rows).view(np.int64)
-    constant = (bits == bits[0]).all(axis=0).tolist()
-    first = rows[0].tolist()
+    cols = set(integer_columns)
+    n = len(rows)
     texts = []
-    for k, column in enumerate(rows.T):
+    for k, column in enumerate(zip(*rows, strict=True)):
         fmt = _integer_text if k in cols else repr
-        texts.append([fmt(first[k])] * n if constant[k] else list(map(fmt, column.tolist())))
+        first = column[0]
+        if first == first and column.count(first) == n and _same_sign(column, first):
+            texts.append([fmt(first)] * n)
+        else:
+            texts.append(list(map(fmt, column)))
     return "\n".join(map(",".join, zip(*texts, strict=True))) + "\n"
+
+
+def _same_sign(column: Sequence[float], first: float) -> bool:
+    """(``count`` compares with ``==``: 0.0 and -0.0 are equal but print differently)"""
+    if first != 0.0:
+        return True
+    return len({repr(v) for v in column}) == 1
+
+
+def format_rows(rows: np.ndarray, integer_columns: np.ndarray) -> str:
+    """:func:`format_row_tuples` of a 2-D array."""
+    return format_row_tuples(rows.tolist(), integer_columns.tolist())
 
 
 class CsvRecorder(Observer):
@@ -76,13 +88,13 @@ class CsvRecorder(Observer):
 
     name = "recorder"
 
-    def __init__(self, path: Path, columns: Sequence[str], chunk_rows: int = DEFAULT_CHUNK_ROWS,
+    def __init__(self, path: Path, columns: Sequence[str], chunk_rows: int | None = None,
                  integer_columns: Sequence[int] = ()) -> None:
         self.path = path
         self.columns = list(columns)
         self.width = len(columns) + 1
-        self.chunk = np.empty((chunk_rows, self.width), dtype=np.float64)
-        self.rows_in_chunk = 0
+        self.chunk_rows = chunk_rows if chunk_rows else max(64, CHUNK_VALUES // self.width)
+        self.chunk: list[tuple[float, ...]] = []
         self.rows_written = 0
         self.tmp_path = temporary_path(path)
         self._sha256 = hashlib.sha256()
@@ -95,8 +107,8 @@ class CsvRecorder(Observer):
             self._file = open(self.tmp_path, "wb")  # noqa: SIM115
         except OSError as exc:
             raise output_error(path, exc) from None
-        self._integer = np.array([i + 1 for i in integer_columns], dtype=np.intp)
-        self.last_row: np.ndarray | None = None
+        self._integer = [i + 1 for i in integer_columns]
+        self.last_row: tuple[float, ...] | None = None
         self._write(csv_header(self.columns) + "\n")
 
     def _write(self, text: str) -> None:
@@ -111,29 +123,26 @@ class CsvRecorder(Observer):
         self._sha256.update(data)
         self._bytes += len(data)
 
-    def sample(self, t: float, row: np.ndarray) -> None:
-        self.chunk[self.rows_in_chunk] = row
-        self.commit()
+    def sample(self, t: float, row: Sequence[float]) -> None:
+        self.append(tuple(row.tolist() if hasattr(row, "tolist") else row))
 
-    def row(self) -> np.ndarray:
-        """The next row to fill (time at index 0); call :meth:`commit` after filling it."""
-        return self.chunk[self.rows_in_chunk]
-
-    def commit(self) -> None:
-        self.rows_in_chunk += 1
-        if self.rows_in_chunk == len(self.chunk):
+    def append(self, row: tuple[float, ...]) -> None:
+        """One row (time first), kept as it is (the runner hands over a new tuple each time)."""
+        chunk = self.chunk
+        chunk.append(row)
+        if len(chunk) == self.chunk_rows:
             self.flush()
 
     def flush(self) -> None:
-        if self.rows_in_chunk:
-            self._write(format_rows(self.chunk[: self.rows_in_chunk], self._integer))
-            self.last_row = self.chunk[self.rows_in_chunk - 1].copy()
-            self.rows_written += self.rows_in_chunk
-            self.rows_in_chunk = 0
+        if self.chunk:
+            self._write(format_row_tuples(self.chunk, self._integer))
+            self.last_row = self.chunk[-1]
+            self.rows_written += len(self.chunk)
+            self.chunk = []
 
     @property
     def rows(self) -> int:
-        return self.rows_written + self.rows_in_chunk
+        return self.rows_written + len(self.chunk)
 
     @property
     def rows_kept(self) -> int:
@@ -194,6 +203,8 @@ class MemoryRecorder(Observer):
     def sample(self, t: float, row: np.ndarray) -> None:
         k = self._n % self._chunk_rows
         if k == 0:
+            import numpy as np
+
             self._chunks.append(np.empty((self._chunk_rows, row.size), dtype=np.float64))
         self._chunks[-1][k] = row
         self._n += 1
@@ -201,6 +212,8 @@ class MemoryRecorder(Observer):
     @property
     def rows(self) -> np.ndarray:
         """Every recorded row (``time`` in column 0)."""
+        import numpy as np
+
         if not self._chunks:
             return np.empty((0, len(self.columns) + 1))
         return np.concatenate(self._chunks)[: self._n]
@@ -214,8 +227,7 @@ class MemoryRecorder(Observer):
         """The ``result.csv`` the run would have written, byte for byte."""
         text = csv_header(self.columns) + "\n"
         if self._n:
-            text += format_rows(self.rows, np.array([i + 1 for i in self.integer_columns],
-                                                    dtype=np.intp))
+            text += format_row_tuples(self.rows.tolist(), [i + 1 for i in self.integer_columns])
         return text.encode("utf-8")
 
 
@@ -230,6 +242,8 @@ def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
 
 def read_result_csv(path: Path) -> tuple[list[str], np.ndarray]:
     """Column names (``time`` first) and the data of a ``result.csv``."""
+    import numpy as np
+
     with open(path, encoding="utf-8") as f:
         header = f.readline().strip()
     names = [h.strip().strip('"') for h in header.split(",")]

@@ -34,8 +34,6 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..errors import WmrFmuError, one_line
 from ..outdir import OutputError, run_folder
 from ..stop import Interrupted, RunStoppedError, StopRequest
@@ -282,19 +280,27 @@ class Master:
         calls = [self.calls[n] for n in self.scheme.names]
         start, stop = tb.start_ticks, tb.stop_ticks
         num, den = tb.tick_num, tb.tick_den
-        held, rec_index = table.held, table.rec_index
-        row = np.empty(len(self.columns) + 1)
-        samplers = tuple(o.sample for o in self._samplers())
+        held, recorded = table.held, table.recorded
+        # the CSV recorder takes each row as a tuple; other observers get a reused numpy row
+        append = self.recorder.append if self.recorder is not None else None
+        samplers = tuple(o.sample for o in self.observers if overrides(o, "sample"))
+        row: Any = None
+        if samplers:
+            import numpy as np
+
+            row = np.empty(len(self.columns) + 1)
         finished = tuple(o.step_finished for o in self.observers
                          if overrides(o, "step_finished"))
         stop_request = self.stop
-        take = np.take
 
         def emit(t: float) -> None:
-            row[0] = t
-            take(held, rec_index, out=row[1:])
-            for sample in samplers:
-                sample(t, row)
+            values = (t, *recorded(held))
+            if append is not None:
+                append(values)
+            if samplers:
+                row[:] = values
+                for sample in samplers:
+                    sample(t, row)
 
         def fail(i: int, status: int, ticks: int, t: float, record: bool) -> bool:
             """Stop: note the failure; keep the row of this point (values known here)."""
@@ -343,10 +349,6 @@ class Master:
                 if stop_request.requested:  # point t done, its row written: stop here
                     return False
             base += length
-
-    def _samplers(self) -> list[Observer]:
-        own: list[Observer] = [self.recorder] if self.recorder is not None else []
-        return own + [o for o in self.observers if overrides(o, "sample")]
 
     # -- the whole run --------------------------------------------------------------------------
 

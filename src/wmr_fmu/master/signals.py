@@ -9,7 +9,8 @@ sources of connections, the recorded signals and what observers ask for
 (:meth:`~.observers.Observer.watched_outputs`). Next to it, ``held`` is what each instance
 reported at its last communication point ≤ t that is to be recorded (its
 :data:`~.coupling.KEEP` action copies into it), and ``rec_index`` picks the recorded columns out
-of ``held``.
+of ``held`` (``recorded()``: the values of a row, one C-level call). No numpy: ``real`` and
+``int`` give numpy views of the table for an observer that wants them.
 
 :class:`InstanceCalls` are one instance's four actions as closures built once per run with every
 lookup bound (the hot loop makes no attribute lookups): ``read(t)``, ``write(t)``,
@@ -32,8 +33,6 @@ from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from operator import itemgetter
 from typing import Any
-
-import numpy as np
 
 from .checks import Port
 from .fmu import BATCH_GET, BATCH_SET, BATCH_STEP, BatchCall, FmuInstance, Variable
@@ -98,10 +97,8 @@ class SignalTable:
         self.n_real, self.n_int = len(real_pos), len(int_pos)
         self.real_c = (ctypes.c_double * max(self.n_real, 1))()
         self.int_c = (ctypes.c_int * max(self.n_int, 1))()
-        self.real = np.frombuffer(self.real_c, dtype=np.float64)
-        self.int = np.frombuffer(self.int_c, dtype=np.int32)
         #: recorded values: reals first, then integers/booleans (as float)
-        self.held = np.zeros(self.n_real + self.n_int, dtype=np.float64)
+        self.held = (ctypes.c_double * max(self.n_real + self.n_int, 1))()
         self.columns = [f"{p.instance}.{p.var.name}" for p in recorded]
         rec_index: list[int] = []
         self.integer_columns: list[int] = []
@@ -112,7 +109,25 @@ class SignalTable:
             else:
                 rec_index.append(self.n_real + int_pos[key])
                 self.integer_columns.append(k)
-        self.rec_index = np.array(rec_index, dtype=np.intp)
+        self.rec_index = rec_index
+        #: the recorded values out of :attr:`held`, as a tuple
+        self.recorded: Callable[[Any], tuple[float, ...]] = (
+            itemgetter(*rec_index) if len(rec_index) > 1
+            else (lambda held, k=rec_index[0]: (held[k],)) if rec_index else (lambda held: ()))
+
+    @property
+    def real(self) -> Any:
+        """The Real outputs as a numpy view of the table (imports numpy)."""
+        import numpy as np
+
+        return np.frombuffer(self.real_c, dtype=np.float64)
+
+    @property
+    def int(self) -> Any:
+        """The Integer/Enumeration/Boolean outputs as a numpy view of the table."""
+        import numpy as np
+
+        return np.frombuffer(self.int_c, dtype=np.int32)
 
     def position(self, instance: str, variable: str) -> int | None:
         """Index of a Real output in :attr:`real` (``None`` if there is no such Real output, or
@@ -145,7 +160,7 @@ class SignalTable:
         """Whether any recorded column is an output of instance ``name``."""
         rs, _, held_ints = self.held_slices(name)
         return any(rs.start <= k < rs.stop or held_ints.start <= k < held_ints.stop
-                   for k in self.rec_index.tolist())
+                   for k in self.rec_index)
 
 
 class InstanceCalls:
@@ -188,7 +203,7 @@ class InstanceCalls:
         do_step = inst.raw_do_step
         h = step_seconds
         held = table.held
-        real_np, int_np = table.real, table.int
+        real_c, int_c = table.real_c, table.int_c
         rs, ints, held_ints = table.held_slices(inst.name)
         has_ints = ints.stop > ints.start
         stamps = table.stamps
@@ -238,9 +253,9 @@ class InstanceCalls:
             return steps
 
         def keep(t: float = 0.0) -> int:
-            held[rs] = real_np[rs]
+            held[rs] = real_c[rs]
             if has_ints:
-                held[held_ints] = int_np[ints]
+                held[held_ints] = int_c[ints]
             return 0
 
         def batch(verbs: Sequence[str]) -> Call:
