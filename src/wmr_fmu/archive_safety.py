@@ -54,7 +54,7 @@ import struct
 import tempfile
 import zipfile
 import zlib
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -373,9 +373,12 @@ class CheckedArchive:
             target.unlink(missing_ok=True)
             raise
 
-    def extract_all(self, dest: Path) -> None:
-        """Every member into ``dest`` (which the caller removes if this raises)."""
+    def extract_all(self, dest: Path, skip: Callable[[str], bool] | None = None) -> None:
+        """Every member (but those ``skip`` names) into ``dest`` (which the caller removes if
+        this raises)."""
         for info in self._infos:
+            if skip is not None and skip(info.filename):
+                continue
             target = dest.joinpath(*PurePosixPath(info.filename.replace("\\", "/")).parts)
             if info.is_dir():
                 target.mkdir(parents=True, exist_ok=True)

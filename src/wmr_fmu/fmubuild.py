@@ -141,9 +141,12 @@ def bundled_files() -> list[tuple[Path, str]]:
 
 
 def _pythonfmu_dir() -> Path:
-    import pythonfmu
+    import importlib.util
 
-    return Path(pythonfmu.__file__).resolve().parent
+    spec = importlib.util.find_spec("pythonfmu")  # (found, not imported: start-up of a run)
+    if spec is None or spec.origin is None:
+        raise WmrFmuError("pythonfmu is not installed (pip install pythonfmu)")
+    return Path(spec.origin).resolve().parent
 
 
 def slave_script(name: str) -> Path:

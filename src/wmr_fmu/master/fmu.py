@@ -79,6 +79,14 @@ class BatchCall(ctypes.Structure):
                 ("nvr", ctypes.c_size_t), ("values", ctypes.c_void_p)]
 
 
+def _other_platform(member: str) -> bool:
+    """Whether an archive member is a binary for another platform than this one's (FMPy's)."""
+    from fmpy import platform
+
+    parts = member.replace("\\", "/").split("/")
+    return len(parts) > 2 and parts[0] == "binaries" and parts[1] != platform
+
+
 def status_name(status: int) -> str:
     return STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"status {status}"
 
@@ -149,7 +157,9 @@ class LoadedFmu:
             d = extraction_dir("fmu")
             try:
                 with open_archive(self.path, kind="FMU", where=self.where) as archive:
-                    archive.extract_all(d)
+                    # every member was checked when the FMU was read; the binaries of other
+                    # platforms are never loaded here (a pythonfmu FMU carries a 250 kB DLL)
+                    archive.extract_all(d, skip=_other_platform)
             except WmrFmuError:
                 remove_extraction(d)
                 raise

@@ -38,19 +38,22 @@ class RunResult:
     columns: list[str]
 
 
-def _numpy_version() -> str:
-    """numpy's version without importing it (a run uses no numpy; the import costs ≈ 0.1 s)."""
-    numpy = sys.modules.get("numpy")
-    if numpy is not None:
-        return str(numpy.__version__)
-    spec = importlib.util.find_spec("numpy")
+def _version_of(package: str, version_file: str) -> str:
+    """A package's version without importing it (a run does not use numpy or pythonfmu here;
+    importing them, or importlib.metadata, costs start-up): its ``__version__`` if imported,
+    else read from its version module."""
+    module = sys.modules.get(package)
+    if module is not None and hasattr(module, "__version__"):
+        return str(module.__version__)
+    spec = importlib.util.find_spec(package)
     if spec is None or not spec.submodule_search_locations:
         return "?"
     try:
-        text = (Path(spec.submodule_search_locations[0]) / "version.py").read_text(encoding="utf-8")
+        text = (Path(spec.submodule_search_locations[0]) / version_file).read_text(encoding="utf-8")
     except OSError:
         return "?"
-    found = re.search(r"^(?:__version__|version)\s*(?::\s*str)?\s*=\s*['\"]([^'\"]+)['\"]", text, re.M)
+    found = re.search(r"^(?:__version__|version)\s*(?::\s*str)?\s*=\s*['\"]([^'\"]+)['\"]", text,
+                      re.M)
     return found.group(1) if found else "?"
 
 
@@ -58,13 +61,8 @@ def tool_versions() -> dict[str, str]:
     import fmpy
 
     versions = {"python": platform.python_version(), "wmr_fmu": __version__,
-                "fmpy": getattr(fmpy, "__version__", "?"), "numpy": _numpy_version()}
-    try:  # (its module attribute: importlib.metadata alone costs ≈ 10 ms of start-up)
-        import pythonfmu
-
-        versions["pythonfmu"] = str(pythonfmu.__version__)
-    except Exception:  # pragma: no cover
-        versions["pythonfmu"] = "?"
+                "fmpy": getattr(fmpy, "__version__", "?"), "numpy": _version_of("numpy", "version.py"),
+                "pythonfmu": _version_of("pythonfmu", "_version.py")}
     return versions
 
 
