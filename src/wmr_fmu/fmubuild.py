@@ -171,8 +171,23 @@ def source_hash(script: Path, model_dir: Path = MODEL_DIR) -> str:
     files += _python_sources(_pythonfmu_dir())
     for path in files:
         digest.update(path.name.encode())
-        digest.update(path.read_bytes())
+        digest.update(_contents(path))
     return digest.hexdigest()[:12]
+
+
+_CONTENTS: dict[Path, tuple[int, int, bytes]] = {}
+
+
+def _contents(path: Path) -> bytes:
+    """A file's bytes, read again only when its size or mtime changed (a run checks 4–5 FMUs,
+    each hashing the same ≈ 40 sources)."""
+    st = path.stat()
+    cached = _CONTENTS.get(path)
+    if cached is not None and cached[0] == st.st_mtime_ns and cached[1] == st.st_size:
+        return cached[2]
+    data = path.read_bytes()
+    _CONTENTS[path] = (st.st_mtime_ns, st.st_size, data)
+    return data
 
 
 # --------------------------------------------------------------------------- runtime
@@ -382,6 +397,26 @@ def _post_process_xml(xml: bytes, name: str, ports: dict, cls: type, digest: str
         raise WmrFmuError(f"{name}: modelDescription.xml: {exc}") from None
 
 
+_BUILDER_IMPORT = b"from .builder import FmuBuilder\n"
+_LAZY_BUILDER = b"""
+
+def __getattr__(name):  # wmr-fmu: the builder is imported on first use, not by every FMU
+    if name == "FmuBuilder":
+        from .builder import FmuBuilder
+
+        return FmuBuilder
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+"""
+
+
+def _lazy_builder(init: bytes) -> bytes:
+    """The bundled pythonfmu's ``__init__`` without its eager import of the builder (argparse,
+    xml.dom, the CSV builder: ≈ 2–3 ms of every FMU's instantiation, never used by a slave)."""
+    if _BUILDER_IMPORT not in init:
+        return init
+    return init.replace(_BUILDER_IMPORT, b"") + _LAZY_BUILDER
+
+
 def _bytecode(arcname: str, source: bytes) -> tuple[str, bytes]:
     """``(member name, contents)`` of the checked-hash ``.pyc`` of one bundled source.
 
@@ -424,6 +459,8 @@ def _rewrite_archive(
                 data = _post_process_xml(data, name, ports, cls, digest)
             elif arcname.startswith("resources/pythonfmu/"):
                 arcname = f"resources/{package}/pythonfmu/" + arcname[len("resources/pythonfmu/"):]
+                if arcname.endswith("/pythonfmu/__init__.py"):
+                    data = _lazy_builder(data)
             elif arcname == f"resources/{module}.py" or arcname in bundled:
                 data = _rewrite_imports(data.decode(), package, pythonfmu=True).encode()
             elif runtime is not None and arcname == stock_binary:

@@ -1,0 +1,90 @@
+"""What recording costs: a upcc run (20 s, default output interval 10 ms, every signal recorded:
+2001 rows x 37 columns) with ``result.csv`` written and the same run without any output
+(``Master(system, None)``: no recorder, no files), interleaved; recording = the difference.
+
+Printed: median run wall (load + instantiate + initialise + step + write) of each, recording's
+share of the run, and µs per row. ``--before SRC`` runs the same measurement with
+``PYTHONPATH=SRC`` (another checkout's ``src``) in alternating child processes, so the before
+and after figures come from one invocation.
+
+Run: ``.venv/bin/python benchmarks/recording_cost.py [--repeat 9] [--before /tmp/old/src]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def measure(repeat: int) -> dict[str, float]:
+    from wmr_fmu import fmubuild
+    from wmr_fmu.master import Master, load_system
+    from wmr_fmu.scenario import load_scenario
+
+    for name in ("WmrPlant", "CameraSensor", "ImageTrajectory", "AvskcController"):
+        fmubuild.ensure_built(name)
+    scenario_file = HERE.parent / "scenarios" / "upcc.toml"
+    walls: dict[str, list[float]] = {"csv": [], "none": []}
+    rows = 0
+    with tempfile.TemporaryDirectory(prefix="wmr_bench_rec_") as tmp:
+        for r in range(repeat + 1):  # the first round warms up
+            for kind in (("csv", "none") if r % 2 == 0 else ("none", "csv")):
+                out = Path(tmp) / f"{kind}{r}" if kind == "csv" else None
+                t0 = time.perf_counter()
+                result = Master(load_system(load_scenario(scenario_file)), out,
+                                progress=False).run()
+                wall = time.perf_counter() - t0
+                if r:
+                    walls[kind].append(wall)
+                rows = result.meta.get("rows", rows) if kind == "csv" else rows
+    csv, none = statistics.median(walls["csv"]), statistics.median(walls["none"])
+    return {"csv": csv, "none": none, "rows": rows}
+
+
+def report(label: str, m: dict[str, float]) -> None:
+    rec = m["csv"] - m["none"]
+    print(f"  {label:8s} run with result.csv {m['csv']:.3f} s, without output {m['none']:.3f} s: "
+          f"recording {rec * 1e3:.1f} ms = {rec / m['csv'] * 100:.1f} % of the run, "
+          f"{rec / max(m['rows'], 1) * 1e6:.1f} µs per row ({int(m['rows'])} rows)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=9)
+    ap.add_argument("--before", type=Path, default=None)
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        print(json.dumps(measure(args.repeat)))
+        return
+    if args.before is None:
+        print("upcc 20 s, median of", args.repeat)
+        report("now", measure(args.repeat))
+        return
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    runs: dict[str, list[dict[str, float]]] = {"now": [], "before": []}
+    for r in range(3):  # alternate the two trees, 3 children each
+        for label in (("now", "before") if r % 2 == 0 else ("before", "now")):
+            child_env = dict(env)
+            if label == "before":
+                child_env["PYTHONPATH"] = str(args.before.resolve())
+            done = subprocess.run([sys.executable, __file__, "--child", "--repeat",
+                                   str(args.repeat)], env=child_env, capture_output=True,
+                                  text=True, check=True)
+            runs[label].append(json.loads(done.stdout.strip().splitlines()[-1]))
+    print(f"upcc 20 s, median over 3 alternating processes x {args.repeat} runs each")
+    for label, ms in runs.items():
+        report(label, {k: statistics.median(m[k] for m in ms) for k in ("csv", "none", "rows")})
+
+
+if __name__ == "__main__":
+    main()
