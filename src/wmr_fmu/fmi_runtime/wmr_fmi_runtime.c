@@ -21,7 +21,7 @@
  *    (the host's Ctrl-C landing inside the slave) is fmi2Error.
  *  - Log filtering: messages with status >= fmi2Error always reach the host logger; others only
  *    when the host enabled logging (with its category filter).
- *  - One more entry point beside FMI's: wmrFmi2Batch, several fmi2Set*/fmi2Get*/fmi2DoStep
+ *  - One more entry point beside FMI's: wmrFmi2Batch, several fmi2SetX, fmi2GetX and fmi2DoStep
  *    calls of one instance in one foreign call (one GIL acquisition), each exactly as its fmi2
  *    function; our master uses it when it finds it (see its definition below).
  *
