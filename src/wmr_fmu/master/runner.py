@@ -88,6 +88,8 @@ class Master:
         self.observers: list[Observer] = [*observers, *([ProgressBar()] if progress else [])]
         #: one ``wmrFmi2Batch`` call for an instance's calls in a row, where the FMU's runtime
         #: has it (ours) and no observer wraps the separate functions
+        #: instances whose outputs are got with their step (:meth:`_stageable`)
+        self._staged: set[int] = set()
         self.batching = lean and all(o.wraps_batches for o in self.observers
                                      if overrides(o, "wrap_call"))
         self.chunk_rows = chunk_rows
@@ -189,15 +191,50 @@ class Master:
         verbs = {READ: "read", WRITE: "write", STEP: "step", KEEP: "keep"}
         kept = [(verb, i) for verb, i in actions if getattr(calls[i], verbs[verb]) is not None]
         bound: list[tuple[Call, int]] = []
+        staged = self._staged
         for group in self._batched(kept):
-            i = group[0][1]
-            if len(group) == 1:
-                bound.append((getattr(calls[i], verbs[group[0][0]]), i))
+            verb, i = group[0]
+            names = [verbs[v] for v, _ in group]
+            if i in staged and STEP in (v for v, _ in group):
+                names.append("stage")  # its outputs right after the step (see _stageable)
+            if i in staged and verb == READ:
+                bound.append((calls[i].commit, i))
+            elif len(names) == 1:
+                bound.append((getattr(calls[i], names[0]), i))
             else:
                 batch = calls[i].batch
                 assert batch is not None
-                bound.append((batch([verbs[v] for v, _ in group]), i))
+                bound.append((batch(names), i))
         return tuple(bound)
+
+    def _stageable(self, plan: list[Any]) -> set[int]:
+        """Instances whose every step is followed by a read of them and nothing else on them
+        (over the whole period, cyclically, and at the stop time): their outputs are got in
+        the step's own ``wmrFmi2Batch`` into a staging buffer, and the read becomes a copy into
+        the table at its usual place (:meth:`~.signals.InstanceCalls.commit`). The FMU sees
+        the same calls (nothing happens to it in between); the table changes where it did."""
+        if not self.batching or any(self.calls[n].batch is None for n in self.scheme.names):
+            return set()
+        verbs = {READ: "read", WRITE: "write", STEP: "step", KEEP: "keep"}
+        calls = [self.calls[n] for n in self.scheme.names]
+        staged = set()
+        for i, c in enumerate(calls):
+            if c.read is None:
+                continue
+            seq = [v for p in plan for v, j in (*p.actions.gather, *p.actions.advance)
+                   if j == i and v != KEEP and getattr(c, verbs[v]) is not None]
+            n = len(seq)
+            if STEP not in seq or any(
+                    (v == STEP and seq[(k + 1) % n] != READ) or (v == READ and seq[k - 1] != STEP)
+                    for k, v in enumerate(seq)):
+                continue
+            at_stop = [(v, part) for p in plan for part, acts in (("g", p.at_stop.gather),
+                                                                 ("a", p.at_stop.advance))
+                       for v, j in acts if j == i]
+            if any(v == STEP or (v == READ and part != "g") for v, part in at_stop):
+                continue
+            staged.add(i)
+        return staged
 
     def _batched(self, actions: list[tuple[str, int]]) -> list[list[tuple[str, int]]]:
         """``actions`` in groups executed in this order: one instance's reads, writes and steps
@@ -234,11 +271,12 @@ class Master:
                     return False
             return True
 
+        staged = self._staged
         batchable = (READ, WRITE, STEP)
         groups: dict[int, tuple[list[int], int]] = {}  # first member -> (members, anchor)
         open_group: dict[int, int] = {}  # instance -> first member of its open group
         for pos, (verb, i) in enumerate(actions):
-            if verb not in batchable:
+            if verb not in batchable or (verb == READ and i in staged):  # a staged read: a copy
                 continue
             first = open_group.get(i)
             if first is not None:
@@ -252,7 +290,7 @@ class Master:
         placed = {anchor for _, anchor in groups.values()}
         order: list[list[int]] = []
         for pos, action in enumerate(actions):
-            if action[0] not in batchable:
+            if action[0] not in batchable or (action[0] == READ and action[1] in staged):
                 order.append([pos])
             elif pos in placed:
                 order.append(next(m for m, a in groups.values() if a == pos))
@@ -273,6 +311,7 @@ class Master:
         assert table is not None
         length, plan = self.scheme.plan([tb.step_ticks[n] for n in self.scheme.names],
                                         tb.output_ticks)
+        self._staged = self._stageable(plan)
         points = [(p.offset, p.record, self._bind(p.actions.gather),
                    self._bind(p.actions.advance), p.at_stop) for p in plan]
         # at the start the outputs were read while initialising: gather only keeps them

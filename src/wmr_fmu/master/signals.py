@@ -273,6 +273,9 @@ class InstanceCalls:
                 elif verb == "read":
                     entries += [(BATCH_GET[name[7:]], vrs, n, vals, name)
                                 for fn, vrs, n, vals, name in getters_t]
+                elif verb == "stage":
+                    entries += [(BATCH_GET[g[4][7:]], g[1], g[2], buf, "stage " + g[4])
+                                for g, buf in zip(getters_t, staging, strict=True)]
                 else:
                     entries.append((BATCH_STEP, None, 0, None, "fmi2DoStep"))
             with_sets = entries
@@ -294,8 +297,10 @@ class InstanceCalls:
             gathers = tuple((setter[0], setter[1], setter[5]) for setter in setters_t)
             failed_ref = ctypes.byref(failed_at)
 
+            stages = "stage" in verbs
+
             def batched(t: float = 0.0) -> int:
-                nonlocal written, steps
+                nonlocal written, steps, pending
                 arr, n, names = short, n_short, short_names
                 if writes and (every_write or max(newest(stamps)) > written):
                     written = stamps[count]
@@ -303,6 +308,11 @@ class InstanceCalls:
                         vals[:] = gather(src)
                     arr, n, names = full, n_full, full_names
                 st = raw(comp, arr, n, t, h, failed_ref)
+                if st > 1 and stages and failed_at.value < n and names[failed_at.value][:6] == "stage ":
+                    # the get after the step failed: reported where the read would have been
+                    pending = (st, names[failed_at.value][6:])
+                    steps += 1
+                    return 0
                 if st > 1:
                     k = failed_at.value
                     self.failed = names[k] if k < n else "wmrFmi2Batch"
@@ -325,6 +335,28 @@ class InstanceCalls:
 
             return batched
 
+        # the staged outputs of a step (batch verb "stage"), copied into the table by commit()
+        staging = [(type(g[3]))() for g in getters_t]
+        copies = tuple((g[3], buf, ctypes.sizeof(buf)) for g, buf in zip(getters_t, staging,
+                                                                         strict=True))
+        pending: tuple[int, str] | None = None  # a staged get that failed: (status, function)
+        memmove = ctypes.memmove
+
+        def commit(t: float = 0.0) -> int:
+            """The read of a staged instance: its outputs got with its last step, into the
+            table (or the failure of that get, reported here)."""
+            nonlocal pending
+            if pending is not None:
+                st, self.failed = pending
+                pending = None
+                return st
+            for view, buf, size in copies:
+                memmove(view, buf, size)
+            stamps[count] += 1
+            stamps[me] = stamps[count]
+            return 0
+
+        self.commit: Call = commit
         #: ``batch(verbs)``: several actions as one foreign call (``None`` without the runtime's
         #: ``wmrFmi2Batch``)
         self.batch: Callable[[Sequence[str]], Call] | None = (
