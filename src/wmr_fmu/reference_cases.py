@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import WmrFmuError
 from .model.avsdc import AvsdcGains
@@ -30,8 +31,10 @@ from .model.projection import ParameterBox
 from .model.robot import RobotParameters
 from .model.settings import EstimateSettings, estimates_with_factors
 from .model.trajectory import trajectory_from_shape
-from .reference import ReferenceScenario
 from .scenario import SCENARIO_DIR, InstanceSpec, Scenario, is_fmu_path, load_scenario
+
+if TYPE_CHECKING:  # (imported where used: the CLI lists the cases without loading numpy)
+    from .reference import ReferenceScenario
 
 
 @dataclass(frozen=True)
@@ -184,6 +187,8 @@ def reference_from_scenario(sc: Scenario, case: ReferenceCase | None = None) -> 
                 name="phi_d")
         except ValueError as exc:
             raise _fail(sc, f"instances.{ctrl.name}.parameters", str(exc)) from None
+    from .reference import ReferenceScenario
+
     return ReferenceScenario(
         name=sc.reference or sc.name, controller=kind, camera=camera, trajectory=trajectory,
         robot=robot, estimates=_estimates(sc, ctrl, kind == "avsdc"),

@@ -63,6 +63,30 @@ _LOG_LEVELS = (logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, l
                logging.INFO)
 
 
+#: Our C runtime's batched entry point (``fmi_runtime/wmr_fmi_runtime.c``): the listed
+#: fmi2Set*/fmi2Get*/fmi2DoStep calls of one instance in one foreign call.
+BATCH_FUNCTION = "wmrFmi2Batch"
+#: its call codes
+BATCH_SET = {"Real": 0, "Integer": 1, "Boolean": 2}
+BATCH_GET = {"Real": 3, "Integer": 4, "Boolean": 5}
+BATCH_STEP = 6
+
+
+class BatchCall(ctypes.Structure):
+    """One call of a ``wmrFmi2Batch`` (``WmrFmi2Call`` in the C runtime)."""
+
+    _fields_ = [("op", ctypes.c_int), ("vr", ctypes.POINTER(ctypes.c_uint)),
+                ("nvr", ctypes.c_size_t), ("values", ctypes.c_void_p)]
+
+
+def _other_platform(member: str) -> bool:
+    """Whether an archive member is a binary for another platform than this one's (FMPy's)."""
+    from fmpy import platform
+
+    parts = member.replace("\\", "/").split("/")
+    return len(parts) > 2 and parts[0] == "binaries" and parts[1] != platform
+
+
 def status_name(status: int) -> str:
     return STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"status {status}"
 
@@ -133,7 +157,9 @@ class LoadedFmu:
             d = extraction_dir("fmu")
             try:
                 with open_archive(self.path, kind="FMU", where=self.where) as archive:
-                    archive.extract_all(d)
+                    # every member was checked when the FMU was read; the binaries of other
+                    # platforms are never loaded here (a pythonfmu FMU carries a 250 kB DLL)
+                    archive.extract_all(d, skip=_other_platform)
             except WmrFmuError:
                 remove_extraction(d)
                 raise
@@ -204,7 +230,8 @@ class FmuInstance:
 
     # -- life cycle --------------------------------------------------------------------------
 
-    def instantiate(self) -> None:
+    def instantiate(self, batching: bool = True) -> None:
+        """``batching``: use the runtime's ``wmrFmi2Batch`` when the binary has it."""
         from fmpy.logging import addLoggerProxy
 
         unzip = self.fmu.unzip_dir
@@ -266,6 +293,14 @@ class FmuInstance:
         self.raw_get_boolean = self._wrap(f, "fmi2GetBoolean")
         self.raw_set_boolean = self._wrap(f, "fmi2SetBoolean")
         self.raw_set_string = f["fmi2SetString"]
+        #: our runtime's ``wmrFmi2Batch`` (several calls in one; see :mod:`.signals`), or None
+        self.raw_batch: Callable[..., int] | None = None
+        batch = getattr(self.slave.dll, BATCH_FUNCTION, None) if batching else None
+        if batch is not None:
+            batch.argtypes = [ctypes.c_void_p, ctypes.POINTER(BatchCall), ctypes.c_size_t,
+                              ctypes.c_double, ctypes.c_double, ctypes.POINTER(ctypes.c_size_t)]
+            batch.restype = ctypes.c_int
+            self.raw_batch = self._wrap({BATCH_FUNCTION: batch}, BATCH_FUNCTION)
         self.raw_setup = f["fmi2SetupExperiment"]
         self.raw_enter_init = f["fmi2EnterInitializationMode"]
         self.raw_exit_init = f["fmi2ExitInitializationMode"]

@@ -10,12 +10,13 @@ the watchdog, :mod:`wmr_fmu.watchdog`).
 
 from __future__ import annotations
 
+import importlib.util
 import platform
+import re
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
-
-import numpy as np
 
 from .. import __version__
 from .fmu import FATAL
@@ -37,17 +38,31 @@ class RunResult:
     columns: list[str]
 
 
+def _version_of(package: str, version_file: str) -> str:
+    """A package's version without importing it (a run does not use numpy or pythonfmu here;
+    importing them, or importlib.metadata, costs start-up): its ``__version__`` if imported,
+    else read from its version module."""
+    module = sys.modules.get(package)
+    if module is not None and hasattr(module, "__version__"):
+        return str(module.__version__)
+    spec = importlib.util.find_spec(package)
+    if spec is None or not spec.submodule_search_locations:
+        return "?"
+    try:
+        text = (Path(spec.submodule_search_locations[0]) / version_file).read_text(encoding="utf-8")
+    except OSError:
+        return "?"
+    found = re.search(r"^(?:__version__|version)\s*(?::\s*str)?\s*=\s*['\"]([^'\"]+)['\"]", text,
+                      re.M)
+    return found.group(1) if found else "?"
+
+
 def tool_versions() -> dict[str, str]:
     import fmpy
 
     versions = {"python": platform.python_version(), "wmr_fmu": __version__,
-                "fmpy": getattr(fmpy, "__version__", "?"), "numpy": np.__version__}
-    try:
-        from importlib.metadata import version
-
-        versions["pythonfmu"] = version("pythonfmu")
-    except Exception:  # pragma: no cover
-        versions["pythonfmu"] = "?"
+                "fmpy": getattr(fmpy, "__version__", "?"), "numpy": _version_of("numpy", "version.py"),
+                "pythonfmu": _version_of("pythonfmu", "_version.py")}
     return versions
 
 

@@ -34,8 +34,6 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..errors import WmrFmuError, one_line
 from ..outdir import OutputError, run_folder
 from ..stop import Interrupted, RunStoppedError, StopRequest
@@ -75,8 +73,12 @@ class Master:
 
     def __init__(self, system: LoadedSystem, out_dir: Path | None, progress: bool = True,
                  observers: Iterable[Observer] = (), chunk_rows: int | None = None,
-                 stop: StopRequest | None = None) -> None:
+                 stop: StopRequest | None = None, lean: bool = True) -> None:
+        """``lean=False`` reads every output, sets every input at every point and makes one
+        foreign call per FMI function, as before issue 14 (the benchmarks' "before"; the
+        results are the same)."""
         assert system.scheme is not None
+        self.lean = lean
         self.system = system
         self.scenario = system.scenario
         self.scheme = system.scheme
@@ -84,6 +86,12 @@ class Master:
         #: polled after every communication point (see :mod:`wmr_fmu.stop`)
         self.stop = stop if stop is not None else StopRequest()
         self.observers: list[Observer] = [*observers, *([ProgressBar()] if progress else [])]
+        #: one ``wmrFmi2Batch`` call for an instance's calls in a row, where the FMU's runtime
+        #: has it (ours) and no observer wraps the separate functions
+        #: instances whose outputs are got with their step (:meth:`_stageable`)
+        self._staged: set[int] = set()
+        self.batching = lean and all(o.wraps_batches for o in self.observers
+                                     if overrides(o, "wrap_call"))
         self.chunk_rows = chunk_rows
         self.tb = self.scenario.time_base
         self.columns, self.integer_columns = recorded_columns(system)
@@ -120,16 +128,20 @@ class Master:
         for name in self.scenario.instances:
             inst = FmuInstance(name, self.system.instance_fmu[name], wrap=wrap)
             self.instances[name] = inst
-            inst.instantiate()
+            inst.instantiate(batching=self.batching)
         names = list(self.scenario.instances)
+        # only the outputs somebody uses are read: connected, recorded, watched by an observer
+        used = ({(e.source_instance, e.source_var) for e in self.system.edges}
+                | {w for o in self.observers for w in o.watched_outputs()}) if self.lean else None
         self.table = SignalTable(names, {n: self.system.instance_fmu[n].outputs() for n in names},
-                                 self.system.recorded)
+                                 self.system.recorded, used)
         incoming: dict[str, list[Edge]] = {n: [] for n in names}
         for e in self.system.edges:
             incoming[e.target_instance].append(e)
         for name, inst in self.instances.items():
             self.calls[name] = InstanceCalls(inst, self.table, incoming[name],
-                                             float(self.scenario.instances[name].step))
+                                             float(self.scenario.instances[name].step),
+                                             every_write=not self.lean)
 
     def _initialize(self) -> bool:
         start, stop = self.tb.seconds(self.tb.start_ticks), self.tb.seconds(self.tb.stop_ticks)
@@ -147,36 +159,150 @@ class Master:
                 return False
             inst.initialized = True
 
-        def moved(c: InstanceCalls, *calls: Call) -> bool:
-            return all(self._ok(c.inst, c.failed, call(0.0)) for call in calls)
+        def moved(c: InstanceCalls, *actions: str) -> bool:
+            return all(self._ok(c.inst, c.failed, c.run(a)) for a in actions)
 
         # read every output once, then propagate in dependency order (in initialisation mode)
-        if not all(moved(c, c.read) for c in self.calls.values()):
+        if not all(moved(c, "read") for c in self.calls.values()):
             return False
         for group in self.system.init_groups:
             for _ in range(len(group)):
-                if not all(moved(self.calls[n], self.calls[n].write, self.calls[n].read)
-                           for n in group):
+                if not all(moved(self.calls[n], "write", "read") for n in group):
                     return False
         # leave initialisation mode in the same order, reading the outputs again
         for group in self.system.init_groups:
             for name in group:
                 c = self.calls[name]
-                if not (moved(c, c.write)
+                if not (moved(c, "write")
                         and self._ok(c.inst, "fmi2ExitInitializationMode",
                                      c.inst.raw_exit_init(c.inst.component))
-                        and moved(c, c.read)):
+                        and moved(c, "read")):
                     return False
         for c in self.calls.values():
-            c.keep(0.0)
+            c.run("keep")
         return True
 
     # -- the step loop --------------------------------------------------------------------------
 
     def _bind(self, actions: Iterable[tuple[str, int]]) -> BoundActions:
+        """The prepared calls of ``actions``, leaving out those with nothing to do, with an
+        instance's calls batched where the runtime allows it (:meth:`_batched`)."""
         calls = [self.calls[n] for n in self.scheme.names]
         verbs = {READ: "read", WRITE: "write", STEP: "step", KEEP: "keep"}
-        return tuple((getattr(calls[i], verbs[verb]), i) for verb, i in actions)
+        kept = [(verb, i) for verb, i in actions if getattr(calls[i], verbs[verb]) is not None]
+        bound: list[tuple[Call, int]] = []
+        staged = self._staged
+        for group in self._batched(kept):
+            verb, i = group[0]
+            names = [verbs[v] for v, _ in group]
+            if i in staged and STEP in (v for v, _ in group):
+                names.append("stage")  # its outputs right after the step (see _stageable)
+            if i in staged and verb == READ:
+                bound.append((calls[i].commit, i))
+            elif len(names) == 1:
+                bound.append((getattr(calls[i], names[0]), i))
+            else:
+                batch = calls[i].batch
+                assert batch is not None
+                bound.append((batch(names), i))
+        return tuple(bound)
+
+    def _stageable(self, plan: list[Any]) -> set[int]:
+        """Instances whose every step is followed by a read of them and nothing else on them
+        (over the whole period, cyclically, and at the stop time): their outputs are got in
+        the step's own ``wmrFmi2Batch`` into a staging buffer, and the read becomes a copy into
+        the table at its usual place (:meth:`~.signals.InstanceCalls.commit`). The FMU sees
+        the same calls (nothing happens to it in between); the table changes where it did."""
+        if not self.batching or any(self.calls[n].batch is None for n in self.scheme.names):
+            return set()
+        verbs = {READ: "read", WRITE: "write", STEP: "step", KEEP: "keep"}
+        calls = [self.calls[n] for n in self.scheme.names]
+        staged = set()
+        for i, c in enumerate(calls):
+            if c.read is None:
+                continue
+            seq = [v for p in plan for v, j in (*p.actions.gather, *p.actions.advance)
+                   if j == i and v != KEEP and getattr(c, verbs[v]) is not None]
+            n = len(seq)
+            if STEP not in seq or any(
+                    (v == STEP and seq[(k + 1) % n] != READ) or (v == READ and seq[k - 1] != STEP)
+                    for k, v in enumerate(seq)):
+                continue
+            at_stop = [(v, part) for p in plan for part, acts in (("g", p.at_stop.gather),
+                                                                 ("a", p.at_stop.advance))
+                       for v, j in acts if j == i]
+            if any(v == STEP or (v == READ and part != "g") for v, part in at_stop):
+                continue
+            staged.add(i)
+        return staged
+
+    def _batched(self, actions: list[tuple[str, int]]) -> list[list[tuple[str, int]]]:
+        """``actions`` in groups executed in this order: one instance's reads, writes and steps
+        come together as one ``wmrFmi2Batch`` call when moving them next to each other changes
+        nothing — no action passed over depends on them. A read changes the instance's
+        outputs in the signal table: it cannot pass a write of an instance it feeds or its own
+        keep; a write takes its sources' entries: it cannot pass a read of one of them; a step
+        touches only its FMU. A group keeps its members' order and runs at its last member's
+        place or, failing that, at its first; the result is checked: any two actions whose
+        order changed commute, or this list is not batched at all."""
+        sources: dict[int, set[int]] = {k: set() for k in range(len(self.scheme.names))}
+        index = {n: k for k, n in enumerate(self.scheme.names)}
+        for e in self.system.edges:
+            sources[index[e.target_instance]].add(index[e.source_instance])
+        if not self.batching or any(self.calls[n].batch is None for n in self.scheme.names):
+            return [[a] for a in actions]
+
+        def conflicts(member: tuple[str, int], other: tuple[str, int]) -> bool:
+            """Whether the two actions' order matters."""
+            (verb, i), (o_verb, j) = member, other
+            if i == j:  # one instance: its keep (a copy out of the table) passes its step/write
+                return not ({verb, o_verb} <= {STEP, KEEP} or {verb, o_verb} <= {WRITE, KEEP})
+            if verb == READ:
+                return o_verb == WRITE and i in sources[j]
+            if verb == WRITE:
+                return o_verb == READ and j in sources[i]
+            return False  # a step touches its own FMU only; a keep copies its own outputs
+
+        def movable(members: list[int], anchor: int) -> bool:
+            for m in members:
+                lo, hi = (m + 1, anchor) if m < anchor else (anchor + 1, m)
+                if any(conflicts(actions[m], actions[x]) for x in range(lo, hi)
+                       if x not in members):
+                    return False
+            return True
+
+        staged = self._staged
+        batchable = (READ, WRITE, STEP)
+        groups: dict[int, tuple[list[int], int]] = {}  # first member -> (members, anchor)
+        open_group: dict[int, int] = {}  # instance -> first member of its open group
+        for pos, (verb, i) in enumerate(actions):
+            if verb not in batchable or (verb == READ and i in staged):  # a staged read: a copy
+                continue
+            first = open_group.get(i)
+            if first is not None:
+                members = [*groups[first][0], pos]
+                anchor = next((a for a in (members[-1], members[0]) if movable(members, a)), None)
+                if anchor is not None:
+                    groups[first] = (members, anchor)
+                    continue
+            groups[pos] = ([pos], pos)
+            open_group[i] = pos
+        placed = {anchor for _, anchor in groups.values()}
+        order: list[list[int]] = []
+        for pos, action in enumerate(actions):
+            if action[0] not in batchable or (action[0] == READ and action[1] in staged):
+                order.append([pos])
+            elif pos in placed:
+                order.append(next(m for m, a in groups.values() if a == pos))
+        # the guarantee: every two actions that changed order commute (else: no batching here)
+        flat = [pos for group in order for pos in group]
+        rank = {pos: k for k, pos in enumerate(flat)}
+        for p in range(len(actions)):
+            for q in range(p + 1, len(actions)):
+                if rank[p] > rank[q] and (conflicts(actions[p], actions[q])
+                                          or conflicts(actions[q], actions[p])):
+                    return [[a] for a in actions]
+        return [[actions[pos] for pos in group] for group in order]
 
     def _step_loop(self) -> bool:
         """Every communication point from the start to the stop time; ``False`` if it stopped
@@ -185,6 +311,7 @@ class Master:
         assert table is not None
         length, plan = self.scheme.plan([tb.step_ticks[n] for n in self.scheme.names],
                                         tb.output_ticks)
+        self._staged = self._stageable(plan)
         points = [(p.offset, p.record, self._bind(p.actions.gather),
                    self._bind(p.actions.advance), p.at_stop) for p in plan]
         # at the start the outputs were read while initialising: gather only keeps them
@@ -192,19 +319,27 @@ class Master:
         calls = [self.calls[n] for n in self.scheme.names]
         start, stop = tb.start_ticks, tb.stop_ticks
         num, den = tb.tick_num, tb.tick_den
-        held, rec_index = table.held, table.rec_index
-        row = np.empty(len(self.columns) + 1)
-        samplers = tuple(o.sample for o in self._samplers())
+        held, recorded = table.held, table.recorded
+        # the CSV recorder takes each row as a tuple; other observers get a reused numpy row
+        append = self.recorder.append if self.recorder is not None else None
+        samplers = tuple(o.sample for o in self.observers if overrides(o, "sample"))
+        row: Any = None
+        if samplers:
+            import numpy as np
+
+            row = np.empty(len(self.columns) + 1)
         finished = tuple(o.step_finished for o in self.observers
                          if overrides(o, "step_finished"))
         stop_request = self.stop
-        take = np.take
 
         def emit(t: float) -> None:
-            row[0] = t
-            take(held, rec_index, out=row[1:])
-            for sample in samplers:
-                sample(t, row)
+            values = (t, *recorded(held))
+            if append is not None:
+                append(values)
+            if samplers:
+                row[:] = values
+                for sample in samplers:
+                    sample(t, row)
 
         def fail(i: int, status: int, ticks: int, t: float, record: bool) -> bool:
             """Stop: note the failure; keep the row of this point (values known here)."""
@@ -253,10 +388,6 @@ class Master:
                 if stop_request.requested:  # point t done, its row written: stop here
                     return False
             base += length
-
-    def _samplers(self) -> list[Observer]:
-        own: list[Observer] = [self.recorder] if self.recorder is not None else []
-        return own + [o for o in self.observers if overrides(o, "sample")]
 
     # -- the whole run --------------------------------------------------------------------------
 
