@@ -54,7 +54,7 @@ def test_metadata_units_descriptions_and_structure(built_fmus: dict[str, Path], 
 def test_physical_bounds_and_dependencies(built_fmus: dict[str, Path]) -> None:
     plant = read_model_description(str(built_fmus["WmrPlant"]))
     by_name = {v.name: v for v in plant.modelVariables}
-    assert by_name["mass"].unit == "kg" and by_name["mass"].min == "0"
+    assert by_name["mass"].unit == "kg" and float(by_name["mass"].min) == 0.0
     assert by_name["torque_cmd"].unit == "N.m"
     assert by_name["substeps"].min == "1"
     # The plant's outputs are state only; the camera's depend on its inputs.
@@ -121,7 +121,7 @@ def test_cli_validate_and_info(built_fmus: dict[str, Path], capsys: pytest.Captu
     md = read_model_description(str(built_fmus["WmrPlant"]))
     table = {line.split()[0]: line.split() for line in out.splitlines()[8:]}
     assert set(table) == {v.name for v in md.modelVariables}
-    assert table["mass"][:6] == ["mass", "Real", "parameter", "fixed", "kg", "10"]
+    assert table["mass"][:6] == ["mass", "Real", "parameter", "fixed", "kg", "10.0"]
     assert table["x_b"][:5] == ["x_b", "Real", "output", "continuous", "m"]
 
 
@@ -185,3 +185,11 @@ def test_fmus_run_on_the_standard_library_alone(built_fmus: dict[str, Path], tmp
                               capture_output=True, text=True, timeout=60, check=False)
         assert done.returncode == 0, f"{name}: {done.stderr[-2000:]}"
         assert done.stdout.startswith("ran "), name
+
+
+def test_real_start_values_are_exact(built_fmus: dict[str, Path]) -> None:
+    """modelDescription.xml holds each Real start as the very double the FMU starts from
+    (pythonfmu writes 16 significant digits: 19.2 for 19.200000000000003, one ulp off)."""
+    md = read_model_description(str(built_fmus["BaselineController"]))
+    starts = {v.name: v.start for v in md.modelVariables if v.type == "Real" and v.start}
+    assert starts["phi_a_initial_3"] == repr(0.8 * 24.000000000000004) == "19.200000000000003"

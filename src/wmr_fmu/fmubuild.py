@@ -357,10 +357,6 @@ def _port_table(module: str, class_name: str) -> tuple[dict, type]:
     return instance.ports, cls
 
 
-def _fmt(value: float) -> str:
-    return f"{float(value):.16g}"
-
-
 def fmu_guid(name: str, digest: str) -> str:
     """The GUID of FMU ``name`` built from sources with content hash ``digest``."""
     return "{" + str(uuid.uuid5(_GUID_NAMESPACE, f"{name}-{digest}")) + "}"
@@ -384,9 +380,10 @@ def _post_process_xml(xml: bytes, name: str, ports: dict, cls: type, digest: str
         cosimulation={"canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
                       "canHandleVariableCommunicationStepSize": "true",
                       "canBeInstantiatedOnlyOncePerProcess": "false"},
-        variables={p.name: VariableEdit(unit=p.unit, description=p.description,
-                                        minimum=p.minimum, maximum=p.maximum)
-                   for p in ports.values()},
+        variables={p.name: VariableEdit(
+            unit=p.unit, description=p.description, minimum=p.minimum, maximum=p.maximum,
+            start=float(p.start) if p.type == "Real" and p.start is not None else None)
+            for p in ports.values()},
         base_units=UNIT_DEFINITIONS,
         dependencies={p.name: depends for p in ports.values() if p.causality == "output"},
         calculated_outputs=True,

@@ -33,6 +33,9 @@ class VariableEdit:
     description: str | None = None
     minimum: float | None = None  # Real and Integer
     maximum: float | None = None
+    #: Real only: the exact start value (pythonfmu writes 16 significant digits, which can be one
+    #: ulp off, e.g. 19.2 for 19.200000000000003); written back in full where a start is written
+    start: float | None = None
 
 
 @dataclass(frozen=True)
@@ -57,7 +60,7 @@ class XmlEdits:
 
 
 def _fmt_real(value: float) -> str:
-    return f"{float(value):.16g}"
+    return repr(float(value))  # the shortest text that reads back as the same double
 
 
 def _unit_definitions(root: ET.Element, units: Sequence[str],
@@ -116,6 +119,8 @@ def post_process(xml: bytes, edits: XmlEdits) -> bytes:
                     typed.set("min", _fmt_real(edit.minimum))
                 if edit.maximum is not None:
                     typed.set("max", _fmt_real(edit.maximum))
+                if edit.start is not None and "start" in typed.attrib:
+                    typed.set("start", _fmt_real(edit.start))
             elif typed is not None and typed.tag == "Integer":
                 if edit.minimum is not None:
                     typed.set("min", str(int(edit.minimum)))
