@@ -29,6 +29,7 @@ from .model.avsdc import AvsdcGains, avsdc_terms
 from .model.avskc import AvskcGains, SingularInteractionError, avskc_rhs
 from .model.camera import Camera
 from .model.projection import ParameterBox, project_rates
+from .model.regressors import depth_estimate
 from .model.robot import (
     ActuatorLimits,
     PlantModel,
@@ -307,8 +308,7 @@ def _signals(sc: ReferenceScenario, est: EstimateSettings, times: np.ndarray,
         put("controller.image_error_u", u - yd[0])
         put("controller.image_error_v", v - yd[1])
         put("controller.image_error_norm", math.hypot(u - yd[0], v - yd[1]))
-        put("controller.depth_estimate",
-            pb[0] * xb + pb[1] * yb + pb[2] * math.cos(theta) + pb[3] * math.sin(theta) + pb[4])
+        put("controller.depth_estimate", depth_estimate(pb, theta, xb, yb))
         for i, val in enumerate(pa, 1):
             put(f"controller.phi_a_{i}", val)
         for i, val in enumerate(pb, 1):
