@@ -69,7 +69,19 @@ ADAPTER_DIR = PACKAGE_DIR / "fmu_adapter"
 #: model package: the FMI adapter (state machine, ports, slave base class) and the controller
 #: contract. All of them import only the standard library, pythonfmu and each other.
 BUNDLED_MODULES: tuple[Path, ...] = (ADAPTER_DIR, PACKAGE_DIR / "fmu_contract.py")
-RUNTIME_SOURCE = PACKAGE_DIR / "fmi_runtime" / "wmr_fmi_runtime.c"
+RUNTIME_DIR = PACKAGE_DIR / "fmi_runtime"
+RUNTIME_SOURCE = RUNTIME_DIR / "wmr_fmi_runtime.c"
+#: The C sources of each FMI version's runtime binary: its own file and the shared core.
+RUNTIME_SOURCES: dict[int, tuple[Path, ...]] = {
+    2: (RUNTIME_SOURCE, RUNTIME_DIR / "wmr_fmi_common.c"),
+    3: (RUNTIME_DIR / "wmr_fmi3_runtime.c", RUNTIME_DIR / "wmr_fmi_common.c"),
+}
+#: The headers they include besides the FMI 2 ones (from FMPy): the shared core's and the
+#: vendored FMI 3.0 standard headers.
+RUNTIME_HEADERS: tuple[Path, ...] = (
+    RUNTIME_DIR / "wmr_fmi_common.h", RUNTIME_DIR / "fmi3Functions.h",
+    RUNTIME_DIR / "fmi3FunctionTypes.h", RUNTIME_DIR / "fmi3PlatformTypes.h",
+)
 #: The runtime's manifest inside the FMU (read by the C runtime at fmi2Instantiate).
 RUNTIME_MANIFEST = "resources/wmr_fmu_runtime.txt"
 #: Where the slave scripts live: ``fmus/`` of a checkout (editable install), else the copy that
@@ -165,7 +177,7 @@ def source_hash(script: Path, model_dir: Path = MODEL_DIR) -> str:
     """Digest of everything that goes into one FMU (script, model, adapter, runtime, builder)."""
     digest = hashlib.sha256()
     digest.update(__version__.encode())
-    files = [script, *(src for src, _ in bundled_files()), RUNTIME_SOURCE,
+    files = [script, *(src for src, _ in bundled_files()), *RUNTIME_SOURCES[2], RUNTIME_HEADERS[0],
              Path(__file__).resolve()]
     files += _python_sources(model_dir)
     files += _python_sources(_pythonfmu_dir())
@@ -263,16 +275,28 @@ def _libdl_stub(compiler: list[str], cache_dir: Path) -> Path | None:
     return stub_dir
 
 
-def compile_runtime(cache_dir: Path) -> Path | None:
-    """Compile the native FMI runtime (cached by source hash); None without a C compiler."""
+def compile_runtime(cache_dir: Path, fmi: int = 2) -> Path | None:
+    """Compile the native runtime of FMI version ``fmi`` (2 or 3; cached by source hash); None
+    without a C compiler.
+
+    FMI 2: ``wmr_fmi_runtime.c`` (co-simulation, ``wmrFmi2Batch``); FMI 3: ``wmr_fmi3_runtime.c``
+    (co-simulation and model exchange); both with the shared core ``wmr_fmi_common.c``.
+    """
+    if fmi not in RUNTIME_SOURCES:
+        raise WmrFmuError(f"no native runtime for FMI {fmi} (known: 2, 3)")
     ext = _shim_extension()
     if ext is None:
         return None
     import fmpy
 
     headers = Path(fmpy.__file__).resolve().parent / "c-code"
-    digest = hashlib.sha256(RUNTIME_SOURCE.read_bytes()).hexdigest()[:12]
-    target = cache_dir / f"wmr_fmi_runtime_{digest}{ext}"
+    sources = RUNTIME_SOURCES[fmi]
+    digest = hashlib.sha256()
+    for path in (*sources, *RUNTIME_HEADERS):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    stem = "wmr_fmi_runtime" if fmi == 2 else "wmr_fmi3_runtime"
+    target = cache_dir / f"{stem}_{digest.hexdigest()[:12]}{ext}"
     if target.is_file():
         return target
     compiler = _compiler()
@@ -286,8 +310,10 @@ def compile_runtime(cache_dir: Path) -> Path | None:
             link += [f"-L{stub_dir}", "-Wl,--no-as-needed"]
         link += ["-ldl"]
     with replacing(target) as tmp:
-        _run_compiler([*compiler, "-shared", "-fPIC", "-O2", "-Wall", "-I", str(headers), "-o",
-                       str(tmp), str(RUNTIME_SOURCE), *link], "the FMU runtime")
+        # the runtime's own folder first: the vendored FMI 3 headers, then FMPy's FMI 2 ones
+        _run_compiler([*compiler, "-shared", "-fPIC", "-O2", "-Wall", "-I", str(RUNTIME_DIR), "-I",
+                       str(headers), "-o", str(tmp), *map(str, sources), *link],
+                      f"the FMI {fmi} runtime")
     return target
 
 
