@@ -328,10 +328,12 @@ def _libpython() -> str:
     return ""
 
 
-def runtime_manifest(*, guid: str, name: str, files: Iterable[str]) -> str:
-    """The runtime manifest (``resources/wmr_fmu_runtime.txt``) of FMU ``name``."""
+def runtime_manifest(*, guid: str, name: str, files: Iterable[str], fmi: int = 2) -> str:
+    """The runtime manifest (``resources/wmr_fmu_runtime.txt``) of FMU ``name``; ``guid`` is the
+    FMI 2 guid or the FMI 3 instantiationToken (``fmi`` names the runtime in the comment line)."""
+    source = "wmr_fmi_runtime.c" if fmi == 2 else "wmr_fmi3_runtime.c"
     lines = [
-        f"# wmr-fmu {__version__}: read by the FMU's binary (fmi_runtime/wmr_fmi_runtime.c)",
+        f"# wmr-fmu {__version__}: read by the FMU's binary (fmi_runtime/{source})",
         f"guid={guid}",
         f"model_identifier={name}",
         f"slave_class={name}",

@@ -39,7 +39,6 @@
  */
 #define _GNU_SOURCE
 #include <limits.h>
-#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
