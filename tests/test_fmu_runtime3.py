@@ -21,7 +21,9 @@ manifest added (what a wmr-fmu FMI 3 build does). Then:
 
 from __future__ import annotations
 
+import itertools
 import json
+import math
 import platform
 import re
 import shutil
@@ -203,7 +205,7 @@ for label, cs, me in zip(("stock", "ours"), sys.argv[1:3], sys.argv[3:5]):
                           start_values={"u": 1.5, "gain": 3.0}, output=["y", "steps"])
     out[label + " cs"] = [list(map(float, row)) for row in r]
     r = fmpy.simulate_fmu(me, fmi_type="ModelExchange", stop_time=1.0, start_values={"k": 2.0},
-                          output=["x"])
+                          output=["x", "updates"])
     out[label + " me"] = [list(map(float, row)) for row in r]
 print(json.dumps(out))
 """
@@ -222,9 +224,15 @@ def test_fmpy_co_simulation_and_model_exchange(fmus: dict[str, tuple[Path, Path]
     t, y, steps = results["ours cs"][-1]
     assert (t, steps) == (1.0, 10.0)
     assert y == pytest.approx(4.5, rel=1e-12)  # y = gain * u * t
-    t, x = results["ours me"][-1]
+    t, x, updates = results["ours me"][-1]
     assert t == 1.0
-    assert x == pytest.approx(0.1353352832366127, rel=1e-2)  # exp(-k t), FMPy's Euler
+    assert x == pytest.approx(math.exp(-2.0), rel=1e-2)  # exp(-k t)
+    # the state event z = x - 1/2 = 0 at ln 2 / k (located by FMPy through
+    # fmi3GetEventIndicators), then fmi3UpdateDiscreteStates: after initialisation and there
+    assert updates == 2
+    times = [row[0] for row in results["ours me"]]
+    event = [a for a, b in itertools.pairwise(times) if a == b]
+    assert len(event) == 1 and event[0] == pytest.approx(math.log(2) / 2, abs=1e-3)
 
 
 # --------------------------------------------------------------------------- C host
@@ -300,19 +308,21 @@ def test_c_host_every_value_type(c_host: Path, fmus: dict[str, tuple[Path, Path]
 def test_c_host_model_exchange(c_host: Path, fmus: dict[str, tuple[Path, Path]],
                                tmp_path: Path) -> None:
     """Explicit Euler over fmi3GetContinuousStateDerivatives / fmi3SetContinuousStates: exactly
-    x_{k+1} = x_k + h (-k x_k); one state, no event indicators."""
+    x_{k+1} = x_k + h (-k x_k); one state, one event indicator x - 1/2."""
     folder = unzip(fmus["Decay3"][1], tmp_path / "fmu")
     _, _, refs = description(folder)
     completed = run_host(c_host, "me", folder, (folder / "resources").as_uri(),
                          f"f:{refs['k']}=2.0", f"out=f:{refs['x']},f:{refs['time']}")
     assert completed.returncode == 0, completed.stderr
-    assert "states 1 event indicators 0" in completed.stderr
+    assert "states 1 event indicators 1" in completed.stderr
     x, expected = 1.0, []
     for k in range(7):
         t = 0.0 + k * 0.1  # the host's start + k * step
         expected.append([t, x, t])
         x = x + 0.1 * (-2.0 * x)
     assert [[float(v) for v in row.split(",")] for row in completed.stdout.splitlines()] == expected
+    indicators = re.findall(r"event indicators at (\S+): (\S+)", completed.stderr)
+    assert [(float(t), float(z)) for t, z in indicators] == [(t, x - 0.5) for t, x, _ in expected[1:]]
     assert "unexpected" not in completed.stderr
 
 

@@ -9,7 +9,8 @@
  * usage: fmi3_host MODE BINARY RESOURCE_PATH TOKEN START STEP NSTEPS [ASSIGNMENT ...] out=OUT,...
  *   MODE           cs     Co-Simulation: fmi3DoStep per step
  *                  me     Model Exchange: explicit Euler, x += STEP * der(x), with fmi3SetTime,
- *                         fmi3SetContinuousStates, fmi3CompletedIntegratorStep
+ *                         fmi3SetContinuousStates, fmi3CompletedIntegratorStep; the event
+ *                         indicators after each step on stderr (no event handling)
  *                  state  cs, and after NSTEPS/2 steps: fmi3GetFMUState, serialize, go on to
  *                         NSTEPS, deserialize, fmi3SetFMUState, and the second half again
  *                         (its rows printed twice)
@@ -215,7 +216,7 @@ int main(int argc, char **argv)
         FMI(fmi3GetNumberOfContinuousStates); FMI(fmi3GetNumberOfEventIndicators);
         FMI(fmi3GetContinuousStates); FMI(fmi3GetContinuousStateDerivatives);
         FMI(fmi3SetContinuousStates); FMI(fmi3SetTime); FMI(fmi3CompletedIntegratorStep);
-        FMI(fmi3GetNominalsOfContinuousStates);
+        FMI(fmi3GetNominalsOfContinuousStates); FMI(fmi3GetEventIndicators);
         fmi3Boolean need = 1, terminate = 1, nominals = 1, values = 1, defined = 1;
         fmi3Float64 next = 0;
         CALL(fmi3UpdateDiscreteStates, c, &need, &terminate, &nominals, &values, &defined, &next);
@@ -226,8 +227,9 @@ int main(int argc, char **argv)
         CALL(fmi3GetNumberOfContinuousStates, c, &nx);
         CALL(fmi3GetNumberOfEventIndicators, c, &nz);
         fprintf(stderr, "states %zu event indicators %zu\n", nx, nz);
-        fmi3Float64 x[16], dx[16], nominal[16];
+        fmi3Float64 x[16], dx[16], nominal[16], z[16];
         if (nx > 16) nx = 16;
+        if (nz > 16) nz = 16;
         CALL(fmi3GetNominalsOfContinuousStates, c, nominal, nx);
         CALL(fmi3GetContinuousStates, c, x, nx);
         for (long k = 0; k < nsteps && !failed; k++) {
@@ -240,6 +242,11 @@ int main(int argc, char **argv)
             CALL(fmi3CompletedIntegratorStep, c, fmi3True, &enter, &stop);
             if (!failed && (enter || stop)) fprintf(stderr, "fmi3_host: unexpected step event\n");
             if (!failed) print_row(t);
+            if (!failed && nz && CALL(fmi3GetEventIndicators, c, z, nz)) {
+                fprintf(stderr, "event indicators at %.17g:", t);
+                for (size_t i = 0; i < nz; i++) fprintf(stderr, " %.17g", z[i]);
+                fprintf(stderr, "\n");
+            }
         }
     } else if (!failed && strcmp(mode, "state") == 0) {
         FMI(fmi3GetFMUState); FMI(fmi3SetFMUState); FMI(fmi3FreeFMUState);
