@@ -8,6 +8,7 @@ import tomllib
 import zipfile
 from pathlib import Path
 
+from wmr_fmu import fmubuild
 from wmr_fmu.fmubuild import FMU_NAMES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,4 +35,7 @@ def test_wheel_ships_slave_scripts_and_runtime(tmp_path: Path) -> None:
     for name in FMU_NAMES:
         assert f"wmr_fmu/_fmu_scripts/{name}.py" in names
     assert "wmr_fmu/fmi_runtime/wmr_fmi_runtime.c" in names
+    for source in {*fmubuild.RUNTIME_SOURCES[2], *fmubuild.RUNTIME_SOURCES[3],
+                   *fmubuild.RUNTIME_HEADERS}:  # both runtimes, their shared core, FMI 3 headers
+        assert f"wmr_fmu/fmi_runtime/{source.name}" in names
     assert "wmr_fmu/model/avskc.py" in names
