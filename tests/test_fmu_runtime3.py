@@ -274,6 +274,19 @@ def test_c_host_every_resource_path_form(form: str, folder_name: str, c_host: Pa
     assert errors(completed.stderr) == []
 
 
+@pytest.mark.parametrize("override", ["executable", "venv executable"])
+def test_c_host_python_override(override: str, c_host: Path, fmus: dict[str, tuple[Path, Path]],
+                                reference_rows: str, tmp_path: Path) -> None:
+    """WMR_FMU_PYTHON, as for FMI 2 (the shared discovery)."""
+    folder = unzip(fmus["Counter3"][1], tmp_path / "fmu")
+    value = {"executable": getattr(sys, "_base_executable", sys.executable),
+             "venv executable": sys.executable}[override]
+    completed = run_host(c_host, "cs", folder, str(folder / "resources"), *counter_args(folder),
+                         env=scrubbed_environment(WMR_FMU_PYTHON=value))
+    assert completed.returncode == 0, completed.stderr
+    assert completed.stdout == reference_rows
+
+
 def test_c_host_do_step_outputs(c_host: Path, fmus: dict[str, tuple[Path, Path]],
                                 tmp_path: Path) -> None:
     """fmi3DoStep's outputs: lastSuccessfulTime = t + h, no event, no early return; the slave's

@@ -36,7 +36,6 @@
 #include <unistd.h>
 #include <wchar.h>
 
-
 #include "wmr_fmi_common.h"
 
 #define MANIFEST_NAME "wmr_fmu_runtime.txt"

@@ -7,10 +7,11 @@
  *  - Drop-in: the library links nothing but libc/libdl. It does not link libpython: every Python
  *    function is looked up at fmi2Instantiate. If the host process already runs a Python (FMPy,
  *    libcosimpy, our master) that interpreter is used; otherwise the runtime finds a libpython
- *    itself, loads it RTLD_GLOBAL and initialises it with the right home (order below). A host
- *    sets no LD_PRELOAD, PATH or PYTHONHOME.
+ *    itself, loads it RTLD_GLOBAL and initialises it with the right home (order in
+ *    wmr_fmi_common.c). A host sets no LD_PRELOAD, PATH or PYTHONHOME.
  *  - Portable: C only (no libstdc++), glibc symbols bound to the oldest versions (the dl*
- *    functions are pinned below to the base version; glibc 2.34 gave them new ones).
+ *    functions are pinned to the base version in wmr_fmi_common.h; glibc 2.34 gave them new
+ *    ones).
  *  - Checked before Python is touched: the resource URI (every RFC 8089 form), the runtime
  *    manifest, the GUID and modelIdentifier, slavemodule.txt, the slave script and every bundled
  *    file. Any failure: fmi2Instantiate returns NULL after one logger message naming the item.
@@ -24,10 +25,6 @@
  *  - One more entry point beside FMI's: wmrFmi2Batch, several fmi2SetX, fmi2GetX and fmi2DoStep
  *    calls of one instance in one foreign call (one GIL acquisition), each exactly as its fmi2
  *    function; our master uses it when it finds it (see its definition below).
- *
- * Python discovery, when the process runs no Python yet (first that works wins; each failure is
- * listed in the one error message):
- *   1. WMR_FMU_PYTHON: a python executable or a libpython shared library (if set, only this);
  *
  * The parts shared with the FMI 3.0 runtime (wmr_fmi3_runtime.c) live in wmr_fmi_common.c:
  * Python discovery and start (order there), the resource URI parser, the runtime manifest
