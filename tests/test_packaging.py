@@ -36,6 +36,6 @@ def test_wheel_ships_slave_scripts_and_runtime(tmp_path: Path) -> None:
         assert f"wmr_fmu/_fmu_scripts/{name}.py" in names
     assert "wmr_fmu/fmi_runtime/wmr_fmi_runtime.c" in names
     for source in {*fmubuild.RUNTIME_SOURCES[2], *fmubuild.RUNTIME_SOURCES[3],
-                   *fmubuild.RUNTIME_HEADERS}:  # both runtimes, their shared core, FMI 3 headers
+                   *fmubuild.RUNTIME_HEADERS[3]}:  # both runtimes, their shared core, FMI 3 headers
         assert f"wmr_fmu/fmi_runtime/{source.name}" in names
     assert "wmr_fmu/model/avskc.py" in names

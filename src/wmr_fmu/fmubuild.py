@@ -76,12 +76,14 @@ RUNTIME_SOURCES: dict[int, tuple[Path, ...]] = {
     2: (RUNTIME_SOURCE, RUNTIME_DIR / "wmr_fmi_common.c"),
     3: (RUNTIME_DIR / "wmr_fmi3_runtime.c", RUNTIME_DIR / "wmr_fmi_common.c"),
 }
-#: The headers they include besides the FMI 2 ones (from FMPy): the shared core's and the
-#: vendored FMI 3.0 standard headers.
-RUNTIME_HEADERS: tuple[Path, ...] = (
-    RUNTIME_DIR / "wmr_fmi_common.h", RUNTIME_DIR / "fmi3Functions.h",
-    RUNTIME_DIR / "fmi3FunctionTypes.h", RUNTIME_DIR / "fmi3PlatformTypes.h",
-)
+#: The headers of ours they include: the shared core's and (FMI 3) the vendored FMI 3.0 standard
+#: headers; the FMI 2 standard headers come from FMPy. Sources and headers together are what a
+#: build's content hash covers of the runtime.
+RUNTIME_HEADERS: dict[int, tuple[Path, ...]] = {
+    2: (RUNTIME_DIR / "wmr_fmi_common.h",),
+    3: (RUNTIME_DIR / "wmr_fmi_common.h", RUNTIME_DIR / "fmi3Functions.h",
+        RUNTIME_DIR / "fmi3FunctionTypes.h", RUNTIME_DIR / "fmi3PlatformTypes.h"),
+}
 #: The runtime's manifest inside the FMU (read by the C runtime at fmi2Instantiate).
 RUNTIME_MANIFEST = "resources/wmr_fmu_runtime.txt"
 #: Where the slave scripts live: ``fmus/`` of a checkout (editable install), else the copy that
@@ -177,7 +179,7 @@ def source_hash(script: Path, model_dir: Path = MODEL_DIR) -> str:
     """Digest of everything that goes into one FMU (script, model, adapter, runtime, builder)."""
     digest = hashlib.sha256()
     digest.update(__version__.encode())
-    files = [script, *(src for src, _ in bundled_files()), *RUNTIME_SOURCES[2], RUNTIME_HEADERS[0],
+    files = [script, *(src for src, _ in bundled_files()), *RUNTIME_SOURCES[2], *RUNTIME_HEADERS[2],
              Path(__file__).resolve()]
     files += _python_sources(model_dir)
     files += _python_sources(_pythonfmu_dir())
@@ -292,7 +294,7 @@ def compile_runtime(cache_dir: Path, fmi: int = 2) -> Path | None:
     headers = Path(fmpy.__file__).resolve().parent / "c-code"
     sources = RUNTIME_SOURCES[fmi]
     digest = hashlib.sha256()
-    for path in (*sources, *RUNTIME_HEADERS):
+    for path in (*sources, *RUNTIME_HEADERS[fmi]):
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     stem = "wmr_fmi_runtime" if fmi == 2 else "wmr_fmi3_runtime"
