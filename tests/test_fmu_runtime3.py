@@ -136,7 +136,8 @@ def run_host(c_host: Path, mode: str, folder: Path, location: str, *args: str, s
 def counter_args(folder: Path, **assignments: str) -> list[str]:
     """u = 1.5 and the given Counter3 assignments (typed), reading y, steps and label."""
     _, _, refs = description(folder)
-    kinds = {"fail_at": "i", "interrupt_at": "i", "error_at": "i", "stop_at": "i", "big": "I",
+    kinds = {"fail_at": "i", "interrupt_at": "i", "error_at": "i", "stop_at": "i", "event_at": "i",
+             "discard_at": "i", "big": "I",
              "ubig": "U", "active": "b", "gain": "f"}
     args = [f"f:{refs['u']}=1.5"]
     args += [f"{kinds[name]}:{refs[name]}={value}" for name, value in assignments.items()]
@@ -287,20 +288,37 @@ def test_c_host_python_override(override: str, c_host: Path, fmus: dict[str, tup
     assert completed.stdout == reference_rows
 
 
+def _steps(stderr: str) -> list[tuple[int, int, int, int, float]]:
+    """(step, status, eventHandlingNeeded, earlyReturn, lastSuccessfulTime) of each fmi3DoStep"""
+    return [(int(k), int(st), int(e), int(r), float(t)) for k, st, e, r, t in re.findall(
+        r"step (\d+): status (\d) event (\d) early (\d) lastSuccessfulTime (\S+)", stderr)]
+
+
 def test_c_host_do_step_outputs(c_host: Path, fmus: dict[str, tuple[Path, Path]],
                                 tmp_path: Path) -> None:
-    """fmi3DoStep's outputs: lastSuccessfulTime = t + h, no event, no early return; the slave's
-    terminateSimulation (with a warning: the call's status stays below Error)."""
+    """fmi3DoStep's outputs: lastSuccessfulTime = t + h; the slave's eventHandlingNeeded (its
+    earlyReturn only where the host allowed early returns: not here); its terminateSimulation
+    (with a warning: the call's status stays below Error)."""
     folder = unzip(fmus["Counter3"][1], tmp_path / "fmu")
     completed = run_host(c_host, "cs", folder, str(folder / "resources"),
-                         *counter_args(folder, stop_at="3"))
+                         *counter_args(folder, stop_at="3", event_at="1"))
     assert completed.returncode == 0, completed.stderr
     assert len(completed.stdout.splitlines()) == 4  # the initial row and three steps
     assert "terminateSimulation at 0.30000000000000004" in completed.stderr
-    steps = re.findall(r"step (\d+): event (\d) early (\d) lastSuccessfulTime (\S+)",
-                       completed.stderr)
-    assert [(int(k), e, r) for k, e, r, _ in steps] == [(k, "0", "0") for k in range(3)]
-    assert [float(t) for *_, t in steps] == [k * 0.1 + 0.1 for k in range(3)]
+    assert _steps(completed.stderr) == [(0, 0, 0, 0, 0.1), (1, 0, 1, 0, 0.2),
+                                        (2, 1, 0, 0, 0.2 + 0.1)]
+
+
+def test_c_host_do_step_discard(c_host: Path, fmus: dict[str, tuple[Path, Path]],
+                                tmp_path: Path) -> None:
+    """do_step returning False is fmi3Discard (as pythonfmu3), lastSuccessfulTime the step's start."""
+    folder = unzip(fmus["Counter3"][1], tmp_path / "fmu")
+    completed = run_host(c_host, "cs", folder, str(folder / "resources"),
+                         *counter_args(folder, discard_at="2"))
+    assert completed.returncode == 2
+    assert _steps(completed.stderr)[-1] == (2, 2, 0, 0, 0.1 + 0.1)
+    assert "fmi3DoStep returned 2" in completed.stderr
+    assert errors(completed.stderr) == []
 
 
 def test_c_host_every_value_type(c_host: Path, fmus: dict[str, tuple[Path, Path]],

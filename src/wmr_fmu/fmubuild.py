@@ -282,7 +282,11 @@ def compile_runtime(cache_dir: Path, fmi: int = 2) -> Path | None:
     without a C compiler.
 
     FMI 2: ``wmr_fmi_runtime.c`` (co-simulation, ``wmrFmi2Batch``); FMI 3: ``wmr_fmi3_runtime.c``
-    (co-simulation and model exchange); both with the shared core ``wmr_fmi_common.c``.
+    (co-simulation and model exchange); both with the shared core ``wmr_fmi_common.c``. An FMI 3
+    FMU carries the binary as ``binaries/<arch>-<os>/<modelIdentifier>.so`` (``x86_64-linux``)
+    and :func:`runtime_manifest` with ``guid=<instantiationToken>, fmi=3`` as
+    :data:`RUNTIME_MANIFEST`; its content hash covers ``RUNTIME_SOURCES[3]`` and
+    ``RUNTIME_HEADERS[3]``.
     """
     if fmi not in RUNTIME_SOURCES:
         raise WmrFmuError(f"no native runtime for FMI {fmi} (known: 2, 3)")

@@ -99,10 +99,11 @@ static int co_simulate(double start, double step, long first, long last)
         fmi3Boolean event = 1, terminate = 1, early = 1;
         fmi3Float64 reached = -1;
         double t = start + (double)k * step;
-        if (!CALL(fmi3DoStep, c, t, step, fmi3False, &event, &terminate, &early, &reached)) break;
+        fmi3Status status = fmi3DoStep(c, t, step, fmi3False, &event, &terminate, &early, &reached);
+        fprintf(stderr, "step %ld: status %d event %d early %d lastSuccessfulTime %.17g\n", k,
+                (int)status, (int)event, (int)early, reached);
+        if (!check("fmi3DoStep", status)) break;
         print_row(start + (double)(k + 1) * step);
-        fprintf(stderr, "step %ld: event %d early %d lastSuccessfulTime %.17g\n", k, (int)event,
-                (int)early, reached);
         if (terminate) {
             fprintf(stderr, "terminateSimulation at %.17g\n", reached);
             return 1;

@@ -33,6 +33,8 @@ class Counter3(Fmi3Slave):
         self.interrupt_at = -1  # do_step raises KeyboardInterrupt (Error)
         self.error_at = -1  # do_step logs an error and returns True (Error)
         self.stop_at = -1  # do_step asks to terminate, with a warning
+        self.event_at = -1  # do_step reports an event and an early return (the host allows none)
+        self.discard_at = -1  # do_step returns False (Discard)
         self.big = -(2**40)
         self.ubig = 2**63 + 5
         self.active = True
@@ -44,7 +46,7 @@ class Counter3(Fmi3Slave):
         self.register_variable(Float64("y", causality=Fmi3Causality.output))
         self.register_variable(Int32("steps", causality=Fmi3Causality.output,
                                      variability=Fmi3Variability.discrete))
-        for name in ("fail_at", "interrupt_at", "error_at", "stop_at"):
+        for name in ("fail_at", "interrupt_at", "error_at", "stop_at", "event_at", "discard_at"):
             self.register_variable(Int32(name, start=-1, **TUNABLE))
         self.register_variable(Int64("big", start=-(2**40), **TUNABLE))
         self.register_variable(UInt64("ubig", start=2**63 + 5, **TUNABLE))
@@ -57,6 +59,8 @@ class Counter3(Fmi3Slave):
             raise RuntimeError(f"boom at step {self.steps}")
         if self.steps == self.interrupt_at:
             raise KeyboardInterrupt
+        if self.steps == self.discard_at:
+            return False
         if self.active:
             self.y += self.gain * self.u * step_size
         self.steps += 1
@@ -67,4 +71,6 @@ class Counter3(Fmi3Slave):
         if self.steps == self.stop_at:
             self.log("stopping", Fmi3Status.warning)
             return Fmi3StepResult(status=Fmi3Status.warning, terminateSimulation=True)
+        if self.steps - 1 == self.event_at:
+            return Fmi3StepResult(eventHandlingNeeded=True, earlyReturn=True)
         return True
