@@ -29,6 +29,10 @@ the image coordinate).
 The held torque makes the loop stable only for controller steps below ≈ 0.3 ms at β_y = 10
 whatever the source of ẏ (the velocity feedback −N̂ᵀβ_y ẑ r_y is stiff): run this FMU at that
 rate with a slower camera; ``docs/fidelity.md`` gives the camera-rate × estimator table.
+
+For hosts that set no String or Boolean: ``velocity_estimator_code`` (0 = use
+``velocity_estimator``, 1 = model, 2 = finite_difference, 3 = fused) and ``phi_d_bounded_code``
+(0 = use ``phi_d_bounded``, 1 = false, 2 = true).
 """
 
 from pythonfmu import DefaultExperiment
@@ -45,6 +49,7 @@ from wmr_fmu.fmu_contract import (
 )
 from wmr_fmu.model.avsdc import VELOCITY_ESTIMATORS, AvsdcGains
 from wmr_fmu.model.avsdc import AvsdcController as AvsdcLaw
+from wmr_fmu.model.choices import PHI_D_BOUNDED, VELOCITY_ESTIMATOR
 from wmr_fmu.model.projection import ParameterBox
 from wmr_fmu.model.robot import RobotParameters
 
@@ -77,8 +82,8 @@ class AvsdcController(WmrSlave):
                        minimum=0.0)
         self.parameter("adaptation_gain_d", gains.adaptation_gain_d, "adaptation gain Φ_d", "1",
                        minimum=0.0)
-        self.parameter("velocity_estimator", "model",
-                       f"image velocity estimate: {' | '.join(VELOCITY_ESTIMATORS)}")
+        self.choice(VELOCITY_ESTIMATOR,
+                    f"image velocity estimate: {' | '.join(VELOCITY_ESTIMATORS)}")
         self.parameter("frame_period", 0.0,
                        "camera frame period seen by the estimator (0 = every controller step)",
                        "s", minimum=0.0)
@@ -86,9 +91,9 @@ class AvsdcController(WmrSlave):
         for i, unit in enumerate(PHI_D_UNITS, 1):
             self.parameter(f"phi_d_initial_{i}", DEFAULT_ESTIMATES.phi_d_initial[i - 1],
                            f"initial estimate of φ_d element {i}", unit)
-        self.parameter("phi_d_bounded", False,
-                       "project φ̂_d onto [phi_d_lower, phi_d_upper] (beyond the paper; false = "
-                       "free, as (48))", kind="Boolean")
+        self.choice(PHI_D_BOUNDED,
+                    "project φ̂_d onto [phi_d_lower, phi_d_upper] (beyond the paper; false = "
+                    "free, as (48))")
         for kind, factor in (("lower", 0.6), ("upper", 1.3)):
             for i, unit in enumerate(PHI_D_UNITS, 1):
                 self.parameter(f"phi_d_{kind}_{i}", factor * _TRUE_PHI_D[i - 1],
@@ -119,11 +124,12 @@ class AvsdcController(WmrSlave):
         box_d: ParameterBox | None = ParameterBox(tuple(self.vector("phi_d_lower_", 5)),
                                                   tuple(self.vector("phi_d_upper_", 5)),
                                                   name="phi_d")
-        if not p["phi_d_bounded"]:
+        if not self.choice_value("phi_d_bounded"):
             box_d = None
         self.law = AvsdcLaw(
             gains, box_a, box_b, self.vector("phi_a_initial_", 8), self.vector("phi_b_initial_", 5),
-            self.vector("phi_d_initial_", 5), velocity_estimator=p["velocity_estimator"],
+            self.vector("phi_d_initial_", 5),
+            velocity_estimator=self.choice_value("velocity_estimator"),
             frame_period=p["frame_period"], box_d=box_d,
         )
         self.held_command = (0.0, 0.0)

@@ -13,7 +13,9 @@ NaN; 0 before the first visible frame: not a measurement) and a warning is logge
 is lost or the point is not visible from the start (an info message when it returns).
 ``depth`` is the true depth, for logging only (a controller must not use it). Pose and intrinsic
 parameters set while ``preset`` is not ``custom`` are ignored, with a warning at the end of
-initialisation naming them.
+initialisation naming them. ``preset_code`` (Integer: 0 = use ``preset``, 1 = pcc, 2 = upcc,
+3 = custom; :data:`wmr_fmu.model.choices.CAMERA_PRESET`) selects the same for hosts that set no
+String.
 """
 
 import math
@@ -32,6 +34,7 @@ from wmr_fmu.model.camera import (
     camera_from_preset,
     camera_parameters_ignored,
 )
+from wmr_fmu.model.choices import CAMERA_PRESET
 
 _PCC = CAMERA_PRESETS["pcc"]
 
@@ -50,8 +53,8 @@ class CameraSensor(WmrSlave):
 
     def declare(self) -> None:
         intr, pose = _PCC.intrinsics, _PCC.pose
-        self.parameter(
-            "preset", "pcc",
+        self.choice(
+            CAMERA_PRESET,
             "camera of Table 1: pcc | upcc, or custom (then the explicit intrinsics and pose "
             "below are used; with a preset they are ignored, with a warning)",
         )
@@ -94,7 +97,7 @@ class CameraSensor(WmrSlave):
 
     def setup(self) -> None:
         p = self.values
-        preset = str(p["preset"]).lower()
+        preset = str(self.choice_value("preset")).lower()  # preset, or preset_code
         if preset == "custom":
             self.camera = Camera(
                 Intrinsics(p["focal_length"], p["scale_u"], p["scale_v"], p["principal_u"],
@@ -125,7 +128,7 @@ class CameraSensor(WmrSlave):
         self.frame_noise = self._draw_noise()
 
     def parameter_warnings(self) -> list[str]:
-        preset = str(self.values["preset"])
+        preset = str(self.choice_value("preset"))
         ignored = camera_parameters_ignored(
             preset, self.changed_parameters(CUSTOM_CAMERA_PARAMETERS))
         if not ignored:

@@ -3,12 +3,14 @@
 Shapes: ``circle`` (56), ``line`` (57) and ``figure_eight`` (a Lissajous curve), from
 ``wmr_fmu.model.trajectory``. Outputs are evaluated at the communication points. Parameters set
 to a value other than their default that the chosen shape does not use are ignored, with a
-warning at the end of initialisation naming them.
+warning at the end of initialisation naming them. ``shape_code`` (Integer: 0 = use ``shape``,
+1 = circle, 2 = line, 3 = figure_eight) selects the shape for hosts that set no String.
 """
 
 from pythonfmu import DefaultExperiment
 
 from wmr_fmu.fmu_adapter import WmrSlave
+from wmr_fmu.model.choices import TRAJECTORY_SHAPE
 from wmr_fmu.model.trajectory import (
     ALL_TRAJECTORY_PARAMETERS,
     TRAJECTORY_SHAPES,
@@ -26,7 +28,7 @@ class ImageTrajectory(WmrSlave):
     state_attributes = ("trajectory",)
 
     def declare(self) -> None:
-        self.parameter("shape", "circle", f"trajectory shape: {' | '.join(TRAJECTORY_SHAPES)}")
+        self.choice(TRAJECTORY_SHAPE, f"trajectory shape: {' | '.join(TRAJECTORY_SHAPES)}")
         self.parameter("center_u", 310.0, "centre (circle, figure eight) or start (line), u", "px")
         self.parameter("center_v", 340.0, "centre (circle, figure eight) or start (line), v", "px")
         self.parameter("amplitude_u", 10.0, "amplitude along u (circle, figure eight)", "px")
@@ -45,7 +47,7 @@ class ImageTrajectory(WmrSlave):
     def setup(self) -> None:
         p = self.values
         self.trajectory = trajectory_from_shape(
-            p["shape"],
+            self.choice_value("shape"),  # shape, or shape_code
             center_u=p["center_u"],
             center_v=p["center_v"],
             amplitude_u=p["amplitude_u"],
@@ -57,7 +59,7 @@ class ImageTrajectory(WmrSlave):
         )
 
     def parameter_warnings(self) -> list[str]:
-        shape = str(self.values["shape"])
+        shape = str(self.choice_value("shape"))
         ignored = trajectory_parameters_ignored(
             shape, self.changed_parameters(ALL_TRAJECTORY_PARAMETERS))
         if not ignored:

@@ -8,12 +8,14 @@ inputs (held over a step) plus the built-in f(t) = [A sin(r t + φ), A cos(r t +
 A = ``disturbance_amplitude`` (0 = off; the paper's TCC uses 3), evaluated at every RK4 stage.
 Inputs are held over a communication step, integrated with ``substeps`` fixed RK4 steps
 (``wmr_fmu.model.robot.PlantModel``). The true mass, inertia, friction and feature offset are
-parameters of this FMU only: the controllers never see them.
+parameters of this FMU only: the controllers never see them. ``mode_code`` (Integer: 0 = use
+``mode``, 1 = kinematic, 2 = dynamic) selects the mode for hosts that set no String.
 """
 
 from pythonfmu import DefaultExperiment
 
 from wmr_fmu.fmu_adapter import WmrSlave
+from wmr_fmu.model.choices import PLANT_MODE
 from wmr_fmu.model.robot import (
     PLANT_MODES,
     ActuatorLimits,
@@ -35,7 +37,7 @@ class WmrPlant(WmrSlave):
     state_attributes = ("plant",)
 
     def declare(self) -> None:
-        self.parameter("mode", "kinematic", f"plant mode: {' | '.join(PLANT_MODES)}")
+        self.choice(PLANT_MODE, f"plant mode: {' | '.join(PLANT_MODES)}")
         self.parameter("x0", 0.1, "initial axle midpoint x_b", "m")
         self.parameter("y0", 0.1, "initial axle midpoint y_b", "m")
         self.parameter("theta0", 0.0, "initial heading θ", "rad")
@@ -100,7 +102,7 @@ class WmrPlant(WmrSlave):
             max_angular_velocity=p["max_angular_velocity"],
         )
         self.plant = PlantModel(
-            robot, p["mode"], x0=p["x0"], y0=p["y0"], theta0=p["theta0"], v0=p["v0"],
+            robot, self.choice_value("mode"), x0=p["x0"], y0=p["y0"], theta0=p["theta0"], v0=p["v0"],
             omega0=p["omega0"], actuator_time_constant=p["actuator_time_constant"], limits=limits,
             disturbance=SinusoidalDisturbance(p["disturbance_amplitude"], p["disturbance_rate"],
                                               p["disturbance_phase"])

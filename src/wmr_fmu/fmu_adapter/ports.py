@@ -6,7 +6,12 @@ values of one slave instance and registers each port with pythonfmu; it builds, 
 are declared, the tables the hot path uses (names by value reference, the input references a
 setter may write unchecked, C-level getters of the Real inputs and the outputs).
 
-Imports only the standard library and pythonfmu (bundled in every FMU).
+A *choice* (:meth:`PortTable.choice`) is a String or Boolean parameter with a fixed set of
+values and its Integer companion ``<name>_code``, declared from one table
+(:class:`wmr_fmu.model.choices.Choice`); both ports carry the table in :attr:`Port.choice`.
+
+Imports only the standard library, pythonfmu and the bundled model's choice tables (bundled in
+every FMU).
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ from typing import Any
 
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable, String
+
+from ..model.choices import Choice
 
 VARIABLE_CLASSES: dict[str, type[ScalarVariable]] = {
     "Real": Real,
@@ -40,6 +47,9 @@ class Port:
     unit: str | None = None
     minimum: float | None = None
     maximum: float | None = None
+    #: The choice table of a choice's String/Boolean parameter and of its Integer companion
+    #: ``<name>_code`` (codes 1..n = the items in order, 0 = use the String/Boolean parameter).
+    choice: Choice | None = None
 
     @property
     def variability(self) -> str:
@@ -98,6 +108,8 @@ class PortTable:
     def _init_ports(self) -> None:
         self.ports = {}
         self.values = {}
+        #: The declared choices, by parameter name (their companions come after every port).
+        self.choices: dict[str, Choice] = {}
         self._names_cache: dict[tuple, tuple[str, ...]] = {}
         self._ports_by_vr: dict[str, dict[int, Port]] = {kind: {} for kind in VARIABLE_CLASSES}
 
@@ -151,6 +163,31 @@ class PortTable:
                   maximum: float | None = None) -> None:
         self._port(Port(name, kind or kind_of(start), "parameter", start, description, unit,
                         minimum, maximum))
+
+    def choice(self, choice: Choice, description: str) -> None:
+        """Declare the String/Boolean parameter of ``choice`` here and its Integer companion
+        ``<name>_code`` (start 0: use the parameter; 1..n: the items in order) after every other
+        port (:meth:`_declare_companions`), so the value references of the ports declared before
+        companions existed stay as they were."""
+        if choice.name in self.choices:
+            raise ValueError(f"choice {choice.name!r} declared twice")
+        self._port(Port(choice.name, choice.kind, "parameter", choice.start,
+                        f"{description}; or set {choice.code_name}", choice=choice))
+        self.choices[choice.name] = choice
+
+    def _declare_companions(self) -> None:
+        """The Integer companions of the declared choices, in declaration order (after
+        :meth:`declare`)."""
+        for choice in self.choices.values():
+            self._port(Port(choice.code_name, "Integer", "parameter", 0, choice.code_description(),
+                            minimum=0, maximum=len(choice.items), choice=choice))
+
+    def choice_value(self, name: str) -> Any:
+        """The value in effect of choice ``name`` (String or Boolean): the parameter, or the item
+        its companion selects (ValueError naming both when they disagree, or a code out of
+        range)."""
+        choice = self.choices[name]
+        return choice.resolve(self.values[name], int(self.values[choice.code_name]))
 
     def input(self, name: str, start: Any, description: str, unit: str | None = None, *,
               kind: str | None = None, minimum: float | None = None,

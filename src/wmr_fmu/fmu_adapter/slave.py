@@ -1,7 +1,8 @@
 """``WmrSlave``: the FMI plumbing every wmr-fmu slave shares (entry points, checks, FMU state).
 
 A slave script subclasses :class:`WmrSlave`, declares its ports in :meth:`WmrSlave.declare`
-(name, type, causality, unit, start, description, min/max; see :mod:`.ports`) and implements
+(name, type, causality, unit, start, description, min/max; choices with their Integer companions;
+see :mod:`.ports`) and implements
 three hooks:
 
 - :meth:`WmrSlave.setup` — build the model objects from the parameters (``ValueError`` from the
@@ -102,6 +103,7 @@ class WmrSlave(PortTable, Fmi2Slave):
         self.initial_outputs_stale = False  # initial unknowns in Initialization Mode (see below)
         self._init_ports()
         self.declare()
+        self._declare_companions()  # the choices' Integer companions, after every other port
         self._build_tables(self.direct_feedthrough)
 
     # ---------------------------------------------------------------------- slave hooks

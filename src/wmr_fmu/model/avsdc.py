@@ -23,11 +23,13 @@ from typing import NamedTuple
 
 from ._checks import require_non_negative, require_positive
 from .avskc import solve_2x2
+from .choices import VELOCITY_ESTIMATOR
 from .projection import ParameterBox, integrate_projected, project_rates
 
 Vec = Sequence[float]
 
-VELOCITY_ESTIMATORS: tuple[str, ...] = ("model", "finite_difference", "fused")
+#: The image velocity estimators (the table: :data:`.choices.VELOCITY_ESTIMATOR`).
+VELOCITY_ESTIMATORS: tuple[str, ...] = VELOCITY_ESTIMATOR.names
 
 
 @dataclass(frozen=True)

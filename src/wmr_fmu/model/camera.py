@@ -18,6 +18,7 @@ from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING
 
 from ._checks import require_finite, require_positive
+from .choices import CAMERA_PRESET
 
 if TYPE_CHECKING:
     import numpy as np
@@ -277,6 +278,8 @@ CAMERA_PRESETS: dict[str, Camera] = {
     "pcc": Camera(Intrinsics(), CameraPose(position=(1.0, 1.0, 3.0), roll=math.pi)),
     "upcc": Camera(Intrinsics(), CameraPose(position=(1.0, 1.0, 3.0), roll=math.pi - math.pi / 10)),
 }
+if (*CAMERA_PRESETS, "custom") != CAMERA_PRESET.names:  # pragma: no cover - table out of step
+    raise ImportError(f"choices.CAMERA_PRESET {CAMERA_PRESET.names} != presets {tuple(CAMERA_PRESETS)}")
 
 
 #: CameraSensor parameters that describe the camera itself: used only with ``preset = "custom"``

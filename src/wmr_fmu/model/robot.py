@@ -17,11 +17,13 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from ._checks import require_finite, require_non_negative, require_positive
+from .choices import PLANT_MODE
 
 if TYPE_CHECKING:
     import numpy as np
 
-PLANT_MODES: tuple[str, ...] = ("kinematic", "dynamic")
+#: The plant modes (the table: :data:`.choices.PLANT_MODE`).
+PLANT_MODES: tuple[str, ...] = PLANT_MODE.names
 
 
 @dataclass(frozen=True)

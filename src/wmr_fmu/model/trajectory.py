@@ -7,6 +7,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, fields
 
 from ._checks import require_finite
+from .choices import TRAJECTORY_SHAPE
 
 Vec2 = tuple[float, float]
 TrajectorySample = tuple[Vec2, Vec2, Vec2]
@@ -97,8 +98,11 @@ Trajectory = Circle | Line | FigureEight
 _SHAPES: dict[str, type[Circle] | type[Line] | type[FigureEight]] = {
     "circle": Circle, "line": Line, "figure_eight": FigureEight,
 }
-#: Shape names accepted by :func:`trajectory_from_shape` (and the trajectory FMU's ``shape``).
-TRAJECTORY_SHAPES: tuple[str, ...] = tuple(_SHAPES)
+#: Shape names accepted by :func:`trajectory_from_shape` (and the trajectory FMU's ``shape``), in
+#: the order of their codes (the table: :data:`.choices.TRAJECTORY_SHAPE`).
+TRAJECTORY_SHAPES: tuple[str, ...] = TRAJECTORY_SHAPE.names
+if tuple(_SHAPES) != TRAJECTORY_SHAPES:  # pragma: no cover - the table out of step with the model
+    raise ImportError(f"choices.TRAJECTORY_SHAPE {TRAJECTORY_SHAPES} != shapes {tuple(_SHAPES)}")
 #: The parameters each shape uses (its fields); :func:`trajectory_from_shape` takes them all.
 TRAJECTORY_PARAMETERS: dict[str, tuple[str, ...]] = {
     shape: tuple(f.name for f in fields(cls)) for shape, cls in _SHAPES.items()
