@@ -20,6 +20,7 @@ from wmr_fmu import ssp
 from wmr_fmu.cli import main
 from wmr_fmu.errors import WmrFmuError
 from wmr_fmu.master.timebase import fraction_gcd
+from wmr_fmu.model.choices import CHOICES
 
 NS = {"ssd": ssp.SSD_NS, "ssc": ssp.SSC_NS, "ssv": ssp.SSV_NS, "osp": ssp.OSP_ANNOTATION_NS,
       "oms": ssp.OMS_NS, "wmr": ssp.WMR_NS}
@@ -29,6 +30,19 @@ NS = {"ssd": ssp.SSD_NS, "ssc": ssp.SSC_NS, "ssv": ssp.SSV_NS, "osp": ssp.OSP_AN
 def upcc_ssp(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("ssp") / "upcc.ssp"
     return ssp.export_ssp(load("upcc", "0.5"), out, resolve_fmu=resolver(built_fmus))
+
+
+def as_written(parameters: dict) -> dict:
+    """Scenario parameters as the export writes them: a choice of our FMUs (the table
+    ``wmr_fmu.model.choices.CHOICES``) as its Integer companion ``<name>_code`` and code."""
+    out = {}
+    for name, value in parameters.items():
+        choice = CHOICES.get(name)
+        if choice is None:
+            out[name] = value
+        else:
+            out[choice.code_name] = choice.codes()[choice.text(value)]
+    return out
 
 
 def _ssd(archive: Path) -> etree._Element:
@@ -91,7 +105,8 @@ def test_exported_ssd_content_matches_the_scenario_and_the_fmus(
             kind = etree.QName(typed).localname
             text = typed.get("value")
             values[p.get("name")] = {"Real": float, "Integer": int, "String": str}[kind](text)
-        assert values == spec.parameters
+        assert values == as_written(spec.parameters)
+        assert not {"String", "Boolean"} & {variables[n].type for n in values}, values
     connections = {
         f"{c.get('startElement')}.{c.get('startConnector')} -> "
         f"{c.get('endElement')}.{c.get('endConnector')}"
@@ -470,7 +485,7 @@ def test_cli_exports(built_fmus: dict[str, Path], tmp_path: Path,
         assert (folder / simulators[name].get("source")).is_file()
         initial = {iv.get("variable"): iv[0].get("value")
                    for iv in simulators[name].iterfind("o:InitialValues/o:InitialValue", osp)}
-        assert set(initial) == set(spec.parameters)
+        assert set(initial) == set(as_written(spec.parameters))
     assert len(xml.findall("o:Connections/o:VariableConnection", osp)) == len(
         scenario.connections)
     assert Fraction(xml.findtext("o:BaseStepSize", namespaces=osp)) == fraction_gcd(

@@ -11,6 +11,11 @@ the FMUs and runs :func:`wmr_fmu.master.checks.check_scenario` (connections with
 units, parameters, parameter use, recorded signals, algebraic loops); what is written comes from
 its result (the checked connections and parameter values). This module adds only what the file
 format cannot hold (non-finite Real values, Enumeration parameters and connectors).
+
+A choice of our FMUs (``preset``, ``mode``, ``shape``, ``velocity_estimator``, ``phi_d_bounded``:
+:mod:`wmr_fmu.model.choices`) is written as its Integer companion ``<name>_code`` instead of the
+String/Boolean: every SSP tool can set an Integer (FMPy's ``simulate_ssp`` sets no String and reads
+an ``ssv:Boolean`` ``false`` as true); :func:`wmr_fmu.ssp.load_ssp` reads it back as the String.
 """
 
 from __future__ import annotations
@@ -49,6 +54,7 @@ from .model import (
     add_annotation,
     add_connection,
     add_connector,
+    choice_companion,
     format_real,
     format_seconds_decimal,
     format_seconds_exact,
@@ -118,16 +124,30 @@ def parameter_text(where: str, var: Variable, value: Any) -> str:
     raise WmrFmuError(f"{where}: parameters of type {t} cannot be exported")
 
 
+def as_written(fmu: LoadedFmu, var: Variable, value: Any) -> tuple[Variable, Any]:
+    """The parameter and value an export writes: a choice's Integer companion and code
+    (:func:`~.model.choice_companion`) for a choice's String/Boolean, else ``var``, ``value``."""
+    companion = choice_companion(fmu.variables, var.name)
+    if companion is None:
+        return var, value
+    choice, code_var = companion
+    return code_var, choice.code_of(value)
+
+
 def checked_export(scenario: Scenario, resolve_fmu: FmuResolver | None = None) -> ExportedSystem:
     """The scenario's FMUs (the master's :func:`resolve_fmus`) and every check a run makes."""
     _, instance_fmu = resolve_fmus(scenario, resolve_fmu)
     checked = check_scenario(scenario, instance_fmu)  # warnings: the run gives them
-    bound = {
-        name: [(var, parameter_text(scenario.where(f"instances.{name}.parameters.{var.name}"),
-                                    var, value))
-               for var, value in values]
-        for name, values in checked.parameters.items()
-    }
+    bound = {}
+    for name, values in checked.parameters.items():
+        given = {var.name for var, _ in values}
+        # a choice given both ways stays as given (the FMU checks that the two agree)
+        written = [(var, value) if f"{var.name}_code" in given
+                   else as_written(instance_fmu[name], var, value) for var, value in values]
+        bound[name] = [
+            (var, parameter_text(scenario.where(f"instances.{name}.parameters.{var.name}"), var,
+                                 value))
+            for var, value in written]
     return ExportedSystem(checked, archive_members(instance_fmu), bound)
 
 

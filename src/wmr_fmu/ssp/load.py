@@ -52,6 +52,7 @@ from .model import (
     SSV_NS,
     Connector,
     Experiment,
+    choice_companion,
     experiment_of,
     format_seconds_exact,
     parse_xml,
@@ -270,10 +271,32 @@ def load_ssp(path: Path | str, *, extract_dir: Path | None = None) -> Scenario:
         raise _as_component_error(exc, scenario, components, where) from None
     try:
         _check_declarations(components, instance_fmu, where)
+        choices = {name: _choices_as_written(spec.parameters, instance_fmu[name])
+                   for name, spec in scenario.instances.items()}
     finally:
         for fmu in fmus.values():
             fmu.cleanup()
+    if any(choices[name] != spec.parameters for name, spec in scenario.instances.items()):
+        for name, parameters in choices.items():
+            data["instances"][name]["parameters"] = parameters
+        scenario = parse_scenario(data, ssp)  # the same scenario, with its choices as Strings
     return scenario
+
+
+def _choices_as_written(parameters: dict[str, Any], fmu: LoadedFmu) -> dict[str, Any]:
+    """``parameters`` with a choice's Integer companion ``<name>_code`` = k ≥ 1 (what our export
+    writes, :func:`wmr_fmu.ssp.export.as_written`) as the String/Boolean ``<name>`` it selects,
+    where the FMU declares that choice and ``<name>`` is not given too; the rest as it is."""
+    out: dict[str, Any] = {}
+    for key, value in parameters.items():
+        name = key.removesuffix("_code")
+        companion = choice_companion(fmu.variables, name) if name != key else None
+        if (companion is not None and isinstance(value, int) and not isinstance(value, bool)
+                and 1 <= value <= len(companion[0].items) and name not in parameters):
+            out[name] = companion[0].value_of(value)
+        else:
+            out[key] = value
+    return out
 
 
 def _as_component_error(exc: WmrFmuError, scenario: Scenario,

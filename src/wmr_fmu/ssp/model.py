@@ -18,6 +18,7 @@ from lxml import etree
 
 from ..errors import WmrFmuError
 from ..master.fmu import Variable
+from ..model.choices import CHOICES, Choice
 from ..scenario import ParameterValue
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -45,6 +46,20 @@ PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
 
 #: Connector and parameter types written and read (``ssc:``/``ssv:`` element names).
 VALUE_TYPES = ("Real", "Integer", "Boolean", "String")
+
+
+def choice_companion(variables: dict[str, Variable], name: str) -> tuple[Choice, Variable] | None:
+    """The choice table and Integer companion of parameter ``name`` when the FMU (its
+    ``variables``) declares a choice of :data:`wmr_fmu.model.choices.CHOICES` there: a
+    String/Boolean parameter ``name`` and an Integer parameter ``<name>_code`` (our FMUs)."""
+    choice = CHOICES.get(name)
+    if choice is None:
+        return None
+    var, code = variables.get(name), variables.get(choice.code_name)
+    if (var is None or code is None or var.causality != "parameter" or var.type != choice.kind
+            or code.causality != "parameter" or code.type != "Integer"):
+        return None
+    return choice, code
 
 
 def q(ns: str, tag: str) -> str:
