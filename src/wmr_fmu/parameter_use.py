@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 from .errors import WmrFmuError
 from .model.camera import camera_parameters_ignored
+from .model.choices import CHOICES
 from .model.settings import estimate_parameter_names
 from .model.trajectory import TRAJECTORY_PARAMETERS, trajectory_parameters_ignored
 
@@ -40,7 +41,13 @@ CONTROLLERS: dict[str, bool] = {
 
 
 def _selector(parameters: Mapping[str, object], fmu: LoadedFmu, name: str) -> str | None:
-    """The value of a String parameter such as ``preset``: given, else the FMU's start value."""
+    """The value of a String parameter such as ``preset``: the item its Integer companion
+    ``preset_code`` ≥ 1 selects (:mod:`wmr_fmu.model.choices`), else given, else the FMU's start
+    value (a code out of range, or disagreeing with the String, is the FMU's error)."""
+    choice = CHOICES[name]
+    code = parameters.get(choice.code_name)
+    if isinstance(code, int) and 1 <= code <= len(choice.items):
+        return str(choice.value_of(code))
     if name in parameters:
         value = parameters[name]
         return value if isinstance(value, str) else None
