@@ -39,6 +39,7 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+import types
 import uuid
 import zipfile
 from collections.abc import Iterable
@@ -128,8 +129,14 @@ def _python_sources(directory: Path) -> list[Path]:
     return sorted(p for p in directory.rglob("*.py") if "__pycache__" not in p.parts)
 
 
-def bundled_files() -> list[tuple[Path, str]]:
-    """Every file of :data:`BUNDLED_MODULES`: (source, path inside the bundle package)."""
+#: The adapter's framework flavour of each FMI version (an FMU bundles only its own).
+_FLAVOURS = {2: "fmu_adapter/fmi2.py", 3: "fmu_adapter/fmi3.py"}
+
+
+def bundled_files(fmi: int = 2) -> list[tuple[Path, str]]:
+    """Every file of :data:`BUNDLED_MODULES` an FMI ``fmi`` FMU bundles: (source, path inside
+    the bundle package); the adapter's flavour module of the other FMI version is left out."""
+    others = {path for version, path in _FLAVOURS.items() if version != fmi}
     files = []
     for module in BUNDLED_MODULES:
         if module.is_dir():
@@ -137,7 +144,7 @@ def bundled_files() -> list[tuple[Path, str]]:
                       for src in _python_sources(module)]
         else:
             files.append((module, module.name))
-    return files
+    return [(src, relative) for src, relative in files if relative not in others]
 
 
 def _pythonfmu_dir() -> Path:
@@ -556,8 +563,12 @@ def build_record(fmu: Path) -> dict | None:
         return None
 
 
-def ensure_built(name: str, out: Path | None = None) -> Path:
-    """Path of FMU ``name`` in ``out``, (re)built if missing or built from other sources."""
+def ensure_built(name: str, out: Path | None = None, *, fmi: int = 2) -> Path:
+    """Path of FMU ``name`` in ``out``, (re)built if missing or built from other sources.
+    ``fmi=3``: the FMI 3.0 variant (:func:`wmr_fmu.fmubuild3.ensure_built`, default directory
+    ``<build dir>/fmi3``)."""
+    if fmi != 2:
+        return _fmi3_module(fmi).ensure_built(name, out)
     out = Path(out) if out is not None else DEFAULT_BUILD_DIR
     target = out / f"{name}.fmu"
     if not SLAVE_DIR.is_dir() and target.is_file() and name in FMU_NAMES:
@@ -569,8 +580,20 @@ def ensure_built(name: str, out: Path | None = None) -> Path:
     return target
 
 
-def build_all(out: Path | None = None, names: Iterable[str] | None = None) -> dict[str, Path]:
-    """Build the named FMUs (default: all of :data:`FMU_NAMES`) into ``out``."""
+def _fmi3_module(fmi: int) -> types.ModuleType:
+    if fmi != 3:
+        raise WmrFmuError(f"FMI version {fmi!r} is not supported (2 or 3)")
+    from . import fmubuild3
+
+    return fmubuild3
+
+
+def build_all(out: Path | None = None, names: Iterable[str] | None = None, *,
+              fmi: int = 2) -> dict[str, Path]:
+    """Build the named FMUs (default: all of :data:`FMU_NAMES`) into ``out``; ``fmi=3``: their
+    FMI 3.0 variants (:func:`wmr_fmu.fmubuild3.build_all`, default directory ``<build dir>/fmi3``)."""
+    if fmi != 2:
+        return _fmi3_module(fmi).build_all(out, names)
     selected = list(names) if names is not None else list(FMU_NAMES)
     for name in selected:
         if name not in FMU_NAMES:

@@ -2,11 +2,12 @@
 
 A :class:`Port` is one FMU variable with the metadata the build writes into
 ``modelDescription.xml`` (unit, description, min/max). :class:`PortTable` owns the ports and
-values of one slave instance and registers each port with pythonfmu; it builds, once the ports
+values of one slave instance and registers each port with the FMI framework (the flavour's
+``_register_port``: pythonfmu for FMI 2.0, pythonfmu3 for FMI 3.0); it builds, once the ports
 are declared, the tables the hot path uses (names by value reference, the input references a
 setter may write unchecked, C-level getters of the Real inputs and the outputs).
 
-Imports only the standard library and pythonfmu (bundled in every FMU).
+Imports only the standard library: framework-neutral, shared by the FMI 2.0 and 3.0 flavours.
 """
 
 from __future__ import annotations
@@ -17,15 +18,8 @@ from functools import lru_cache
 from operator import itemgetter
 from typing import Any
 
-from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
-from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable, String
-
-VARIABLE_CLASSES: dict[str, type[ScalarVariable]] = {
-    "Real": Real,
-    "Integer": Integer,
-    "Boolean": Boolean,
-    "String": String,
-}
+#: The port types (FMI 2.0 names; the FMI 3.0 variants map them to Float64, Int32, Boolean, String).
+PORT_TYPES: tuple[str, ...] = ("Real", "Integer", "Boolean", "String")
 
 
 @dataclass(frozen=True)
@@ -90,7 +84,7 @@ def vector_names(prefix: str, count: int) -> tuple[str, ...]:
 
 class PortTable:
     """Port declaration and the port tables of a slave (a mixin of
-    :class:`~wmr_fmu.fmu_adapter.slave.WmrSlave`; needs pythonfmu's ``register_variable``)."""
+    :class:`~wmr_fmu.fmu_adapter.slave.WmrSlaveCore`; needs the flavour's ``_register_port``)."""
 
     ports: dict[str, Port]
     values: dict[str, Any]
@@ -99,7 +93,7 @@ class PortTable:
         self.ports = {}
         self.values = {}
         self._names_cache: dict[tuple, tuple[str, ...]] = {}
-        self._ports_by_vr: dict[str, dict[int, Port]] = {kind: {} for kind in VARIABLE_CLASSES}
+        self._ports_by_vr: dict[str, dict[int, Port]] = {kind: {} for kind in PORT_TYPES}
 
     def _build_tables(self, direct_feedthrough: bool) -> None:
         """Lookup tables of the hot path, built once after ``declare`` (the ports are fixed
@@ -134,17 +128,13 @@ class PortTable:
         def set_(value: Any) -> None:
             values[name] = coerce(kind, value)
 
-        variable = VARIABLE_CLASSES[port.type](
-            name,
-            causality=Fmi2Causality[port.causality],
-            variability=Fmi2Variability[port.variability],
-            description=port.description,
-            initial=Fmi2Initial.calculated if port.causality == "output" else None,
-            getter=get,
-            setter=set_,
-        )
-        self.register_variable(variable, nested=False)  # type: ignore[attr-defined]
-        self._ports_by_vr[port.type][variable.value_reference] = port
+        value_reference = self._register_port(port, get, set_)
+        self._ports_by_vr[port.type][value_reference] = port
+
+    def _register_port(self, port: Port, get: Callable[[], Any],
+                       set_: Callable[[Any], None]) -> int:  # pragma: no cover - per flavour
+        """Register ``port`` with the FMI framework; its value reference."""
+        raise NotImplementedError
 
     def parameter(self, name: str, start: Any, description: str, unit: str | None = None, *,
                   kind: str | None = None, minimum: float | None = None,

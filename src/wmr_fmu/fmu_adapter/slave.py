@@ -1,5 +1,8 @@
-"""``WmrSlave``: the FMI plumbing every wmr-fmu slave shares (entry points, checks, FMU state).
+"""``WmrSlaveCore``: the FMI plumbing every wmr-fmu slave shares (entry points, checks, FMU state).
 
+The core is framework-neutral; ``WmrSlave`` is it on top of a framework: :mod:`.fmi2`
+(pythonfmu's ``Fmi2Slave``, FMI 2.0) or :mod:`.fmi3` (pythonfmu3's ``Fmi3Slave``, FMI 3.0), the
+one the package exports chosen at build time (see :mod:`wmr_fmu.fmubuild3`).
 A slave script subclasses :class:`WmrSlave`, declares its ports in :meth:`WmrSlave.declare`
 (name, type, causality, unit, start, description, min/max; see :mod:`.ports`) and implements
 three hooks:
@@ -31,7 +34,7 @@ Everything else lives here, once:
   state, estimates, noise generator, held commands, latency buffers), deep-copied so a restored
   instance replays bit-identically. Serialised states are pickled (the host owns them).
 
-Imports only the standard library and pythonfmu (bundled in every FMU).
+Imports only the standard library (bundled in every FMU, whichever FMI version).
 """
 
 from __future__ import annotations
@@ -42,11 +45,9 @@ import pickle
 from collections.abc import Callable
 from typing import Any, ClassVar
 
-from pythonfmu import Fmi2Slave
-from pythonfmu.enums import Fmi2Status
-
 from .ports import PortTable, coerce
 from .state import FmiState, after_status, allowed, refusal
+from .state import Status as Fmi2Status
 
 #: Header of a serialised FMU state (format version 2: the FMI state is stored by name).
 STATE_MAGIC = b"WMRFMU-STATE-2\n"
@@ -75,8 +76,9 @@ def _reraise(exc: BaseException) -> Callable[[], Any]:
     return action
 
 
-class WmrSlave(PortTable, Fmi2Slave):
-    """Base class of every wmr-fmu slave: ports, FMI state machine, checks, FMU state."""
+class WmrSlaveCore(PortTable):
+    """Base class of every wmr-fmu slave: ports, FMI state machine, checks, FMU state (a mixin in
+    front of the FMI framework's slave class: see :mod:`.fmi2`, :mod:`.fmi3`)."""
 
     #: Attributes holding internal state, captured (deep-copied) by get/set FMU state.
     state_attributes: ClassVar[tuple[str, ...]] = ()

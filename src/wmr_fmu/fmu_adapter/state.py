@@ -31,12 +31,28 @@ and ``fmi2FreeInstance`` (allowed in every state but after an exception escaped 
 ``fmi2SetDebugLogging``, ``fmi2CancelStep``/``fmi2Get*Status``, serialisation (a class method on
 an FMU state object, no instance state involved) and the unsupported derivative functions.
 
+The same machine serves the FMI 3.0 variants (``wmr-fmu build --fmi 3``): the calls keep their
+FMI 2.0 names here, and :func:`fmi3_text` gives a message the FMI 3.0 names of the calls, types
+and states (``fmi3DoStep``, ``fmi3GetFloat64``, *Step Mode*, ...); FMI 3.0 has no
+``fmi3SetupExperiment`` (the start time comes with ``fmi3EnterInitializationMode``).
+
 This module imports only the standard library (it is bundled into every FMU).
 """
 
 from __future__ import annotations
 
-from enum import Enum
+import re
+from enum import Enum, IntEnum
+
+
+class Status(IntEnum):
+    """An FMI status (``fmi2Status`` and ``fmi3Status`` have the same values)."""
+
+    ok = 0
+    warning = 1
+    discard = 2
+    error = 3
+    fatal = 4
 
 
 class FmiState(Enum):
@@ -89,6 +105,48 @@ _WAY_OUT: dict[FmiState, str] = {
     _S.ERROR: "a call returned fmi2Error; call fmi2Reset or restore a saved FMU state",
     _S.FATAL: "a call returned fmi2Fatal; free the instance",
 }
+
+
+#: FMI 3.0 names of the states (the FMI 3.0 co-simulation state chart, section 4.2.4 there).
+FMI3_STATE_NAMES: dict[FmiState, str] = {
+    _S.INSTANTIATED: "Instantiated",
+    _S.INITIALIZATION_MODE: "Initialization Mode",
+    _S.STEP_COMPLETE: "Step Mode",
+    _S.STEP_FAILED: "Step Mode after a discarded fmi3DoStep",
+    _S.TERMINATED: "Terminated",
+    _S.ERROR: "error",
+    _S.FATAL: "fatal",
+}
+#: FMI 2.0 → FMI 3.0 names in messages (longest first; ``fmi2SetupExperiment``: its FMI 3.0
+#: counterpart is the start time argument of ``fmi3EnterInitializationMode``).
+_FMI3_WORDS: dict[str, str] = {
+    "call fmi2SetupExperiment and fmi2EnterInitializationMode first":
+        "call fmi3EnterInitializationMode first",
+    "fmi2SetupExperiment": "fmi3EnterInitializationMode",
+    "fmi2GetReal": "fmi3GetFloat64",
+    "fmi2SetReal": "fmi3SetFloat64",
+    "fmi2GetInteger": "fmi3GetInt32",
+    "fmi2SetInteger": "fmi3SetInt32",
+    "fmi2GetFMUstate": "fmi3GetFMUState",
+    "fmi2SetFMUstate": "fmi3SetFMUState",
+    "not a Real variable": "not a Float64 variable",
+    "not a Integer variable": "not an Int32 variable",
+}
+_FMI3_PATTERN = re.compile("|".join(re.escape(w) for w in sorted(_FMI3_WORDS, key=len, reverse=True))
+                           + r"|\bfmi2(?=[A-Z])")
+
+
+def fmi3_text(message: str) -> str:
+    """``message`` with the FMI 3.0 names of the calls and types it names."""
+    if "fmi2" not in message and " variable" not in message:
+        return message
+    return _FMI3_PATTERN.sub(lambda m: _FMI3_WORDS.get(m.group(0), "fmi3"), message)
+
+
+def fmi3_refusal(call: str, state: FmiState, where: str = "") -> str:
+    """:func:`refusal` with the FMI 3.0 names of the call and the state."""
+    way_out = fmi3_text(_WAY_OUT[state])
+    return f"{fmi3_text(call)}{where} is not allowed in the {FMI3_STATE_NAMES[state]} state ({way_out})"
 
 
 def allowed(call: str, state: FmiState) -> bool:

@@ -1,0 +1,155 @@
+"""``WmrSlave`` for FMI 3.0: :class:`~.slave.WmrSlaveCore` on pythonfmu3's ``Fmi3Slave``.
+
+An FMI 3.0 build (``wmr-fmu build --fmi 3``, :mod:`wmr_fmu.fmubuild3`) bundles the adapter with
+this module in place of :mod:`.fmi2`, so the same slave scripts become FMI 3.0 co-simulation FMUs.
+The core keeps its behaviour — ports, state machine, checks, FMU state, messages — and this
+layer maps it onto pythonfmu3's Python interface:
+
+- **Types**: Real → ``Float64``, Integer → ``Int32``, Boolean, String (``get_float64`` ...);
+  Int64/UInt64 calls (no such ports) are errors naming the value reference.
+- **Messages** name the FMI 3.0 calls, types and states (:func:`.state.fmi3_text`,
+  :func:`.state.fmi3_refusal`): ``fmi3DoStep at t=0.5 is not allowed in the Terminated state``.
+- **Status**: ``do_step`` returns an ``Fmi3StepResult`` whose status is the worst one logged
+  during the step (a failed step is fmi3Error, not the fmi3Discard a bare ``False`` would give);
+  the host gets it with pythonfmu3's stock binary too. Other calls report their status only
+  through the log with the stock binary (it returns fmi3OK for them); the state machine still
+  refuses the next call, with fmi3Error.
+- **Start time**: FMI 3.0 passes it to ``fmi3EnterInitializationMode``; pythonfmu3's stock binary
+  does not hand it on (``enter_initialization_mode()`` without arguments), so the slave starts
+  at 0 unless the runtime passes ``start_time`` (or calls ``setup_experiment``). Every step uses
+  the host's ``currentCommunicationPoint``, so only the outputs of initialisation can be affected.
+- **FMU state**: the core's pickled states (pythonfmu3 would JSON-encode the variables only).
+
+Imports only the standard library and pythonfmu3 (bundled in every FMI 3.0 FMU).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from pythonfmu3 import Fmi3Slave, Fmi3StepResult
+from pythonfmu3.enums import Fmi3Causality, Fmi3Initial, Fmi3Status, Fmi3Variability
+from pythonfmu3.variables import Boolean, Float64, Int32, ModelVariable, String
+
+from .ports import Port
+from .slave import WmrSlaveCore
+from .state import FmiState, Status, fmi3_refusal, fmi3_text
+
+VARIABLE_CLASSES: dict[str, type[ModelVariable]] = {
+    "Real": Float64,
+    "Integer": Int32,
+    "Boolean": Boolean,
+    "String": String,
+}
+#: FMI 3.0 type names of the port types.
+FMI3_TYPES: dict[str, str] = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean",
+                              "String": "String"}
+
+#: Name of the independent variable (FMI 3.0 requires one).
+TIME_VARIABLE = "time"
+
+_STEP_OK = Fmi3StepResult()
+_STEP_RESULTS = {int(s): Fmi3StepResult(status=s) for s in Fmi3Status}
+#: pythonfmu3's Fmi3SlaveBase sets these to None on the instance, hiding the slave's class
+#: attributes (the build reads them from the class; the instance shows them too).
+_SHADOWED = ("description", "author", "license", "default_experiment")
+
+
+class WmrSlave(WmrSlaveCore, Fmi3Slave):
+    """Base class of every wmr-fmu slave, FMI 3.0 co-simulation (pythonfmu3)."""
+
+    fmi_version = "3.0"
+
+    def __init__(self, **kwargs: Any) -> None:
+        self._worst_status = 0  # the worst status logged during the current do_step
+        super().__init__(**kwargs)
+        for name in _SHADOWED:
+            if self.__dict__.get(name, "") is None:
+                del self.__dict__[name]
+        # FMI 3.0 wants exactly one independent variable: time, after the ports (so they keep
+        # the value references of the FMI 2.0 variant); read-only, the instance's time.
+        time = Float64(TIME_VARIABLE, causality=Fmi3Causality.independent,
+                       variability=Fmi3Variability.continuous, description="simulation time",
+                       unit="s", getter=lambda: self.time)
+        self.register_variable(time, nested=False)
+        self.time_value_reference: int = time.value_reference
+
+    def _register_port(self, port: Port, get: Callable[[], Any],
+                       set_: Callable[[Any], None]) -> int:
+        extra = {"unit": port.unit} if port.type == "Real" and port.unit else {}
+        variable = VARIABLE_CLASSES[port.type](
+            port.name,
+            causality=Fmi3Causality[port.causality],
+            variability=Fmi3Variability[port.variability],
+            description=port.description,
+            initial=Fmi3Initial.calculated if port.causality == "output" else None,
+            getter=get,
+            setter=set_,
+            **extra,
+        )
+        self.register_variable(variable, nested=False)
+        return variable.value_reference
+
+    # ---------------------------------------------------------------------- logging
+    def log(self, msg: str, status: Status = Status.ok, category: str | None = None,
+            debug: Any = None) -> None:
+        if status > self._worst_status:
+            self._worst_status = int(status)
+        super().log(fmi3_text(msg), status, category)
+
+    def _refuse(self, call: str, where: str = "") -> None:
+        self.log_error(fmi3_refusal(call, self.state, where))
+
+    # ---------------------------------------------------------------------- FMI entry points
+    def enter_initialization_mode(self, tolerance: float | None = None,
+                                  start_time: float | None = None,
+                                  stop_time: float | None = None) -> None:
+        if start_time is not None and self.state is FmiState.INSTANTIATED:
+            self.start_time = self.time = float(start_time)
+        super().enter_initialization_mode()
+
+    def do_step(self, current_time: float, step_size: float,  # type: ignore[override]
+                *_: Any) -> Fmi3StepResult:
+        self._worst_status = 0
+        super().do_step(current_time, step_size)
+        worst = self._worst_status
+        return _STEP_RESULTS[worst] if worst else _STEP_OK
+
+    def get_float64(self, vrs: list[int]) -> list[float]:
+        time_vr = self.time_value_reference
+        if time_vr not in vrs:
+            return self._get("Real", vrs, 0.0)
+        return [self.time if vr == time_vr else self._get("Real", [vr], 0.0)[0] for vr in vrs]
+
+    def get_int32(self, vrs: list[int]) -> list[int]:
+        return self._get("Integer", vrs, 0)
+
+    def set_float64(self, vrs: list[int], values: list[float]) -> None:
+        time_vr = self.time_value_reference
+        if time_vr in vrs:
+            self.log_error(f"fmi3SetFloat64: {TIME_VARIABLE!r} is the independent variable and "
+                           "cannot be set")
+            kept = [(vr, value) for vr, value in zip(vrs, values, strict=False) if vr != time_vr]
+            vrs, values = [vr for vr, _ in kept], [value for _, value in kept]
+        self._set("Real", vrs, values)
+
+    def set_int32(self, vrs: list[int], values: list[int]) -> None:
+        self._set("Integer", vrs, values)
+
+    def _no_such_type(self, call: str, kind: str, vrs: list[int]) -> list[int]:
+        for vr in vrs:
+            self.log_error(f"{call}: value reference {vr} is not an {kind} variable")
+        return [0] * len(vrs)
+
+    def get_int64(self, vrs: list[int]) -> list[int]:
+        return self._no_such_type("fmi3GetInt64", "Int64", vrs)
+
+    def get_uint64(self, vrs: list[int]) -> list[int]:
+        return self._no_such_type("fmi3GetUInt64", "UInt64", vrs)
+
+    def set_int64(self, vrs: list[int], values: list[int]) -> None:
+        self._no_such_type("fmi3SetInt64", "Int64", vrs)
+
+    def set_uint64(self, vrs: list[int], values: list[int]) -> None:
+        self._no_such_type("fmi3SetUInt64", "UInt64", vrs)
