@@ -43,6 +43,19 @@ def built_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 @pytest.fixture(scope="session")
+def built_fmus3(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The FMI 3.0 variants of every FMU (``build_all(fmi=3)``), built like :func:`built_fmus`."""
+    out = tmp_path_factory.mktemp("fmus3")
+    return fmubuild.build_all(out, fmi=3)
+
+
+@pytest.fixture
+def built_by_version(request: pytest.FixtureRequest) -> Callable[[int], dict[str, Path]]:
+    """``fmus(2)`` / ``fmus(3)``: the built FMUs of one FMI version (each built only if used)."""
+    return lambda fmi: request.getfixturevalue("built_fmus" if fmi == 2 else "built_fmus3")
+
+
+@pytest.fixture(scope="session")
 def native_controller_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The native C controller FMU of ``tests/native_fmus/`` (not ours, not Python), compiled
     with ``cc`` and zipped once per session (:mod:`native_fmu_support`)."""

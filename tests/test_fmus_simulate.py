@@ -1,4 +1,5 @@
-"""``fmpy.simulate_fmu`` runs each FMU alone (output_interval = communication step for CS)."""
+"""``fmpy.simulate_fmu`` runs each FMU alone (output_interval = communication step for CS), the FMI 2.0
+FMUs and their FMI 3.0 variants (``build_all(fmi=3)``)."""
 
 from __future__ import annotations
 
@@ -22,9 +23,10 @@ START_VALUES = {
 }
 
 
+@pytest.mark.parametrize("fmi", [2, 3])
 @pytest.mark.parametrize("name", fmubuild.FMU_NAMES)
-def test_simulate_fmu_alone(built_fmus, name: str) -> None:
-    result = simulate_fmu(str(built_fmus[name]), stop_time=0.05, output_interval=0.005,
+def test_simulate_fmu_alone(built_by_version, name: str, fmi: int) -> None:
+    result = simulate_fmu(str(built_by_version(fmi)[name]), stop_time=0.05, output_interval=0.005,
                           start_values=START_VALUES[name])
     assert len(result) == 11
     assert result["time"][-1] == pytest.approx(0.05)
@@ -47,7 +49,7 @@ from importlib.abc import MetaPathFinder
 
 class NoWmrFmu(MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
-        if name == "wmr_fmu" or name.startswith("wmr_fmu.") or name == "pythonfmu":
+        if name == "wmr_fmu" or name.startswith("wmr_fmu.") or name in ("pythonfmu", "pythonfmu3"):
             raise ImportError(f"{name} is blocked: the FMU must bring its own code")
         return None
 
@@ -61,15 +63,18 @@ for path in sys.argv[1:]:
 """
 
 
-def test_fmus_run_without_wmr_fmu_or_pythonfmu_installed(built_fmus, tmp_path) -> None:
-    """In a fresh process where ``wmr_fmu`` and ``pythonfmu`` cannot be imported, every FMU
-    still runs: each bundles the model, the adapter and pythonfmu under its own names."""
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_fmus_run_without_wmr_fmu_or_pythonfmu_installed(built_by_version, fmi: int,
+                                                         tmp_path) -> None:
+    """In a fresh process where ``wmr_fmu``, ``pythonfmu`` and ``pythonfmu3`` cannot be
+    imported, every FMU still runs: each bundles the model, the adapter and pythonfmu (FMI 2.0)
+    or pythonfmu3 (FMI 3.0) under its own names."""
     import subprocess
     import sys
 
     script = tmp_path / "blocked.py"
     script.write_text(BLOCKED_RUN)
-    paths = [str(p) for p in built_fmus.values()]
+    paths = [str(p) for p in built_by_version(fmi).values()]
     done = subprocess.run([sys.executable, str(script), *paths], capture_output=True,
                           text=True, timeout=120, check=False)
     assert done.returncode == 0, done.stderr[-2000:]

@@ -131,6 +131,8 @@ class WmrSlave(WmrSlaveCore, Fmi3Slave):
             self.log_error(f"fmi3SetFloat64: {TIME_VARIABLE!r} is the independent variable and "
                            "cannot be set")
             kept = [(vr, value) for vr, value in zip(vrs, values, strict=False) if vr != time_vr]
+            if not kept:
+                return
             vrs, values = [vr for vr, _ in kept], [value for _, value in kept]
         self._set("Real", vrs, values)
 
