@@ -7,7 +7,8 @@
    measured: ≤ 6e-14 px (camera, trajectory), ≤ 2e-14 m (plant), ≤ 1e-15 m/s (AVSKC, baseline),
    4.3e-10 N on AVSDC forces of ~2e5 N (2e-15 relative). The only differences are FMPy's
    communication points ``start + n·h`` and step sizes ``t₊ − t`` being a few ulp away from the
-   master's exact ones.
+   master's exact ones. The FMI 3.0 variants (``build_all(fmi=3)``) replay the same runs of the
+   FMI 2.0 FMUs to the same tolerance.
 2. ``fmpy.ssp.simulation.simulate_ssp`` runs an exported system. Its limits: one step size for all
    components, parameters passed separately (the SSD's ParameterBindings are not applied, String
    parameters cannot be set at all), every connector starts at 0.0 (no initial propagation), a row
@@ -48,13 +49,14 @@ REPLAY_CASES = [(s, i) for s in REPLAYS for i in ("plant", "camera", "trajectory
                 if not (s != "upcc" and i in ("camera", "trajectory"))]
 
 
+@pytest.mark.parametrize("fmi", [2, 3])
 @pytest.mark.parametrize(("scenario_name", "instance"), REPLAY_CASES)
 def test_simulate_fmu_reproduces_the_master(
-    scenario_name: str, instance: str, master_runs: dict, built_fmus: dict[str, Path]
+    scenario_name: str, instance: str, fmi: int, master_runs: dict, built_by_version
 ) -> None:
     scenario, ours = master_runs[scenario_name]
     spec = scenario.instances[instance]
-    fmu = built_fmus[spec.fmu]
+    fmu = built_by_version(fmi)[spec.fmu]
     md = read_model_description(str(fmu))
     variables = {v.name: v for v in md.modelVariables}
     feeds = [(c.target.variable, str(c.source)) for c in scenario.connections
@@ -68,7 +70,8 @@ def test_simulate_fmu_reproduces_the_master(
         signals["time"] = ours["time"]
         for name, source in feeds:
             signals[name] = ours[source]
-    outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    outputs = [v.name for v in md.modelVariables
+               if v.causality == "output" and v.type in ("Real", "Float64")]
     step = float(spec.step)
     result = simulate_fmu(
         str(fmu), start_time=float(scenario.start_time), stop_time=float(scenario.stop_time),
