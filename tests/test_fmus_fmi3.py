@@ -1,8 +1,8 @@
 """The FMI 3.0 variants (``build_all(fmi=3)``): valid, the same ports, the same numbers, the same
 FMU state and errors as their FMI 2.0 twins, and isolated from them.
 
-Every FMI 3.0 FMU is driven by FMPy (a Python host: it runs pythonfmu3's stock binary); its twin
-is the FMI 2.0 FMU built from the same slave script.
+Every FMI 3.0 FMU is driven by FMPy, with our FMI 3.0 runtime as its binary (one test: pythonfmu3's
+stock binary); its twin is the FMI 2.0 FMU built from the same slave script.
 """
 
 from __future__ import annotations
@@ -197,48 +197,71 @@ def test_fmu_state_get_set_and_serialise(plant3: Fmi3Instance) -> None:
     assert plant.errors() == []
 
 
+def _status(call, *args) -> int:
+    """The FMI status of an FMPy call (FMPy raises on fmi3Error and worse)."""
+    try:
+        call(*args)
+    except FMICallException as exc:
+        return exc.status
+    return 0
+
+
 def test_errors_and_the_state_machine_name_fmi3(plant3: Fmi3Instance) -> None:
-    """The FMI 2.0 errors and state machine, worded for FMI 3.0: a step before initialisation and
-    any call in the error state are refused naming the call and the state, writing an output or
-    the independent variable is an error naming it, a NaN input fails fmi3DoStep with fmi3Error
-    naming the port."""
-    plant = plant3
+    """The FMI 2.0 errors and state machine, worded for FMI 3.0 and returned as fmi3Error by our
+    runtime: a step before initialisation and any call in the error state are refused naming
+    the call and the state, writing an output or the independent variable is an error naming
+    it, a NaN input fails fmi3DoStep naming the port."""
+    plant, slave = plant3, plant3.slave
     vr = plant.refs
-    with pytest.raises(FMICallException):
-        plant.slave.doStep(0.0, 0.01)
+    assert _status(slave.doStep, 0.0, 0.01) == fmi3Error
     assert plant.errors() == [
         "fmi3DoStep at t=0.0 is not allowed in the Instantiated state (call "
         "fmi3EnterInitializationMode first)"]
-    plant.slave.reset()  # a fresh slave: instantiated
+    cases = [
+        ([vr["time"]], "fmi3SetFloat64: 'time' is the independent variable and cannot be set"),
+        ([vr["x_b"]], "fmi3SetFloat64: 'x_b' is an output and cannot be set"),
+    ]
+    for refs, message in cases:
+        slave.reset()  # a fresh slave: instantiated
+        plant.messages.clear()
+        plant.initialize()
+        assert _status(slave.setFloat64, refs, [1.0]) == fmi3Error
+        assert plant.errors() == [message]
     plant.messages.clear()
-    plant.initialize()
-    plant.slave.setFloat64([vr["time"]], [1.0])
-    plant.slave.setFloat64([vr["x_b"]], [1.0])
-    assert plant.errors() == [
-        "fmi3SetFloat64: 'time' is the independent variable and cannot be set",
-        "fmi3SetFloat64 is not allowed in the error state (a call returned fmi3Error; call "
-        "fmi3Reset or restore a saved FMU state)"]
-    plant.slave.reset()
-    plant.messages.clear()
-    plant.initialize()
-    plant.slave.setFloat64([vr["x_b"]], [1.0])
-    assert plant.errors() == ["fmi3SetFloat64: 'x_b' is an output and cannot be set"]
-    plant.messages.clear()
-    with pytest.raises(FMICallException) as refused:
-        plant.slave.doStep(0.0, 0.01)
-    assert refused.value.status == fmi3Error
+    assert _status(slave.doStep, 0.0, 0.01) == fmi3Error
     assert plant.errors() == [
         "fmi3DoStep at t=0.0 is not allowed in the error state (a call returned fmi3Error; "
         "call fmi3Reset or restore a saved FMU state)"]
-    plant.slave.reset()
+    slave.reset()
     plant.messages.clear()
     plant.initialize()
-    plant.slave.setFloat64([vr["v_cmd"]], [math.nan])
-    with pytest.raises(FMICallException) as failed:
-        plant.slave.doStep(0.0, 0.01)
-    assert failed.value.status == fmi3Error
+    slave.setFloat64([vr["v_cmd"]], [math.nan])
+    assert _status(slave.doStep, 0.0, 0.01) == fmi3Error
     assert plant.errors() == ["doStep at t=0.0: input 'v_cmd' is nan; it must be finite"]
-    assert plant.slave.getFloat64([vr["time"]]) == [0.0]
+    assert slave.getFloat64([vr["time"]]) == [0.0]
+
+
+def test_stock_pythonfmu3_binary(built_fmus: dict[str, Path], tmp_path: Path) -> None:
+    """Built with pythonfmu3's stock binary (as without a C compiler), an FMU still gives the FMI
+    2.0 twin's numbers in FMPy, and a failed step is still fmi3Error (the adapter's
+    ``Fmi3StepResult``), with the port named."""
+    from wmr_fmu import fmubuild3
+
+    fmu = fmubuild3.build_fmu("WmrPlant", tmp_path / "stock", native_runtime=False)
+    assert fmubuild.build_record(fmu)["native_runtime"] is False
+    results = [simulate_fmu(str(path), stop_time=0.05, output_interval=STEP,
+                            start_values=START_VALUES["WmrPlant"],
+                            input=_signals("WmrPlant", STEP, 0.05))
+               for path in (built_fmus["WmrPlant"], fmu)]
+    assert all(results[0][f].tobytes() == results[1][f].tobytes() for f in results[0].dtype.names)
+    plant = Fmi3Instance(fmu, Path(extract(str(fmu), str(tmp_path / "x"))), "stock")
+    try:
+        plant.initialize()
+        plant.slave.setFloat64([plant.refs["omega_cmd"]], [math.inf])
+        assert _status(plant.slave.doStep, 0.0, 0.01) == fmi3Error
+        assert plant.errors() == ["doStep at t=0.0: input 'omega_cmd' is inf; it must be finite"]
+    finally:
+        plant.slave.freeInstance()
 
 
 def test_fmi3_and_fmi2_twins_share_no_code(built_fmus: dict[str, Path],

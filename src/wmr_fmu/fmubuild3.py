@@ -17,10 +17,16 @@ The same slave scripts ``fmus/<Name>.py`` and the same pure model as the FMI 2.0
    ``canHandleVariableCommunicationStepSize`` the value of another flag and has no output
    dependencies): units with base units, descriptions, min/max, exact starts, ``initial``,
    ``Output``/``InitialUnknown`` with dependencies, the instantiation token from the content hash.
-4. **The binary** is pythonfmu3's stock library (it runs the slave inside a host that has a
-   Python, such as FMPy). It does not check the archive, turns only ``do_step``'s status (not the
-   other calls' logged errors) into the returned status and does not pass the start time on;
-   see :mod:`wmr_fmu.fmu_adapter.fmi3` for what the adapter does about each.
+4. **The binary** for Linux/macOS is our FMI 3.0 runtime ``fmi_runtime/wmr_fmi3_runtime.c``
+   (:func:`fmubuild.compile_runtime` with ``fmi=3``, cached by source hash), with the properties
+   of the FMI 2.0 one: finds and starts a Python itself, checks the archive, manifest and
+   instantiation token first, returns the worst status logged during a call, passes the start
+   time on. Its manifest ``resources/wmr_fmu_runtime.txt`` is the FMI 2.0 one (``guid`` = the
+   instantiation token). Without a C compiler pythonfmu3's stock library is kept, with a warning:
+   it runs only inside a host that has a Python (such as FMPy), does not check the archive,
+   turns only ``do_step``'s status (not the other calls' logged errors) into the returned status
+   and does not pass the start time on (see :mod:`wmr_fmu.fmu_adapter.fmi3`). The stock
+   binaries of other platforms (Windows) are kept as they are.
 
 The scripts need no FMI 3.0 knowledge: the slave class the stock binary looks for (a line
 ``class <Name>(... Fmi3Slave ...):`` in the slave module) is appended to the bundled module as a
@@ -87,11 +93,23 @@ def bundled_files() -> list[tuple[Path, str]]:
     return fb.bundled_files(fmi=3)
 
 
+def platform_tuple() -> str | None:
+    """The FMI 3.0 platform tuple of this machine (``x86_64-linux``), None where the native
+    runtime is not built."""
+    import platform
+
+    os_name = {"linux": "linux", "darwin": "darwin"}.get(sys.platform.rstrip("0123456789"))
+    arch = {"x86_64": "x86_64", "amd64": "x86_64", "aarch64": "aarch64",
+            "arm64": "aarch64"}.get(platform.machine().lower())
+    return f"{arch}-{os_name}" if os_name and arch else None
+
+
 def source_hash(script: Path, model_dir: Path = fb.MODEL_DIR) -> str:
     """Digest of everything that goes into one FMI 3.0 FMU."""
     digest = hashlib.sha256()
     digest.update(f"{__version__} fmi3".encode())
-    files = [script, *(src for src, _ in bundled_files()), Path(fb.__file__).resolve(),
+    files = [script, *(src for src, _ in bundled_files()), *fb.RUNTIME_SOURCES[3],
+             *fb.RUNTIME_HEADERS, Path(fb.__file__).resolve(),
              Path(__file__).resolve(), *fb._python_sources(model_dir), *_pythonfmu3_sources(),
              *(binary for binary, _ in stock_binaries())]
     for path in files:
@@ -253,7 +271,7 @@ def model_description(name: str, instance: object, digest: str) -> bytes:
 
 # --------------------------------------------------------------------------- archive
 def _write_archive(target: Path, *, name: str, module: str, package: str, digest: str,
-                   resources: dict[str, bytes], xml: bytes) -> None:
+                   resources: dict[str, bytes], xml: bytes, runtime: Path | None) -> None:
     buffer = io.BytesIO()
     date_time = (2020, 1, 1, 0, 0, 0)  # reproducible archives: fixed member times
 
@@ -274,18 +292,28 @@ def _write_archive(target: Path, *, name: str, module: str, package: str, digest
         add(archive, "resources/requirements.txt",
             b"# none: the bundled code needs only the Python >= 3.11 standard library\n")
         record = {"name": name, "version": __version__, "source_hash": digest, "fmi": 3,
-                  "module": module, "package": package, "native_runtime": False}
+                  "module": module, "package": package, "native_runtime": runtime is not None}
         add(archive, _BUILD_RECORD, (json.dumps(record, indent=2) + "\n").encode())
+        native = platform_tuple() if runtime is not None else None
+        if runtime is not None:
+            required = [*resources, "slavemodule.txt"]
+            add(archive, fb.RUNTIME_MANIFEST, fb.runtime_manifest(
+                guid=fb.fmu_guid(name, digest), name=name, files=required).replace(
+                    "fmi_runtime/wmr_fmi_runtime.c", "fmi_runtime/wmr_fmi3_runtime.c").encode())
+            add(archive, f"binaries/{native}/{name}{runtime.suffix}", runtime.read_bytes(), 0o755)
         for binary, platform in stock_binaries():
-            add(archive, f"binaries/{platform}/{name}{binary.suffix}", binary.read_bytes(), 0o755)
+            if platform != native:
+                add(archive, f"binaries/{platform}/{name}{binary.suffix}", binary.read_bytes(),
+                    0o755)
     write_atomic(target, buffer.getvalue())
 
 
 # --------------------------------------------------------------------------- public API
 def build_fmu(name: str, out: Path | None = None, *, script: Path | None = None,
-              model_dir: Path = fb.MODEL_DIR) -> Path:
+              model_dir: Path = fb.MODEL_DIR, native_runtime: bool = True) -> Path:
     """Build the FMI 3.0 variant of FMU ``name`` into ``out`` (default
-    :data:`DEFAULT_BUILD_DIR`) and return its path. ``script`` overrides the slave script."""
+    :data:`DEFAULT_BUILD_DIR`) and return its path. ``script`` overrides the slave script;
+    ``native_runtime=False`` keeps pythonfmu3's stock binary (as without a C compiler)."""
     out = Path(out) if out is not None else DEFAULT_BUILD_DIR
     out.mkdir(parents=True, exist_ok=True)
     script = Path(script) if script is not None else fb.slave_script(name)
@@ -294,6 +322,13 @@ def build_fmu(name: str, out: Path | None = None, *, script: Path | None = None,
     digest = source_hash(script, model_dir)
     module = f"{name.lower()}_fmi3_{digest}"
     package = f"wmr_fmu_{name.lower()}_fmi3_{digest}"
+    runtime = (fb.compile_runtime(out / ".runtime", fmi=3)
+               if native_runtime and platform_tuple() else None)
+    if runtime is None and native_runtime:
+        log.warning(
+            "%s: no C compiler / unsupported platform: keeping pythonfmu3's stock binary; it runs "
+            "only in a host with a Python (e.g. FMPy), reports only fmi3DoStep's errors as its "
+            "status (the others are only logged) and starts the slave at t = 0", name)
     with tempfile.TemporaryDirectory(prefix=f"wmr_fmu_build3_{name}_") as tmpdir:
         # Imported under build-only names, so the build never meets a loaded instance's modules.
         stage = Path(tmpdir)
@@ -307,7 +342,8 @@ def build_fmu(name: str, out: Path | None = None, *, script: Path | None = None,
         shutil.rmtree(stage, ignore_errors=True)
     target = out / f"{name}.fmu"
     _write_archive(target, name=name, module=module, package=package, digest=digest,
-                   resources=_resources(name, script, model_dir, module, package), xml=xml)
+                   resources=_resources(name, script, model_dir, module, package), xml=xml,
+                   runtime=runtime)
     log.info("built %s", target)
     return target
 
