@@ -69,11 +69,27 @@ class WmrSlave(WmrSlaveCore, Fmi3Slave):
                 del self.__dict__[name]
         # FMI 3.0 wants exactly one independent variable: time, after the ports (so they keep
         # the value references of the FMI 2.0 variant); read-only, the instance's time.
-        time = Float64(TIME_VARIABLE, causality=Fmi3Causality.independent,
-                       variability=Fmi3Variability.continuous, description="simulation time",
-                       unit="s", getter=lambda: self.time)
-        self.register_variable(time, nested=False)
-        self.time_value_reference: int = time.value_reference
+        #: Float64 variables that are not ports (time; a Model Exchange slave's states and
+        #: derivatives): value reference → getter, and the message refusing to set each.
+        self._extra_getters: dict[int, Callable[[], float]] = {}
+        self._read_only: dict[int, str] = {}
+        self.time_value_reference: int = self.register_extra(
+            TIME_VARIABLE, lambda: self.time, "is the independent variable and cannot be set",
+            causality=Fmi3Causality.independent, description="simulation time", unit="s")
+
+    def register_extra(self, name: str, getter: Callable[[], float], refusal: str, *,
+                       causality: Fmi3Causality = Fmi3Causality.local, description: str = "",
+                       unit: str | None = None, derivative: int | None = None) -> int:
+        """Register a continuous Float64 variable that is not a port (read by ``getter``, never
+        set by the host: ``refusal`` ends the error message); its value reference."""
+        variable = Float64(name, causality=causality, variability=Fmi3Variability.continuous,
+                           description=description, unit=unit, getter=getter,
+                           derivative=derivative)
+        self.register_variable(variable, nested=False)
+        vr = variable.value_reference
+        self._extra_getters[vr] = getter
+        self._read_only[vr] = f"{name!r} {refusal}"
+        return vr
 
     def _register_port(self, port: Port, get: Callable[[], Any],
                        set_: Callable[[Any], None]) -> int:
@@ -117,20 +133,22 @@ class WmrSlave(WmrSlaveCore, Fmi3Slave):
         return _STEP_RESULTS[worst] if worst else _STEP_OK
 
     def get_float64(self, vrs: list[int]) -> list[float]:
-        time_vr = self.time_value_reference
-        if time_vr not in vrs:
+        extra = self._extra_getters
+        if extra.keys().isdisjoint(vrs):
             return self._get("Real", vrs, 0.0)
-        return [self.time if vr == time_vr else self._get("Real", [vr], 0.0)[0] for vr in vrs]
+        return [extra[vr]() if vr in extra else self._get("Real", [vr], 0.0)[0] for vr in vrs]
 
     def get_int32(self, vrs: list[int]) -> list[int]:
         return self._get("Integer", vrs, 0)
 
     def set_float64(self, vrs: list[int], values: list[float]) -> None:
-        time_vr = self.time_value_reference
-        if time_vr in vrs:
-            self.log_error(f"fmi3SetFloat64: {TIME_VARIABLE!r} is the independent variable and "
-                           "cannot be set")
-            kept = [(vr, value) for vr, value in zip(vrs, values, strict=False) if vr != time_vr]
+        read_only = self._read_only
+        if not read_only.keys().isdisjoint(vrs):
+            for vr in vrs:
+                if vr in read_only:
+                    self.log_error(f"fmi3SetFloat64: {read_only[vr]}")
+            kept = [(vr, value) for vr, value in zip(vrs, values, strict=False)
+                    if vr not in read_only]
             if not kept:
                 return
             vrs, values = [vr for vr, _ in kept], [value for _, value in kept]
