@@ -63,6 +63,11 @@ DEFAULT_BUILD_DIR: Path = fb.DEFAULT_BUILD_DIR / SUBDIR
 _FLAVOUR_IMPORT = "from .fmi2 import WmrSlave\n"
 _IMPORT_PYTHONFMU = re.compile(r"^(\s*(?:from|import)\s+)pythonfmu3?\b", re.MULTILINE)
 _BUILD_RECORD = "resources/wmr_fmu_build.json"
+#: The Model Exchange FMUs: name → the slave script they mix :mod:`wmr_fmu.plant_me` into.
+ME_FMUS: dict[str, str] = {"WmrPlantME": "WmrPlant"}
+#: Every FMU of an FMI 3.0 build: the six co-simulation variants and the Model Exchange plant.
+FMU_NAMES: tuple[str, ...] = (*fb.FMU_NAMES, *ME_FMUS)
+PLANT_ME = fb.PACKAGE_DIR / "plant_me.py"
 #: FMI 3.0 type element of each port type.
 _FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
 
@@ -104,13 +109,22 @@ def platform_tuple() -> str | None:
     return f"{arch}-{os_name}" if os_name and arch else None
 
 
-def source_hash(script: Path, model_dir: Path = fb.MODEL_DIR) -> str:
+def slave_script(name: str) -> Path:
+    """The slave script of FMI 3.0 FMU ``name`` (a Model Exchange FMU: its plant's script)."""
+    if name not in FMU_NAMES:
+        raise WmrFmuError(f"unknown FMU {name!r}; known: {', '.join(FMU_NAMES)}")
+    return fb.slave_script(ME_FMUS.get(name, name))
+
+
+def source_hash(script: Path, model_dir: Path = fb.MODEL_DIR, *,
+                model_exchange: bool = False) -> str:
     """Digest of everything that goes into one FMI 3.0 FMU."""
     digest = hashlib.sha256()
-    digest.update(f"{__version__} fmi3".encode())
-    files = [script, *(src for src, _ in bundled_files()), *fb.RUNTIME_SOURCES[3],
-             *fb.RUNTIME_HEADERS, Path(fb.__file__).resolve(),
-             Path(__file__).resolve(), *fb._python_sources(model_dir), *_pythonfmu3_sources(),
+    digest.update(f"{__version__} fmi3{' me' if model_exchange else ''}".encode())
+    files = [script, *([PLANT_ME] if model_exchange else []),
+             *(src for src, _ in bundled_files()), *fb.RUNTIME_SOURCES[3], *fb.RUNTIME_HEADERS,
+             Path(fb.__file__).resolve(), Path(__file__).resolve(),
+             *fb._python_sources(model_dir), *_pythonfmu3_sources(),
              *(binary for binary, _ in stock_binaries())]
     for path in files:
         digest.update(path.name.encode())
@@ -125,9 +139,24 @@ def _rewrite(source: str, package: str) -> str:
 
 def _slave_module(name: str, script: Path, package: str) -> str:
     """The FMU's slave module: the script for FMI 3.0, plus the class line pythonfmu3's stock
-    binary finds the slave class by."""
+    binary finds the slave class by (a Model Exchange FMU: the script's class with
+    :class:`wmr_fmu.plant_me.PlantModelExchange` mixed in)."""
+    source = _rewrite(script.read_text(encoding="utf-8"), package).rstrip()
+    if name in ME_FMUS:
+        base = ME_FMUS[name]
+        return (
+            f"{source}\n\n\n"
+            "# wmr-fmu FMI 3.0 Model Exchange build: the plant above, integrated by the host.\n"
+            f"from {package}.plant_me import PlantModelExchange  # noqa: E402\n"
+            f"from {package}.pythonfmu3 import Fmi3Slave, ModelExchange  # noqa: E402\n\n\n"
+            f"class {name}(PlantModelExchange, {base}, Fmi3Slave, ModelExchange):\n"
+            f"    __doc__ = PlantModelExchange.__doc__\n"
+            f"    description = {base}.description.replace(\n"
+            f"        'fixed-step RK4 with sub-steps', 'FMI 3.0 Model Exchange: the host integrates "
+            "the states x_b, y_b, θ, v, ω')\n"
+        )
     return (
-        f"{_rewrite(script.read_text(encoding='utf-8'), package).rstrip()}\n\n\n"
+        f"{source}\n\n\n"
         "# wmr-fmu FMI 3.0 build: pythonfmu3's binary finds the slave class by a line\n"
         "# 'class <Name>(...Fmi3Slave...):' here; this is the script's class under its own name.\n"
         f"from {package}.pythonfmu3 import Fmi3Slave  # noqa: E402\n\n\n"
@@ -154,6 +183,9 @@ def _resources(name: str, script: Path, model_dir: Path, module: str,
                                   "FMI 3.0 flavour (.fmi3)")
             text = text.replace(_FLAVOUR_IMPORT, "from .fmi3 import WmrSlave\n")
         files[f"{package}/{relative}"] = text.encode()
+    if name in ME_FMUS:
+        files[f"{package}/plant_me.py"] = _rewrite(PLANT_ME.read_text(encoding="utf-8"),
+                                                   package).encode()
     for src in _pythonfmu3_sources():
         data = src.read_bytes()
         if src.name == "__init__.py":
@@ -192,7 +224,9 @@ def model_description(name: str, instance: object, digest: str) -> bytes:
     writes it for FMI 2.0."""
     cls = type(instance)
     ports = instance.ports  # type: ignore[attr-defined]
-    used_units = sorted({"s", *(p.unit for p in ports.values() if p.unit)})  # s: of time
+    extras = {vr: instance.vars[vr] for vr in instance._extra_getters}  # type: ignore[attr-defined]
+    used_units = sorted({*(p.unit for p in ports.values() if p.unit),
+                         *(v.unit for v in extras.values() if v.unit)})
     unknown = [u for u in used_units if u not in fb.UNIT_DEFINITIONS]
     if unknown:
         raise WmrFmuError(f"{name}: ports use undefined units {unknown}")
@@ -207,12 +241,15 @@ def model_description(name: str, instance: object, digest: str) -> bytes:
         "generationTool": f"wmr-fmu {__version__} (pythonfmu3 slave)",
         "variableNamingConvention": "structured",
     })
-    ET.SubElement(root, "CoSimulation", {
-        "modelIdentifier": name, "needsExecutionTool": "true",
-        "canBeInstantiatedOnlyOncePerProcess": "false",
-        "canGetAndSetFMUState": "true", "canSerializeFMUState": "true",
-        "canHandleVariableCommunicationStepSize": "true",
-    })
+    model_exchange = getattr(cls, "model_exchange", False)
+    interface = {"modelIdentifier": name, "needsExecutionTool": "true",
+                 "canBeInstantiatedOnlyOncePerProcess": "false",
+                 "canGetAndSetFMUState": "true", "canSerializeFMUState": "true"}
+    if model_exchange:
+        ET.SubElement(root, "ModelExchange", {**interface, "needsCompletedIntegratorStep": "false"})
+    else:
+        ET.SubElement(root, "CoSimulation",
+                      {**interface, "canHandleVariableCommunicationStepSize": "true"})
     if used_units:
         definitions = ET.SubElement(root, "UnitDefinitions")
         for unit in used_units:
@@ -230,10 +267,17 @@ def model_description(name: str, instance: object, digest: str) -> bytes:
             if value is not None}
         ET.SubElement(root, "DefaultExperiment", attributes)
     variables = ET.SubElement(root, "ModelVariables")
-    ET.SubElement(variables, "Float64", {
-        "name": "time", "valueReference": str(instance.time_value_reference),  # type: ignore[attr-defined]
-        "description": "simulation time", "causality": "independent",
-        "variability": "continuous", "unit": "s"})
+    for vr, variable in sorted(extras.items()):  # time (, states, derivatives): not ports
+        attributes = {"name": variable.name, "valueReference": str(vr),
+                      "description": variable.description, "causality": variable.causality.name,
+                      "variability": "continuous"}
+        if variable.causality.name == "local":
+            attributes["initial"] = "calculated"
+        if variable.unit:
+            attributes["unit"] = variable.unit
+        if variable.derivative is not None:
+            attributes["derivative"] = str(variable.derivative)
+        ET.SubElement(variables, "Float64", attributes)
     for port in sorted(ports.values(), key=lambda p: vrs[p.name]):
         attributes = {"name": port.name, "valueReference": str(vrs[port.name]),
                       "description": port.description, "causality": port.causality,
@@ -260,11 +304,15 @@ def model_description(name: str, instance: object, digest: str) -> bytes:
     # Direct feed-through: every output depends on every input, or on none (state only).
     inputs = [vrs[p.name] for p in ports.values() if p.causality == "input"]
     depends = " ".join(map(str, inputs)) if getattr(cls, "direct_feedthrough", False) else ""
-    for port in outputs:
+    derivatives = [vr for vr, v in sorted(extras.items()) if v.derivative is not None]
+    for port in outputs:  # Model Exchange: no dependencies attribute (on every known)
         ET.SubElement(structure, "Output", valueReference=str(vrs[port.name]),
-                      dependencies=depends)
-    for port in outputs:
-        ET.SubElement(structure, "InitialUnknown", valueReference=str(vrs[port.name]))
+                      **({} if model_exchange else {"dependencies": depends}))
+    for vr in derivatives:
+        ET.SubElement(structure, "ContinuousStateDerivative", valueReference=str(vr))
+    states = [int(extras[vr].derivative) for vr in derivatives]
+    for vr in [*(vrs[p.name] for p in outputs), *states, *derivatives]:
+        ET.SubElement(structure, "InitialUnknown", valueReference=str(vr))
     ET.indent(root)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
 
@@ -316,10 +364,10 @@ def build_fmu(name: str, out: Path | None = None, *, script: Path | None = None,
     ``native_runtime=False`` keeps pythonfmu3's stock binary (as without a C compiler)."""
     out = Path(out) if out is not None else DEFAULT_BUILD_DIR
     out.mkdir(parents=True, exist_ok=True)
-    script = Path(script) if script is not None else fb.slave_script(name)
+    script = Path(script) if script is not None else slave_script(name)
     if not stock_binaries():
         raise WmrFmuError("pythonfmu3 ships no binary for this installation")
-    digest = source_hash(script, model_dir)
+    digest = source_hash(script, model_dir, model_exchange=name in ME_FMUS)
     module = f"{name.lower()}_fmi3_{digest}"
     package = f"wmr_fmu_{name.lower()}_fmi3_{digest}"
     runtime = (fb.compile_runtime(out / ".runtime", fmi=3)
@@ -352,19 +400,21 @@ def ensure_built(name: str, out: Path | None = None) -> Path:
     """Path of the FMI 3.0 FMU ``name`` in ``out``, (re)built if missing or from other sources."""
     out = Path(out) if out is not None else DEFAULT_BUILD_DIR
     target = out / f"{name}.fmu"
-    if not fb.SLAVE_DIR.is_dir() and target.is_file() and name in fb.FMU_NAMES:
+    if not fb.SLAVE_DIR.is_dir() and target.is_file() and name in FMU_NAMES:
         return target  # installed without the sources: use the FMU that is there
-    script = fb.slave_script(name)
+    script = slave_script(name)
     record = fb.build_record(target) if target.is_file() else None
-    if record is None or record.get("source_hash") != source_hash(script):
+    digest = source_hash(script, model_exchange=name in ME_FMUS)
+    if record is None or record.get("source_hash") != digest:
         return build_fmu(name, out)
     return target
 
 
 def build_all(out: Path | None = None, names: Iterable[str] | None = None) -> dict[str, Path]:
-    """Build the FMI 3.0 variants of the named FMUs (default: all) into ``out``."""
-    selected = list(names) if names is not None else list(fb.FMU_NAMES)
+    """Build the FMI 3.0 variants of the named FMUs (default: all of :data:`FMU_NAMES`, the
+    Model Exchange plant included) into ``out``."""
+    selected = list(names) if names is not None else list(FMU_NAMES)
     for name in selected:
-        if name not in fb.FMU_NAMES:
-            raise WmrFmuError(f"unknown FMU {name!r}; known: {', '.join(fb.FMU_NAMES)}")
+        if name not in FMU_NAMES:
+            raise WmrFmuError(f"unknown FMU {name!r}; known: {', '.join(FMU_NAMES)}")
     return {name: build_fmu(name, out) for name in selected}

@@ -63,16 +63,16 @@ class WmrSlave(WmrSlaveCore, Fmi3Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         self._worst_status = 0  # the worst status logged during the current do_step
+        #: Float64 variables that are not ports (time; a Model Exchange slave's states and
+        #: derivatives): value reference → getter, and the message refusing to set each.
+        self._extra_getters: dict[int, Callable[[], float]] = {}
+        self._read_only: dict[int, str] = {}
         super().__init__(**kwargs)
         for name in _SHADOWED:
             if self.__dict__.get(name, "") is None:
                 del self.__dict__[name]
         # FMI 3.0 wants exactly one independent variable: time, after the ports (so they keep
         # the value references of the FMI 2.0 variant); read-only, the instance's time.
-        #: Float64 variables that are not ports (time; a Model Exchange slave's states and
-        #: derivatives): value reference → getter, and the message refusing to set each.
-        self._extra_getters: dict[int, Callable[[], float]] = {}
-        self._read_only: dict[int, str] = {}
         self.time_value_reference: int = self.register_extra(
             TIME_VARIABLE, lambda: self.time, "is the independent variable and cannot be set",
             causality=Fmi3Causality.independent, description="simulation time", unit="s")
