@@ -19,7 +19,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave, fmi3Error
 from fmpy.validation import validate_fmu
 
-from wmr_fmu import fmubuild
+from wmr_fmu import fmubuild, fmubuild3
+from wmr_fmu.commands.validate import validate_one
 from wmr_fmu.fmu_adapter import STATE_MAGIC
 
 #: Start values and time-varying inputs (offset + amplitude·sin(k·t), one k per input) that make
@@ -65,9 +66,12 @@ def _signals(name: str, step: float, stop: float) -> np.ndarray | None:
     return signals
 
 
-@pytest.mark.parametrize("name", fmubuild.FMU_NAMES)
+@pytest.mark.parametrize("name", fmubuild3.FMU_NAMES)
 def test_fmpy_validate_finds_no_problems(built_fmus3: dict[str, Path], name: str) -> None:
+    """``fmpy validate`` and ``wmr-fmu validate``'s rules (descriptions, units, FMU state), for
+    the six co-simulation variants and the Model Exchange plant."""
     assert validate_fmu(str(built_fmus3[name])) == []
+    assert validate_one(built_fmus3[name]) == []
 
 
 def _base_unit(unit) -> tuple | None:
@@ -245,8 +249,6 @@ def test_stock_pythonfmu3_binary(built_fmus: dict[str, Path], tmp_path: Path) ->
     """Built with pythonfmu3's stock binary (as without a C compiler), an FMU still gives the FMI
     2.0 twin's numbers in FMPy, and a failed step is still fmi3Error (the adapter's
     ``Fmi3StepResult``), with the port named."""
-    from wmr_fmu import fmubuild3
-
     fmu = fmubuild3.build_fmu("WmrPlant", tmp_path / "stock", native_runtime=False)
     assert fmubuild.build_record(fmu)["native_runtime"] is False
     results = [simulate_fmu(str(path), stop_time=0.05, output_interval=STEP,

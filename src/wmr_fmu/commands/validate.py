@@ -35,11 +35,13 @@ def metadata_problems(path: Path) -> list[str]:
     for var in md.modelVariables:
         if not var.description:
             problems.append(f"variable {var.name!r} has no description")
-        if var.type == "Real" and not (var.unit or (var.declaredType and var.declaredType.unit)):
-            problems.append(f"Real variable {var.name!r} has no unit")
-    if md.coSimulation is None:
+        if var.type in ("Real", "Float64") and not (
+                var.unit or (var.declaredType and var.declaredType.unit)):
+            problems.append(f"{var.type} variable {var.name!r} has no unit")
+    interface = md.coSimulation or md.modelExchange  # FMI 3.0 WmrPlantME: model exchange
+    if interface is None or (md.coSimulation is None and md.fmiVersion != "3.0"):
         problems.append("not a co-simulation FMU")
-    elif not md.coSimulation.canGetAndSetFMUstate:
+    elif not interface.canGetAndSetFMUstate:
         problems.append("canGetAndSetFMUstate is not declared")
     return problems
 
