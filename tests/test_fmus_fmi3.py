@@ -50,14 +50,16 @@ INPUTS: dict[str, dict[str, tuple[float, float]]] = {
                         "omega_measured": (0.0, 0.05)},
 }
 STEP = 0.001
-STOP = 0.2
+#: A start time other than 0: the FMI 3.0 start time reaches the slave (fmi3EnterInitializationMode).
+START = 0.5
+STOP = 0.7
 
 
-def _signals(name: str, step: float, stop: float) -> np.ndarray | None:
+def _signals(name: str, step: float, stop: float, start: float = 0.0) -> np.ndarray | None:
     inputs = INPUTS[name]
     if not inputs:
         return None
-    time = np.arange(round(stop / step) + 1) * step
+    time = start + np.arange(round((stop - start) / step) + 1) * step
     signals = np.zeros(len(time), dtype=[("time", np.float64)]
                        + [(n, np.float64) for n in inputs])
     signals["time"] = time
@@ -117,11 +119,12 @@ def test_same_ports_as_the_fmi2_twin(built_fmus: dict[str, Path], built_fmus3: d
 @pytest.mark.parametrize("name", fmubuild.FMU_NAMES)
 def test_outputs_bit_identical_to_the_fmi2_twin(built_fmus: dict[str, Path],
                                                 built_fmus3: dict[str, Path], name: str) -> None:
-    """FMPy runs both on the same time-varying inputs: every output at every communication
-    point is the same double (compared as bytes: -0.0 and NaN patterns included)."""
-    results = [simulate_fmu(str(fmus[name]), stop_time=STOP, output_interval=STEP,
-                            start_values=START_VALUES[name], input=_signals(name, STEP, STOP),
-                            fmi_type="CoSimulation")
+    """FMPy runs both from t = 0.5 s on the same time-varying inputs: every output at every
+    communication point is the same double (compared as bytes: -0.0 and NaN patterns
+    included)."""
+    results = [simulate_fmu(str(fmus[name]), start_time=START, stop_time=STOP,
+                            output_interval=STEP, start_values=START_VALUES[name],
+                            input=_signals(name, STEP, STOP, START), fmi_type="CoSimulation")
                for fmus in (built_fmus, built_fmus3)]
     two, three = results
     assert two.dtype.names == three.dtype.names and len(two) == len(three) == 201

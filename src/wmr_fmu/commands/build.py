@@ -29,7 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "only a Python >= 3.11 (standard library) at run time, which the binary finds itself.",
     )
     p.add_argument("names", nargs="*", metavar="NAME",
-                   help=f"FMUs to build (default: all of {', '.join(fmubuild.FMU_NAMES)})")
+                   help=f"FMUs to build (default: all of {', '.join(fmubuild.FMU_NAMES)}; "
+                   "with --fmi 3 also WmrPlantME, the plant as a Model Exchange FMU)")
     p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
                    help="FMI version: 2 (default) or 3, the FMI 3.0 variants of the same slaves "
                    "(built with pythonfmu3, default directory <build dir>/fmi3)")

@@ -9,15 +9,16 @@ layer maps it onto pythonfmu3's Python interface:
   Int64/UInt64 calls (no such ports) are errors naming the value reference.
 - **Messages** name the FMI 3.0 calls, types and states (:func:`.state.fmi3_text`,
   :func:`.state.fmi3_refusal`): ``fmi3DoStep at t=0.5 is not allowed in the Terminated state``.
-- **Status**: ``do_step`` returns an ``Fmi3StepResult`` whose status is the worst one logged
-  during the step (a failed step is fmi3Error, not the fmi3Discard a bare ``False`` would give);
-  the host gets it with pythonfmu3's stock binary too. Other calls report their status only
-  through the log with the stock binary (it returns fmi3OK for them); the state machine still
-  refuses the next call, with fmi3Error.
-- **Start time**: FMI 3.0 passes it to ``fmi3EnterInitializationMode``; pythonfmu3's stock binary
-  does not hand it on (``enter_initialization_mode()`` without arguments), so the slave starts
-  at 0 unless the runtime passes ``start_time`` (or calls ``setup_experiment``). Every step uses
-  the host's ``currentCommunicationPoint``, so only the outputs of initialisation can be affected.
+- **Status**: our runtime (``fmi_runtime/wmr_fmi3_runtime.c``) returns the worst status logged
+  during a call, as for FMI 2.0. ``do_step`` also returns an ``Fmi3StepResult`` with that
+  status, so with pythonfmu3's stock binary (kept only without a C compiler) a failed step is
+  still fmi3Error, not the fmi3Discard a bare ``False`` gives; the stock binary returns fmi3OK
+  for the other calls whatever they logged (the state machine still refuses the next call).
+- **Start time**: FMI 3.0 passes it to ``fmi3EnterInitializationMode``; our runtime hands it on
+  (``setup_experiment(start)``, then ``enter_initialization_mode()``), and so may a runtime
+  through ``enter_initialization_mode(start_time=...)``. The stock binary does not: the slave
+  then starts at 0, which only the outputs of initialisation can show (every step uses the
+  host's ``currentCommunicationPoint``).
 - **FMU state**: the core's pickled states (pythonfmu3 would JSON-encode the variables only).
 
 Imports only the standard library and pythonfmu3 (bundled in every FMI 3.0 FMU).
