@@ -43,9 +43,6 @@ VARIABLE_CLASSES: dict[str, type[ModelVariable]] = {
     "Boolean": Boolean,
     "String": String,
 }
-#: FMI 3.0 type names of the port types.
-FMI3_TYPES: dict[str, str] = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean",
-                              "String": "String"}
 
 #: Name of the independent variable (FMI 3.0 requires one).
 TIME_VARIABLE = "time"
