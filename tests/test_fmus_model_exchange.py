@@ -125,3 +125,36 @@ def test_non_finite_input_is_an_error_naming_it(plant_me) -> None:
     assert failed.value.status == fmi3Error
     assert model.messages == ["fmi3GetContinuousStateDerivatives: input 'v_cmd' is nan; it must "
                               "be finite"]
+
+
+def test_initialization_mode_and_fmu_state(plant_me) -> None:
+    """In Initialization Mode the states and derivatives follow the parameters set so far (as
+    the initial outputs do); an FMU state taken in Continuous-Time Mode restores states, time
+    and derivatives exactly."""
+    model, refs = plant_me, plant_me.refs
+    n = len(STATES)
+    model.enterInitializationMode()
+    model.setFloat64([refs["theta0"], refs["v0"]], [0.7, 0.2])
+    model.setFloat64([refs["actuator_time_constant"], refs["v_cmd"]], [0.5, 0.4])
+    states = (n * ctypes.c_double)()
+    model.getContinuousStates(states, n)
+    assert list(states) == [0.1, 0.1, 0.7, 0.2, 0.0]
+    plant = PlantModel(RobotParameters(), "kinematic", theta0=0.7, v0=0.2,
+                       actuator_time_constant=0.5)
+    expected = list(plant.derivative(plant.state, 0.4, 0.0, 0.0, 0.0))
+    assert model.getFloat64([refs[f"der(state_{s})"] for s in STATES]) == expected
+    model.exitInitializationMode()
+    model.enterContinuousTimeMode()
+    model.setTime(0.25)
+    model.setContinuousStates((n * ctypes.c_double)(1.0, 2.0, 0.3, 0.5, 0.1), n)
+    saved = model.getFMUState()
+    before = model.getFloat64([refs[f"der(state_{s})"] for s in STATES])
+    model.setTime(0.5)
+    model.setContinuousStates((n * ctypes.c_double)(0.0, 0.0, 0.0, 0.0, 0.0), n)
+    model.setFMUState(saved)
+    model.getContinuousStates(states, n)
+    assert list(states) == [1.0, 2.0, 0.3, 0.5, 0.1]
+    assert model.getFloat64([refs["time"], refs["y_b"]]) == [0.25, 2.0]
+    assert model.getFloat64([refs[f"der(state_{s})"] for s in STATES]) == before
+    model.freeFMUState(saved)
+    assert model.messages == []
