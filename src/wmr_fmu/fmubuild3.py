@@ -116,13 +116,20 @@ def slave_script(name: str) -> Path:
     return fb.slave_script(ME_FMUS.get(name, name))
 
 
+def _runtime_files() -> list[Path]:
+    """The C sources and headers of the FMI 3.0 runtime (``fmubuild.RUNTIME_HEADERS``: one tuple,
+    or one per FMI version)."""
+    headers = fb.RUNTIME_HEADERS
+    return [*fb.RUNTIME_SOURCES[3], *(headers[3] if isinstance(headers, dict) else headers)]
+
+
 def source_hash(script: Path, model_dir: Path = fb.MODEL_DIR, *,
                 model_exchange: bool = False) -> str:
     """Digest of everything that goes into one FMI 3.0 FMU."""
     digest = hashlib.sha256()
     digest.update(f"{__version__} fmi3{' me' if model_exchange else ''}".encode())
     files = [script, *([PLANT_ME] if model_exchange else []),
-             *(src for src, _ in bundled_files()), *fb.RUNTIME_SOURCES[3], *fb.RUNTIME_HEADERS,
+             *(src for src, _ in bundled_files()), *_runtime_files(),
              Path(fb.__file__).resolve(), Path(__file__).resolve(),
              *fb._python_sources(model_dir), *_pythonfmu3_sources(),
              *(binary for binary, _ in stock_binaries())]
