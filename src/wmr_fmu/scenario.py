@@ -88,9 +88,13 @@ _TOP_KEYS = frozenset(
         "connections",
         "record",
         "instances",
+        "fmi",
     }
 )
-_INSTANCE_KEYS = frozenset({"fmu", "step", "parameters", "description", "estimates"})
+_INSTANCE_KEYS = frozenset({"fmu", "step", "parameters", "description", "estimates", "fmi",
+                            "solver_steps"})
+#: FMI versions an instance may use (``fmi`` key; ``wmr-fmu run --fmi``)
+FMI_VERSIONS = (2, 3)
 _ESTIMATE_KEYS = frozenset({"camera", "feature_offset", "factor", "factors_a", "factors_b",
                             "factors_d", "low_factor", "high_factor", "margin", "robot"})
 #: Elements of φ_a, φ_b, φ_d (the sizes of ``factors_a``/``_b``/``_d``).
@@ -163,6 +167,10 @@ class InstanceSpec:
     description: str = ""
     estimates: EstimateSpec | None = None
     given: dict[str, ParameterValue] | None = None
+    #: the instance's own ``fmi`` key (2 or 3; ``None``: the scenario's, see :meth:`Scenario.fmi_of`)
+    fmi: int | None = None
+    #: model exchange FMUs only: RK4 steps per communication step (docs/master.md)
+    solver_steps: int = 1
 
     @property
     def fmu_is_path(self) -> bool:
@@ -191,6 +199,16 @@ class Scenario:
     connections: tuple[Connection, ...]
     record: tuple[PortRef, ...] | None
     time_base: TimeBase
+    #: the scenario's ``fmi`` key (or ``wmr-fmu run --fmi``): the FMI version of its instances
+    #: that name one of our FMUs and have no ``fmi`` of their own (``None``: 2)
+    fmi: int | None = None
+
+    def fmi_of(self, instance: str) -> int:
+        """The FMI version (2 or 3) instance ``instance`` asks for: its own ``fmi``, else the
+        scenario's, else 2. (An FMU given as a file is what the file is; see
+        :func:`wmr_fmu.master.checks.resolve_fmus`.)"""
+        spec = self.instances[instance]
+        return spec.fmi or self.fmi or 2
 
     def where(self, item: str) -> str:
         """``file: item`` prefix for messages (one line, see :func:`one_line`)."""
@@ -504,8 +522,21 @@ def _parse_instance(path: Path, name: str, table: object) -> InstanceSpec:
     estimates = None
     if "estimates" in table:
         estimates = parse_estimates(path, f"{item}.estimates", table["estimates"])
+    fmi = _fmi_version(path, table, f"{item}.fmi")
+    solver_steps = _get(path, table, "solver_steps", (int,), f"{item}.solver_steps", 1)
+    if solver_steps < 1:
+        raise _fail(path, f"{item}.solver_steps", f"must be >= 1, got {solver_steps!r}")
     return InstanceSpec(name=name, fmu=fmu, step=step, parameters=params, description=desc,
-                        estimates=estimates, given=params if estimates is not None else None)
+                        estimates=estimates, given=params if estimates is not None else None,
+                        fmi=fmi, solver_steps=solver_steps)
+
+
+def _fmi_version(path: Path, table: dict[str, Any], item: str) -> int | None:
+    """An ``fmi`` key: 2, 3 or absent (``None``)."""
+    fmi = _get(path, table, "fmi", (int,), item, None)
+    if fmi is not None and fmi not in FMI_VERSIONS:
+        raise _fail(path, item, f"must be 2 or 3 (the FMI version), got {fmi!r}")
+    return fmi
 
 
 def parse_scenario(data: dict[str, Any], path: Path) -> Scenario:
@@ -598,6 +629,7 @@ def parse_scenario(data: dict[str, Any], path: Path) -> Scenario:
         connections=tuple(connections),
         record=record,
         time_base=time_base,
+        fmi=_fmi_version(path, data, "fmi"),
     )
 
 

@@ -26,6 +26,10 @@ def load_with_overrides(args: argparse.Namespace) -> Scenario:
     scenario = load_scenario(find_scenario(args.scenario))
     if args.sets or args.stop_time is not None:
         scenario = with_overrides(scenario, args.sets, args.stop_time)
+    if getattr(args, "fmi", None) is not None:  # export-ssp --fmi 3: FMI 3.0 components
+        from dataclasses import replace
+
+        scenario = replace(scenario, fmi=args.fmi)
     return scenario
 
 
@@ -42,6 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_scenario_arguments(p)
     p.add_argument("-o", "--output", type=Path, required=True, metavar="FILE.ssp",
                    help="the archive to write")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=None,
+                   help="FMI version of the components that are our FMUs by name (as for "
+                   "wmr-fmu run --fmi; default: the scenario's fmi, else 2)")
     p.set_defaults(func=run)
 
 

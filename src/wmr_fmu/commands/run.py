@@ -45,6 +45,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stop-time", default=None, metavar="T", help="override the stop time [s]")
     p.add_argument("--set", dest="sets", action="append", default=[],
                    metavar="INSTANCE.PARAM=VALUE", help="override a parameter (repeatable)")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=None,
+                   help="FMI version of the instances that name one of our FMUs and have no "
+                   "fmi key of their own (default: the scenario's fmi, else 2)")
     p.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--step-timeout", type=float, default=None, metavar="S",
@@ -77,6 +80,10 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
         scenario = load_scenario(find_scenario(args.scenario))
     if args.sets or args.stop_time is not None:
         scenario = with_overrides(scenario, args.sets, args.stop_time)
+    if args.fmi is not None:  # the whole scenario's FMI version (docs/scenarios.md)
+        from dataclasses import replace
+
+        scenario = replace(scenario, fmi=args.fmi)
     out = args.out if args.out is not None else Path("results") / scenario.name
     if args.step_timeout is not None:
         from ..watchdog import run_with_watchdog  # per-call timeout (wmr_fmu.watchdog, issue 8)

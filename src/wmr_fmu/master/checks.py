@@ -30,15 +30,16 @@ from ..errors import WmrFmuError
 from ..parameter_use import check_parameter_use
 from ..units import units_compatible as compatible_units
 from .coupling import CouplingScheme, scheme_for
-from .fmu import LoadedFmu, Variable
+from .fmu import LoadedFmu, Variable, type_label
 from .graph import Edge, find_algebraic_loop, initialization_groups
 from .scripts import build_script_fmu
 
 if TYPE_CHECKING:
     from ..scenario import Connection, Scenario
 
-#: ``name → path`` of an FMU given by name in a scenario.
-FmuResolver = Callable[[str], Path]
+#: ``name → path`` of an FMU given by name in a scenario; called ``resolve(name, fmi=3)`` for an
+#: instance that asks for FMI 3.0 (``fmi = 3``, :meth:`~wmr_fmu.scenario.Scenario.fmi_of`).
+FmuResolver = Callable[..., Path]
 
 #: Types that can be connected and recorded.
 NUMERIC_TYPES = ("Real", "Integer", "Boolean", "Enumeration")
@@ -49,8 +50,8 @@ def _a(word: str) -> str:
     return f"{'an' if word[:1] in 'aeiou' else 'a'} {word}"
 
 
-def default_fmu_resolver(name: str) -> Path:
-    """Path of one of our FMUs by name, building it when missing."""
+def default_fmu_resolver(name: str, fmi: int = 2) -> Path:
+    """Path of one of our FMUs by name (its FMI 2.0 or 3.0 build), building it when missing."""
     try:
         from .. import fmubuild
     except ImportError:
@@ -62,7 +63,14 @@ def default_fmu_resolver(name: str) -> Path:
             f"unknown FMU name '{name}' (ours: {', '.join(fmubuild.FMU_NAMES)}; "
             "or give a path ending in .fmu)"
         )
-    return Path(fmubuild.ensure_built(name))
+    if fmi == 2:
+        return Path(fmubuild.ensure_built(name))
+    import inspect
+
+    if "fmi" not in inspect.signature(fmubuild.ensure_built).parameters:
+        raise WmrFmuError(f"FMU '{name}': this version of wmr_fmu builds no FMI 3.0 variants "
+                          "of its FMUs (give the path of an FMI 3.0 .fmu instead)")
+    return Path(fmubuild.ensure_built(name, fmi=fmi))  # type: ignore[call-arg]
 
 
 # ------------------------------------------------------------------------------------------
@@ -78,8 +86,10 @@ def fmu_path_of(scenario: Scenario, instance: str, resolve_fmu: FmuResolver | No
     elif spec.fmu_is_path:
         path = scenario.resolve_fmu_path(spec)
     else:
+        fmi = scenario.fmi_of(instance)
+        resolve = resolve_fmu or default_fmu_resolver
         try:
-            path = (resolve_fmu or default_fmu_resolver)(spec.fmu)
+            path = resolve(spec.fmu) if fmi == 2 else resolve(spec.fmu, fmi=fmi)
         except WmrFmuError as exc:
             raise WmrFmuError(f"{where}: {exc}") from None
     return Path(path).resolve()
@@ -106,6 +116,10 @@ def resolve_fmus(scenario: Scenario, resolve_fmu: FmuResolver | None = None,
                 if loaded_fmus is not None:
                     loaded_fmus[path] = fmus[path]
         instance_fmu[name] = fmus[path]
+        asked = scenario.instances[name].fmi
+        if asked is not None and fmus[path].fmi_version != asked:
+            raise WmrFmuError(f"{scenario.where(f'instances.{name}.fmi')}: asks for FMI {asked}.0 "
+                              f"but {path} is FMI {fmus[path].fmi_version}.0")
     return fmus, instance_fmu
 
 
@@ -149,10 +163,10 @@ def check_connection(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu],
     if dst.causality != "input":
         raise WmrFmuError(f"{where}: target '{conn.target}' is {_a(dst.causality)}, not an input")
     if src.type != dst.type:
-        raise WmrFmuError(f"{where}: type mismatch: '{conn.source}' is {src.type}, "
-                          f"'{conn.target}' is {dst.type}")
+        raise WmrFmuError(f"{where}: type mismatch: '{conn.source}' is {type_label(src)}, "
+                          f"'{conn.target}' is {type_label(dst)}")
     if src.type not in NUMERIC_TYPES:
-        raise WmrFmuError(f"{where}: {src.type} connections are not supported")
+        raise WmrFmuError(f"{where}: {type_label(src)} connections are not supported")
     if not units_compatible(instance_fmu[conn.source.instance], src,
                             instance_fmu[conn.target.instance], dst):
         raise WmrFmuError(f"{where}: unit mismatch: '{conn.source}' is [{src.unit}], "
@@ -161,17 +175,32 @@ def check_connection(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu],
 
 
 def check_parameter_value(where: str, var: Variable, value: Any) -> Any:
-    """``value`` as the variable's type needs it (Real: a float); raises naming ``where``."""
+    """``value`` as the variable's type needs it (Real: a float; Enumeration: its integer or
+    the name of one of its items, given as the item's value); raises naming ``where``."""
     t = var.type
+    label = type_label(var)
     if t == "Real":
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise WmrFmuError(f"{where}: Real parameter needs a number, got {value!r}")
+            raise WmrFmuError(f"{where}: {label} parameter needs a number, got {value!r}")
         return float(value)
+    if t == "Enumeration" and var.items and isinstance(value, str):
+        by_name = dict(var.items)
+        if value not in by_name:
+            raise WmrFmuError(f"{where}: '{value}' is not an item of the Enumeration "
+                              f"(items: {', '.join(n for n, _ in var.items)})")
+        return by_name[value]
+    if t == "Enumeration" and var.items and isinstance(value, int) and not isinstance(value, bool):
+        if value not in {v for _, v in var.items}:
+            raise WmrFmuError(f"{where}: {value} is not the value of an item of the Enumeration "
+                              "(items: " + ", ".join(f"{n} = {v}" for n, v in var.items) + ")")
+        return value
     if t in ("Integer", "Enumeration"):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise WmrFmuError(f"{where}: {t} parameter needs an integer, got {value!r}")
+            raise WmrFmuError(f"{where}: {label} parameter needs an integer"
+                              + (" or an item name" if t == "Enumeration" else "")
+                              + f", got {value!r}")
         if not -(2**31) <= value < 2**31:
-            raise WmrFmuError(f"{where}: {value} does not fit a 32-bit Integer")
+            raise WmrFmuError(f"{where}: {value} does not fit a 32-bit {label}")
         return value
     if t == "Boolean":
         if not isinstance(value, bool):
@@ -181,7 +210,7 @@ def check_parameter_value(where: str, var: Variable, value: Any) -> Any:
         if not isinstance(value, str):
             raise WmrFmuError(f"{where}: String parameter needs a string, got {value!r}")
         return value
-    raise WmrFmuError(f"{where}: parameters of type {t} are not supported")
+    raise WmrFmuError(f"{where}: parameters of type {label} are not supported")
 
 
 def check_parameters(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu],
@@ -224,7 +253,8 @@ def check_recorded(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu]) ->
             raise WmrFmuError(f"{scenario.where(item)}: '{ref}' is {_a(var.causality)}; only "
                               "outputs can be recorded")
         if var.type not in NUMERIC_TYPES:
-            raise WmrFmuError(f"{scenario.where(item)}: {var.type} signals cannot be recorded")
+            raise WmrFmuError(f"{scenario.where(item)}: {type_label(var)} signals cannot be "
+                              "recorded")
         recorded.append(Port(ref.instance, var))
     return recorded
 

@@ -81,10 +81,11 @@ class BatchCall(ctypes.Structure):
 
 def _other_platform(member: str) -> bool:
     """Whether an archive member is a binary for another platform than this one's (FMPy's)."""
-    from fmpy import platform
+    from fmpy import platform, platform_tuple
 
     parts = member.replace("\\", "/").split("/")
-    return len(parts) > 2 and parts[0] == "binaries" and parts[1] != platform
+    # FMI 2.0 names the folder linux64, FMI 3.0 x86_64-linux
+    return len(parts) > 2 and parts[0] == "binaries" and parts[1] not in (platform, platform_tuple)
 
 
 def status_name(status: int) -> str:
@@ -102,6 +103,23 @@ class Variable:
     variability: str
     unit: str | None
     start: str | None
+    #: the type as the FMU's model description names it where that differs from ``type``
+    #: (FMI 3.0: ``Float64`` is ``Real``, ``Int32`` is ``Integer``); see :func:`type_label`
+    declared: str | None = None
+    #: an Enumeration's items (name → value) from its declared type
+    items: tuple[tuple[str, int], ...] = ()
+
+
+#: FMI 3.0 types the master handles, by the FMI 2.0 name it uses for them (same C types: a
+#: Float64 is a double like a Real, an Int32 an int like an Integer; Enumeration values are
+#: Int64 in FMI 3.0 and moved with fmi3Get/SetInt64; Boolean is a C bool, not an int)
+FMI3_TYPES = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean", "String": "String",
+              "Enumeration": "Enumeration"}
+
+
+def type_label(var: Variable) -> str:
+    """The variable's type as its FMU names it (``Float64`` for an FMI 3.0 one)."""
+    return var.declared or var.type
 
 
 class LoadedFmu:
@@ -115,13 +133,23 @@ class LoadedFmu:
         # names, declared and actual sizes, ratio and CRC of every member (bounded memory and
         # time whatever the archive), then the model description (modelIdentifier checked)
         md = read_model_description(path, where, verify=True)
-        if md.fmiVersion != "2.0":
-            raise WmrFmuError(f"{where}: {path} is FMI {md.fmiVersion}, only FMI 2.0 is supported")
+        if md.fmiVersion not in ("2.0", "3.0"):
+            raise WmrFmuError(f"{where}: {path} is FMI {md.fmiVersion}, only FMI 2.0 and 3.0 "
+                              "are supported")
+        #: 2 or 3 (FMI 3.0 instances: :mod:`.fmu3`)
+        self.fmi_version = 2 if md.fmiVersion == "2.0" else 3
+        #: ``"cs"`` (co-simulation) or ``"me"`` (model exchange, FMI 3.0 only: the master
+        #: integrates it, :class:`.fmu3.Fmu3ModelInstance`); co-simulation when it has both
+        self.interface = "cs"
         if md.coSimulation is None:
-            raise WmrFmuError(f"{where}: {path} is not a co-simulation FMU")
+            if self.fmi_version == 2 or md.modelExchange is None:
+                raise WmrFmuError(f"{where}: {path} is not a co-simulation FMU"
+                                  + (" (FMI 2.0 model exchange is not supported)"
+                                     if md.modelExchange is not None else ""))
+            self.interface = "me"
         self.model_description = md
-        self.guid: str = md.guid
-        self.model_identifier: str = md.coSimulation.modelIdentifier
+        self.guid: str = md.guid  # FMI 3.0: the instantiationToken
+        self.model_identifier: str = (md.coSimulation or md.modelExchange).modelIdentifier
         self.model_name: str = md.modelName
         self.generation_tool: str | None = md.generationTool
         units = {u.name: u for u in md.unitDefinitions}
@@ -131,20 +159,29 @@ class LoadedFmu:
             unit = v.unit
             if unit is None and v.declaredType is not None:
                 unit = v.declaredType.unit
+            kind, declared = v.type, None
+            if self.fmi_version == 3:
+                kind = FMI3_TYPES.get(v.type, v.type)  # other FMI 3.0 types: unsupported
+                declared = v.type if kind != v.type else None
+            items: tuple[tuple[str, int], ...] = ()
+            if v.type == "Enumeration" and v.declaredType is not None:
+                items = tuple((i.name, int(i.value)) for i in v.declaredType.items)
             self.variables[v.name] = Variable(
                 name=v.name,
                 value_reference=int(v.valueReference),
-                type=v.type,
+                type=kind,
                 causality=v.causality,
                 variability=v.variability,
                 unit=unit,
                 start=v.start,
+                declared=declared,
+                items=items,
             )
         # direct feed-through: output name -> the input names it depends on
         inputs = [v.name for v in md.modelVariables if v.causality == "input"]
         self.feedthrough: dict[str, tuple[str, ...]] = {}
         for unknown in md.outputs:
-            if unknown.dependencies is None:  # not declared: depends on every input (FMI 2.0)
+            if unknown.dependencies is None:  # not declared: depends on every input (FMI 2/3)
                 deps = tuple(inputs)
             else:
                 deps = tuple(d.name for d in unknown.dependencies if d.causality == "input")
@@ -194,6 +231,9 @@ CallWrapper = Callable[[str, str, Callable[..., int]], Callable[..., int]]
 
 class FmuInstance:
     """One FMU instance with its raw FMI functions and failure bookkeeping."""
+
+    #: the FMI functions' prefix (names in failures): ``fmi2``; ``fmi3`` in :mod:`.fmu3`
+    prefix = "fmi2"
 
     def __init__(self, name: str, fmu: LoadedFmu, wrap: CallWrapper | None = None) -> None:
         self.name = name

@@ -125,8 +125,13 @@ class Master:
     def _instantiate(self) -> None:
         self.phase = "instantiate"
         wrap = wrapper_for(self.observers)
-        for name in self.scenario.instances:
-            inst = FmuInstance(name, self.system.instance_fmu[name], wrap=wrap)
+        fmi3 = any(f.fmi_version == 3 for f in self.system.instance_fmu.values())
+        if fmi3:  # FMI 3.0 instances (imported only when needed: fmpy.fmi3)
+            from .fmu3 import calls_for, instance_for
+        for name, spec in self.scenario.instances.items():
+            inst = (instance_for(name, self.system.instance_fmu[name], wrap=wrap,
+                                 solver_steps=spec.solver_steps) if fmi3
+                    else FmuInstance(name, self.system.instance_fmu[name], wrap=wrap))
             self.instances[name] = inst
             inst.instantiate(batching=self.batching)
         names = list(self.scenario.instances)
@@ -139,22 +144,22 @@ class Master:
         for e in self.system.edges:
             incoming[e.target_instance].append(e)
         for name, inst in self.instances.items():
-            self.calls[name] = InstanceCalls(inst, self.table, incoming[name],
-                                             float(self.scenario.instances[name].step),
-                                             every_write=not self.lean)
+            self.calls[name] = (calls_for if fmi3 else InstanceCalls)(
+                inst, self.table, incoming[name], float(self.scenario.instances[name].step),
+                every_write=not self.lean)
 
     def _initialize(self) -> bool:
         start, stop = self.tb.seconds(self.tb.start_ticks), self.tb.seconds(self.tb.stop_ticks)
         self._instantiate()
         self.phase = "initialize"
         for name, inst in self.instances.items():
-            if not self._ok(inst, "fmi2SetupExperiment",
+            if not self._ok(inst, f"{inst.prefix}SetupExperiment",
                             inst.raw_setup(inst.component, 0, 0.0, start, 1, stop)):
                 return False
             status, pname = inst.set_values(self.system.parameters[name])
             if not self._ok(inst, f"setting parameter '{pname}'", status):
                 return False
-            if not self._ok(inst, "fmi2EnterInitializationMode",
+            if not self._ok(inst, f"{inst.prefix}EnterInitializationMode",
                             inst.raw_enter_init(inst.component)):
                 return False
             inst.initialized = True
@@ -174,7 +179,7 @@ class Master:
             for name in group:
                 c = self.calls[name]
                 if not (moved(c, "write")
-                        and self._ok(c.inst, "fmi2ExitInitializationMode",
+                        and self._ok(c.inst, f"{c.inst.prefix}ExitInitializationMode",
                                      c.inst.raw_exit_init(c.inst.component))
                         and moved(c, "read")):
                     return False
