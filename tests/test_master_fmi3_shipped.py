@@ -1,0 +1,71 @@
+"""Every shipped scenario with the FMI 3.0 variants of our FMUs (``wmr-fmu build --fmi 3``, run
+through FMPy's FMU3Slave) gives the FMI 2.0 ``result.csv`` bit for bit — the recorded SHA-256s
+of ``tests/data/shipped_results.json`` — and so does a mixed system: each scenario with every
+other instance (in file order) FMI 3.0 and the rest FMI 2.0, and the converse."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+from interop_support import SCENARIOS
+from test_shipped_results import RECORDED
+
+from wmr_fmu import fmubuild
+from wmr_fmu.master import run_scenario
+from wmr_fmu.scenario import Scenario, load_scenario, with_overrides
+
+
+@pytest.fixture(scope="session")
+def built_fmus3(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Every FMU's FMI 3.0 variant, built from the current sources."""
+    return fmubuild.build_all(tmp_path_factory.mktemp("fmus3"), fmi=3)
+
+
+def shipped(name: str) -> Scenario:
+    scenario = load_scenario(SCENARIOS / f"{name}.toml")
+    if float(scenario.stop_time) != RECORDED[name]["stop_time"]:
+        scenario = with_overrides(scenario, stop_time=repr(RECORDED[name]["stop_time"]))
+    return scenario
+
+
+def check(scenario: Scenario, name: str, built: dict[str, Path], built3: dict[str, Path],
+          out: Path) -> dict:
+    asked: list[tuple[str, int]] = []
+
+    def resolve(fmu: str, fmi: int = 2) -> Path:
+        asked.append((fmu, fmi))
+        return (built3 if fmi == 3 else built)[fmu]
+
+    result = run_scenario(scenario, out, resolve_fmu=resolve, progress=False)
+    assert result.meta["status"] == "ok", result.meta
+    data = result.csv_path.read_bytes()
+    expected = RECORDED[name]
+    assert data.count(b"\n") - 1 == expected["rows"]
+    assert hashlib.sha256(data).hexdigest() == expected["sha256"]
+    assert {fmi for _, fmi in asked} == {scenario.fmi_of(n) for n in scenario.instances}
+    return result.meta
+
+
+@pytest.mark.parametrize("name", sorted(RECORDED))
+def test_fmi3_variants_give_the_recorded_bytes(name: str, built_fmus: dict[str, Path],
+                                               built_fmus3: dict[str, Path],
+                                               tmp_path: Path) -> None:
+    scenario = replace(shipped(name), fmi=3)  # wmr-fmu run --fmi 3
+    check(scenario, name, built_fmus, built_fmus3, tmp_path)
+
+
+@pytest.mark.parametrize("first", [2, 3])
+@pytest.mark.parametrize("name", sorted(RECORDED))
+def test_mixed_fmi2_fmi3_gives_the_recorded_bytes(name: str, first: int,
+                                                  built_fmus: dict[str, Path],
+                                                  built_fmus3: dict[str, Path],
+                                                  tmp_path: Path) -> None:
+    scenario = shipped(name)
+    versions = {n: (first if k % 2 == 0 else 5 - first)
+                for k, n in enumerate(scenario.instances)}
+    scenario = replace(scenario, instances={n: replace(s, fmi=versions[n])
+                                            for n, s in scenario.instances.items()})
+    check(scenario, name, built_fmus, built_fmus3, tmp_path)
