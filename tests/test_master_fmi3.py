@@ -383,3 +383,7 @@ parameters = {{ k = 0.0, x0 = 0.0 }}
     j = np.round(t / 0.1)
     assert np.allclose(x, 0.01 * j * (j - 1) / 2, rtol=0, atol=1e-14)
     assert result.meta["instances"]["decay"]["freed"] is True
+    decay = result.meta["instances"]["decay"]
+    assert (decay["fmi"], decay["interface"]) == (3, "me")
+    assert (result.meta["instances"]["ramp"]["fmi"], result.meta["instances"]["ramp"]["interface"]
+            ) == (2, "cs")

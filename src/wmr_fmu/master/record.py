@@ -101,6 +101,9 @@ def run_meta(run: Master, ok: bool, wall: float, recorder: CsvRecorder | None,
             name: {
                 "fmu": str(system.instance_fmu[name].path),
                 "model": system.instance_fmu[name].model_name,
+                # FMI version and interface: cs, or me (integrated by the master, docs/master.md)
+                "fmi": system.instance_fmu[name].fmi_version,
+                "interface": system.instance_fmu[name].interface,
                 "step": float(spec.step),
                 "step_exact": format_seconds(spec.step),
                 "steps_done": steps.get(name, 0),
