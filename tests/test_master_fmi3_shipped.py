@@ -69,3 +69,31 @@ def test_mixed_fmi2_fmi3_gives_the_recorded_bytes(name: str, first: int,
     scenario = replace(scenario, instances={n: replace(s, fmi=versions[n])
                                             for n, s in scenario.instances.items()})
     check(scenario, name, built_fmus, built_fmus3, tmp_path)
+
+
+def test_export_ssp_with_fmi3_components(built_fmus: dict[str, Path],
+                                         built_fmus3: dict[str, Path], tmp_path: Path) -> None:
+    """``export-ssp --fmi 3``: the archive carries the FMI 3.0 variants; our SSP import runs
+    them to the bytes of the FMI 2.0 run."""
+    import zipfile
+
+    from wmr_fmu.archive_safety import read_model_description
+    from wmr_fmu.ssp import export_ssp, load_ssp
+
+    def resolve(fmu: str, fmi: int = 2) -> Path:
+        return (built_fmus3 if fmi == 3 else built_fmus)[fmu]
+
+    scenario = with_overrides(load_scenario(SCENARIOS / "upcc.toml"), stop_time="1.0")
+    direct = run_scenario(scenario, tmp_path / "fmi2", resolve_fmu=resolve, progress=False)
+    ssp = export_ssp(replace(scenario, fmi=3), tmp_path / "upcc3.ssp", resolve_fmu=resolve)
+    with zipfile.ZipFile(ssp) as zf:
+        members = [n for n in zf.namelist() if n.startswith("resources/") and n.endswith(".fmu")]
+        assert len(members) == 4
+        for member in members:
+            (tmp_path / member).parent.mkdir(parents=True, exist_ok=True)
+            (tmp_path / member).write_bytes(zf.read(member))
+            assert read_model_description(tmp_path / member).fmiVersion == "3.0"
+    imported = load_ssp(ssp, extract_dir=tmp_path / "x")
+    again = run_scenario(imported, tmp_path / "ssp", progress=False)
+    assert {i["fmi"] for i in again.meta["instances"].values()} == {3}
+    assert again.csv_path.read_bytes() == direct.csv_path.read_bytes()
