@@ -25,6 +25,8 @@ SPECS: dict[str, dict[str, dict[str, object]]] = {
     "wmrtest3_counter": {"units": {}, "deps": {n: [] for n in (
         "steps", "odd", "seen_count", "seen_flag", "level", "y")}},
     "wmrtest3_decay": {"units": {"x": "m", "x0": "m"}, "deps": {"x": []}},
+    "wmrtest3_unicycle": {"units": {}, "deps": {n: [] for n in ("x_b", "y_b", "theta", "x_p",
+                                                                "y_p")}},
 }
 
 #: base units (SI exponents) of the units above

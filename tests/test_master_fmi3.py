@@ -387,3 +387,31 @@ parameters = {{ k = 0.0, x0 = 0.0 }}
     assert (decay["fmi"], decay["interface"]) == (3, "me")
     assert (result.meta["instances"]["ramp"]["fmi"], result.meta["instances"]["ramp"]["interface"]
             ) == (2, "cs")
+
+
+def test_model_exchange_plant_reproduces_the_cs_plant(tmp_path: Path, fmus: dict[str, Path],
+                                                      built_fmus: dict[str, Path]) -> None:
+    """upcc (2 s) with the plant an FMI 3.0 model exchange unicycle whose derivatives are
+    WmrPlant's own (kinematic mode), integrated by the master's RK4 with solver_steps = the CS
+    plant's substeps: every column both have is the same, bit for bit."""
+    from interop_support import SCENARIOS, resolver
+
+    from wmr_fmu.scenario import with_overrides
+
+    cs = with_overrides(load_scenario(SCENARIOS / "upcc.toml"), stop_time="2.0")
+    ref = run_scenario(cs, tmp_path / "cs", resolve_fmu=resolver(built_fmus), progress=False)
+    text = (SCENARIOS / "upcc.toml").read_text(encoding="utf-8")
+    plant = text.index("[instances.plant]")
+    end = text.index("[instances.camera]")
+    text = (text[:plant] + f'[instances.plant]\nfmu = "{fmus["unicycle3"]}"\nstep = 0.005\n'
+            "solver_steps = 5\nparameters = { x0 = 0.1, y0 = 0.1, theta0 = 0.0, "
+            "feature_offset = 0.3 }\n\n" + text[end:])
+    me = with_overrides(load_scenario(write(tmp_path, text, "upcc_me")), stop_time="2.0")
+    got = run_scenario(me, tmp_path / "me", resolve_fmu=resolver(built_fmus), progress=False)
+    assert got.meta["instances"]["plant"]["interface"] == "me"
+    a, b = columns(ref.csv_path), columns(got.csv_path)
+    common = sorted(set(a) & set(b))
+    assert len(common) == len(b) and len(b) == len(a) - 2  # all but the plant's v and omega
+    assert b["plant.x_b"][-1] != b["plant.x_b"][0]
+    for name in common:
+        assert np.array_equal(a[name], b[name]), name
