@@ -97,3 +97,31 @@ def test_export_ssp_with_fmi3_components(built_fmus: dict[str, Path],
     again = run_scenario(imported, tmp_path / "ssp", progress=False)
     assert {i["fmi"] for i in again.meta["instances"].values()} == {3}
     assert again.csv_path.read_bytes() == direct.csv_path.read_bytes()
+
+
+def test_cli_fmi3(tmp_path: Path) -> None:
+    """``wmr-fmu run --fmi 3`` and ``export-ssp --fmi 3`` (our FMUs by name, built when missing
+    into the build folder's ``fmi3/``); the SSP runs to the same bytes."""
+    import json
+    import subprocess
+    import sys
+
+    def cli(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "wmr_fmu.cli", *args], capture_output=True,
+                              text=True, timeout=300, check=False)
+
+    done = cli("run", "upcc", "--fmi", "3", "--stop-time", "0.2", "--no-plots", "--no-progress",
+               "--out", str(tmp_path / "run"))
+    assert done.returncode == 0, done.stderr
+    meta = json.loads((tmp_path / "run" / "meta.json").read_text(encoding="utf-8"))
+    assert {i["fmi"] for i in meta["instances"].values()} == {3}
+    done = cli("export-ssp", "upcc", "--fmi", "3", "--stop-time", "0.2", "-o",
+               str(tmp_path / "upcc.ssp"))
+    assert done.returncode == 0, done.stderr
+    done = cli("run", str(tmp_path / "upcc.ssp"), "--no-plots", "--no-progress", "--out",
+               str(tmp_path / "ssp"))
+    assert done.returncode == 0, done.stderr
+    assert ((tmp_path / "ssp" / "result.csv").read_bytes()
+            == (tmp_path / "run" / "result.csv").read_bytes())
+    done = cli("run", "upcc", "--fmi", "4")
+    assert done.returncode == 2 and "--fmi: invalid choice: 4" in done.stderr
