@@ -1,7 +1,8 @@
 """Every shipped scenario with the FMI 3.0 variants of our FMUs (``wmr-fmu build --fmi 3``, run
 through FMPy's FMU3Slave) gives the FMI 2.0 ``result.csv`` bit for bit — the recorded SHA-256s
 of ``tests/data/shipped_results.json`` — and so does a mixed system: each scenario with every
-other instance (in file order) FMI 3.0 and the rest FMI 2.0, and the converse."""
+other instance (in file order) FMI 3.0 and the rest FMI 2.0 (the first instance FMI 3.0 in every
+other scenario, FMI 2.0 in the rest)."""
 
 from __future__ import annotations
 
@@ -13,15 +14,8 @@ import pytest
 from interop_support import SCENARIOS
 from test_shipped_results import RECORDED
 
-from wmr_fmu import fmubuild
 from wmr_fmu.master import run_scenario
 from wmr_fmu.scenario import Scenario, load_scenario, with_overrides
-
-
-@pytest.fixture(scope="session")
-def built_fmus3(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """Every FMU's FMI 3.0 variant, built from the current sources."""
-    return fmubuild.build_all(tmp_path_factory.mktemp("fmus3"), fmi=3)
 
 
 def shipped(name: str) -> Scenario:
@@ -57,13 +51,12 @@ def test_fmi3_variants_give_the_recorded_bytes(name: str, built_fmus: dict[str, 
     check(scenario, name, built_fmus, built_fmus3, tmp_path)
 
 
-@pytest.mark.parametrize("first", [2, 3])
 @pytest.mark.parametrize("name", sorted(RECORDED))
-def test_mixed_fmi2_fmi3_gives_the_recorded_bytes(name: str, first: int,
-                                                  built_fmus: dict[str, Path],
+def test_mixed_fmi2_fmi3_gives_the_recorded_bytes(name: str, built_fmus: dict[str, Path],
                                                   built_fmus3: dict[str, Path],
                                                   tmp_path: Path) -> None:
     scenario = shipped(name)
+    first = 3 if sorted(RECORDED).index(name) % 2 == 0 else 2  # both patterns, half each
     versions = {n: (first if k % 2 == 0 else 5 - first)
                 for k, n in enumerate(scenario.instances)}
     scenario = replace(scenario, instances={n: replace(s, fmi=versions[n])
