@@ -415,3 +415,31 @@ def test_model_exchange_plant_reproduces_the_cs_plant(tmp_path: Path, fmus: dict
     assert b["plant.x_b"][-1] != b["plant.x_b"][0]
     for name in common:
         assert np.array_equal(a[name], b[name]), name
+
+
+def test_fmi3_hang_is_caught_by_the_step_watchdog(tmp_path: Path, fmus: dict[str, Path]) -> None:
+    """``--step-timeout`` watches the FMI 3.0 calls too: an FMI 3 step that never returns ends
+    the run with exit status 3, the rows before it and meta.json status ``timeout``."""
+    import json
+    import subprocess
+    import sys
+
+    from pythonfmu3.builder import FmuBuilder
+
+    script = tmp_path / "wmrtest3_hang.py"
+    source = (Path(__file__).parent / "master_fmus3" / "wmrtest3_integrator.py").read_text()
+    script.write_text(source.replace("class WmrTest3Integrator", "class WmrTest3Hang").replace(
+        "        self.x = self.x + step_size * self.u\n",
+        "        self.x = self.x + step_size * self.u\n"
+        "        while current_time >= 0.45:\n"
+        "            pass\n"), encoding="utf-8")
+    hang = Path(FmuBuilder.build_FMU(script, dest=tmp_path / "hang"))
+    p = write(tmp_path, FAILING.format(ramp=fmus["ramp3"], integ=hang, x0=0.0))
+    done = subprocess.run([sys.executable, "-m", "wmr_fmu.cli", "run", str(p), "--no-plots",
+                           "--no-progress", "--step-timeout", "1", "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 3, done.stderr
+    meta = json.loads((tmp_path / "out" / "meta.json").read_text(encoding="utf-8"))
+    assert meta["status"] == "timeout"
+    assert (meta["failure"]["instance"], meta["failure"]["function"]) == ("integ", "fmi3DoStep")
+    assert columns(tmp_path / "out" / "result.csv")["time"][-1] == pytest.approx(0.4)

@@ -5,8 +5,8 @@ A call into an FMU that never returns cannot be interrupted from the thread that
 FMUs run in the master's thread (pythonfmu FMUs share one interpreter, calls are never made in
 parallel), and an FMU may be stuck in C or in a Python loop. So a watchdog *thread* watches the
 calls the master makes on the hot path (``fmi2DoStep``, ``fmi2Get/SetReal``, ``…Integer``,
-``…Boolean``: the watchdog is an observer of the run, :mod:`wmr_fmu.master.observers`, that wraps
-them). When one of them has not returned after
+``…Boolean``, and their FMI 3.0 counterparts, :data:`_WATCHED`: the watchdog is an observer
+of the run, :mod:`wmr_fmu.master.observers`, that wraps them). When one of them has not returned after
 ``timeout`` seconds of wall clock the watchdog:
 
 1. writes ``result.csv`` with every row recorded so far (every output point before the point at
@@ -54,7 +54,14 @@ if TYPE_CHECKING:
 EXIT_TIMEOUT = 3
 
 _WATCHED = ("fmi2DoStep", "fmi2GetReal", "fmi2SetReal", "fmi2GetInteger", "fmi2SetInteger",
-            "fmi2GetBoolean", "fmi2SetBoolean")
+            "fmi2GetBoolean", "fmi2SetBoolean",
+            # FMI 3.0 instances (wmr_fmu.master.fmu3), model exchange ones included
+            "fmi3DoStep", "fmi3GetFloat64", "fmi3SetFloat64", "fmi3GetInt32", "fmi3SetInt32",
+            "fmi3GetInt64", "fmi3SetInt64", "fmi3GetBoolean", "fmi3SetBoolean", "fmi3SetTime",
+            "fmi3SetContinuousStates", "fmi3GetContinuousStateDerivatives",
+            "fmi3CompletedIntegratorStep")
+#: the watched functions whose first argument after the instance is a time
+_TIMED = ("fmi2DoStep", "fmi3DoStep", "fmi3SetTime")
 
 
 class StepWatchdog(Observer):
@@ -88,7 +95,7 @@ class StepWatchdog(Observer):
             return call
         lock = self.lock
         clock = time.monotonic
-        is_step = function == "fmi2DoStep"
+        is_step = function in _TIMED
 
         def watched(component: Any, *args: Any) -> int:
             self._function = function
