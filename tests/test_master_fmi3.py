@@ -443,3 +443,37 @@ def test_fmi3_hang_is_caught_by_the_step_watchdog(tmp_path: Path, fmus: dict[str
     assert meta["status"] == "timeout"
     assert (meta["failure"]["instance"], meta["failure"]["function"]) == ("integ", "fmi3DoStep")
     assert columns(tmp_path / "out" / "result.csv")["time"][-1] == pytest.approx(0.4)
+
+
+def test_model_exchange_with_event_indicators_is_refused(tmp_path: Path,
+                                                         fmus: dict[str, Path]) -> None:
+    """State events are not handled: one line naming the instance, every instance freed."""
+    from pythonfmu3.builder import FmuBuilder
+
+    script = tmp_path / "wmrtest3_events.py"
+    source = (Path(__file__).parent / "master_fmus3" / "wmrtest3_decay.py").read_text()
+    script.write_text(source.replace("class WmrTest3Decay", "class WmrTest3Events").replace(
+        "variability=Fmi3Variability.continuous, derivative=1))",
+        "variability=Fmi3Variability.continuous, derivative=1),\n"
+        "                               has_event_indicator=True)").replace(
+        "    def get_continuous_state_derivatives(self):",
+        "    def get_event_indicators(self):\n        return [self.x]\n\n"
+        "    def get_continuous_state_derivatives(self):"), encoding="utf-8")
+    events = Path(FmuBuilder.build_FMU(script, dest=tmp_path / "events"))
+    text = f"""stop_time = 1.0
+output_interval = 0.1
+[instances.ramp]
+fmu = "{fmus['ramp3']}"
+step = 0.1
+[instances.ev]
+fmu = "{events}"
+step = 0.1
+"""
+    with pytest.raises(WmrFmuError, match=r"'ev' \(WmrTest3Events\) declares event indicators "
+                                          r"\(1\); the master's model exchange integrator"):
+        run_scenario(load_scenario(write(tmp_path, text)), tmp_path / "out", progress=False)
+    import json
+
+    meta = json.loads((tmp_path / "out" / "meta.json").read_text(encoding="utf-8"))
+    assert meta["status"] == "error"
+    assert meta["instances"]["ramp"]["freed"] and meta["instances"]["ev"]["freed"]

@@ -236,7 +236,7 @@ class Fmu3ModelInstance(Fmu3Instance):
         f["fmi3GetNumberOfEventIndicators"](comp, ctypes.byref(count))
         if count.value:
             raise WmrFmuError(f"{self.fmu.where}: '{self.name}' ({self.fmu.model_name}) declares "
-                              f"{count.value} event indicators; the master's model exchange "
+                              f"event indicators ({count.value}); the master's model exchange "
                               "integrator handles no state events")
         f["fmi3GetNumberOfContinuousStates"](comp, ctypes.byref(count))
         self.n_states = n = count.value
