@@ -99,13 +99,15 @@ def _collect_fmus(sweep: Sweep, runs: list[RunSpec]) -> tuple[dict[str, bytes], 
         if run.scenario is None:
             continue
         for name, spec in run.scenario.instances.items():
-            if spec.fmu in by_text:
+            text = _bundle_text(run.scenario, name)
+            if text in by_text:
                 continue
             where = f"{sweep.path}: instances.{name}.fmu"
+            fmi = run.scenario.fmi_of(name)
             if spec.fmu_is_path:
                 path = run.scenario.resolve_fmu_path(spec)
-            elif spec.fmu in fmubuild.FMU_NAMES:
-                path = Path(fmubuild.ensure_built(spec.fmu))
+            elif spec.fmu in fmubuild.FMU_NAMES:  # its FMI 3.0 variant if the run asks for it
+                path = Path(fmubuild.ensure_built(spec.fmu, **({"fmi": fmi} if fmi != 2 else {})))
             else:
                 raise WmrFmuError(f"{where}: unknown FMU name '{spec.fmu}' (ours: "
                                   f"{', '.join(fmubuild.FMU_NAMES)}; or give a path ending in .fmu)")
@@ -117,12 +119,20 @@ def _collect_fmus(sweep: Sweep, runs: list[RunSpec]) -> tuple[dict[str, bytes], 
                 raise WmrFmuError(f"{where}: cannot read FMU {path} ({exc.strerror})") from None
             key = fmu_key(path.stem, data)
             bundle[key] = data
-            by_text[spec.fmu] = key
+            by_text[text] = key
     return bundle, by_text
 
 
+def _bundle_text(scenario: Scenario, name: str) -> str:
+    """The instance's ``fmu`` text, with the FMI version when one of ours by name asks for 3."""
+    spec = scenario.instances[name]
+    fmi = scenario.fmi_of(name)
+    return spec.fmu if spec.fmu_is_path or fmi == 2 else f"{spec.fmu} (FMI {fmi})"
+
+
 def _with_bundle_names(scenario: Scenario, by_text: dict[str, str]) -> Scenario:
-    instances = {n: replace(s, fmu=by_text[s.fmu]) for n, s in scenario.instances.items()}
+    instances = {n: replace(s, fmu=by_text[_bundle_text(scenario, n)])
+                 for n, s in scenario.instances.items()}
     return replace(scenario, instances=instances)
 
 

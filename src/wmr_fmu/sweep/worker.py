@@ -208,7 +208,9 @@ class FmuBundle(WorkerPlugin):
             raise WmrFmuError("the sweep's FMU bundle was removed from this worker")
         self.setup()
 
-    def resolve(self, name: str) -> Path:
+    def resolve(self, name: str, fmi: int = 2) -> Path:
+        """The bundled file of key ``name`` (``fmi``: the key already names the FMI version's
+        file, see ``sweep.driver._bundle_text``)."""
         if self.directory is None:
             self._lazy_setup()
         try:
