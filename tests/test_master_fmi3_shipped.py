@@ -10,6 +10,7 @@ import hashlib
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 from interop_support import SCENARIOS
 from test_shipped_results import RECORDED
@@ -118,3 +119,53 @@ def test_cli_fmi3(tmp_path: Path) -> None:
             == (tmp_path / "run" / "result.csv").read_bytes())
     done = cli("run", "upcc", "--fmi", "4")
     assert done.returncode == 2 and "--fmi: invalid choice: 4" in done.stderr
+
+
+@pytest.mark.parametrize("name", ["upcc", "tlc", "avsdc-100hz"])
+def test_model_exchange_plant_reproduces_the_cs_plant(name: str, built_fmus: dict[str, Path],
+                                                      built_fmus3: dict[str, Path],
+                                                      tmp_path: Path) -> None:
+    """A shipped scenario (2 s) with the plant replaced by ``WmrPlantME`` (FMI 3.0 model
+    exchange, derivatives = PlantModel.derivative), integrated by the master's RK4 with
+    ``solver_steps`` = the CS plant's ``substeps``, against the FMI 2.0 CS plant: every column
+    the same bit for bit — in ideal kinematic mode (upcc) except the first row of ``plant.v`` and
+    ``plant.omega``, where the ME plant shows the command it is given at t = 0 and the CS plant
+    v0, ω0 (it shows a command only once it has stepped with it).
+
+    WmrPlantME declares no output dependencies (each output then depends on every input, FMI
+    3.0), which makes a loop of plant → controller → plant: a copy of it gets the dependencies
+    the CS plant declares (outputs from the states only) in its modelDescription.xml."""
+    import shutil
+
+    from master_support3 import post_process
+
+    from wmr_fmu.master.recorder import MemoryRecorder
+
+    me_fmu = tmp_path / "WmrPlantME.fmu"
+    shutil.copy(built_fmus3["WmrPlantME"], me_fmu)
+    post_process(me_fmu, {}, {n: [] for n in ("x_b", "y_b", "theta", "v", "omega", "x_p", "y_p")})
+    scenario = with_overrides(load_scenario(SCENARIOS / f"{name}.toml"), stop_time="2.0")
+    plant = scenario.instances["plant"]
+    parameters = {k: v for k, v in plant.parameters.items() if k != "substeps"}
+    me = replace(scenario, instances={**scenario.instances, "plant": replace(
+        plant, fmu=str(me_fmu), parameters=parameters, given=None,
+        solver_steps=int(plant.parameters.get("substeps", 1)))})
+    cs_rows, me_rows = MemoryRecorder(), MemoryRecorder()
+    run_scenario(scenario, None, resolve_fmu=lambda n: built_fmus[n], progress=False,
+                 observers=[cs_rows])
+    result = run_scenario(me, None, resolve_fmu=lambda n: built_fmus[n], progress=False,
+                          observers=[me_rows])
+    assert (result.meta["instances"]["plant"]["fmi"],
+            result.meta["instances"]["plant"]["interface"]) == (3, "me")
+    a, b = cs_rows.series(), me_rows.series()
+    assert sorted(a) == sorted(b)
+    ideal_kinematic = plant.parameters.get("mode", "kinematic") == "kinematic" and not float(
+        plant.parameters.get("actuator_time_constant", 0.0))
+    for column in a:
+        if ideal_kinematic and column in ("plant.v", "plant.omega"):
+            command = b["controller.v_cmd" if column == "plant.v" else "controller.omega_cmd"]
+            assert b[column][0] == command[0] and a[column][0] == 0.0
+            assert np.array_equal(a[column][1:], b[column][1:]), column
+        else:
+            assert np.array_equal(a[column], b[column]), column
+    assert b["plant.x_b"][-1] != b["plant.x_b"][0]

@@ -58,19 +58,33 @@ def default_fmu_resolver(name: str, fmi: int = 2) -> Path:
         raise WmrFmuError(
             f"FMU '{name}' is one of ours but wmr_fmu.fmubuild is not available"
         ) from None
-    if name not in fmubuild.FMU_NAMES:
+    names = fmubuild.FMU_NAMES if fmi == 2 else _fmi3_names()
+    if name not in names:
+        only3 = name in _fmi3_names()
         raise WmrFmuError(
-            f"unknown FMU name '{name}' (ours: {', '.join(fmubuild.FMU_NAMES)}; "
+            f"FMU '{name}' exists only as FMI 3.0 (fmi = 3)" if only3 else
+            f"unknown FMU name '{name}' (ours: {', '.join(names)}; "
             "or give a path ending in .fmu)"
         )
     if fmi == 2:
         return Path(fmubuild.ensure_built(name))
-    import inspect
+    return Path(fmubuild.ensure_built(name, fmi=fmi))
 
-    if "fmi" not in inspect.signature(fmubuild.ensure_built).parameters:
-        raise WmrFmuError(f"FMU '{name}': this version of wmr_fmu builds no FMI 3.0 variants "
-                          "of its FMUs (give the path of an FMI 3.0 .fmu instead)")
-    return Path(fmubuild.ensure_built(name, fmi=fmi))  # type: ignore[call-arg]
+
+def _fmi3_names() -> tuple[str, ...]:
+    """Our FMUs that have an FMI 3.0 build (the six, and those that exist only as FMI 3.0, such
+    as the model exchange plant ``WmrPlantME``)."""
+    try:
+        from .. import fmubuild3
+    except ImportError:
+        return ()
+    return tuple(fmubuild3.FMU_NAMES)
+
+
+def _fmi3_only(name: str) -> bool:
+    from .. import fmubuild
+
+    return name not in fmubuild.FMU_NAMES and name in _fmi3_names()
 
 
 # ------------------------------------------------------------------------------------------
@@ -87,6 +101,8 @@ def fmu_path_of(scenario: Scenario, instance: str, resolve_fmu: FmuResolver | No
         path = scenario.resolve_fmu_path(spec)
     else:
         fmi = scenario.fmi_of(instance)
+        if fmi == 2 and spec.fmi is None and _fmi3_only(spec.fmu):
+            fmi = 3  # one of ours that exists only as FMI 3.0 (WmrPlantME)
         resolve = resolve_fmu or default_fmu_resolver
         try:
             path = resolve(spec.fmu) if fmi == 2 else resolve(spec.fmu, fmi=fmi)
