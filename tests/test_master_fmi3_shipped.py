@@ -169,3 +169,30 @@ def test_model_exchange_plant_reproduces_the_cs_plant(name: str, built_fmus: dic
         else:
             assert np.array_equal(a[column], b[column]), column
     assert b["plant.x_b"][-1] != b["plant.x_b"][0]
+
+
+def test_fmi3_only_fmu_by_name(tmp_path: Path) -> None:
+    """``fmu = "WmrPlantME"`` (ours, FMI 3.0 only) resolves to its FMI 3.0 build without an
+    ``fmi`` key; with ``fmi = 2`` it is refused in one line."""
+    from wmr_fmu.errors import WmrFmuError
+    from wmr_fmu.master import load_system
+
+    text = """stop_time = 0.1
+output_interval = 0.01
+[instances.plant]
+fmu = "WmrPlantME"
+step = 0.005
+solver_steps = 5
+"""
+    p = tmp_path / "me.toml"
+    p.write_text(text, encoding="utf-8")
+    system = load_system(load_scenario(p))
+    try:
+        fmu = system.instance_fmu["plant"]
+        assert (fmu.fmi_version, fmu.interface) == (3, "me")
+    finally:
+        system.cleanup()
+    p.write_text(text + "fmi = 2\n", encoding="utf-8")
+    with pytest.raises(WmrFmuError, match=r"instances\.plant\.fmu: FMU 'WmrPlantME' exists only "
+                                          r"as FMI 3\.0 \(fmi = 3\)"):
+        load_system(load_scenario(p))
