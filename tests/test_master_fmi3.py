@@ -477,3 +477,40 @@ step = 0.1
     meta = json.loads((tmp_path / "out" / "meta.json").read_text(encoding="utf-8"))
     assert meta["status"] == "error"
     assert meta["instances"]["ramp"]["freed"] and meta["instances"]["ev"]["freed"]
+
+
+def test_model_exchange_failure_names_the_call(tmp_path: Path, fmus: dict[str, Path]) -> None:
+    """A model exchange FMU that fails mid-step (its ``set_time`` raises at a stage time): the
+    run stops naming the instance, the failing FMI function and its status as returned (after
+    Fatal the instance is not freed). (Not the derivatives: pythonfmu3 0.3's stock binary
+    crashes the process when ``get_continuous_state_derivatives`` raises.)"""
+    from pythonfmu3.builder import FmuBuilder
+
+    script = tmp_path / "wmrtest3_badder.py"
+    source = (Path(__file__).parent / "master_fmus3" / "wmrtest3_decay.py").read_text()
+    script.write_text(source.replace("class WmrTest3Decay", "class WmrTest3BadDer").replace(
+        "    def get_continuous_state_derivatives(self):\n",
+        "    def set_time(self, time):\n"
+        "        if time >= 0.45:\n"
+        "            raise RuntimeError('bad time %g' % time)\n"
+        "        self.time = time\n\n"
+        "    def get_continuous_state_derivatives(self):\n"), encoding="utf-8")
+    bad = Path(FmuBuilder.build_FMU(script, dest=tmp_path / "bad"))
+    text = f"""stop_time = 1.0
+output_interval = 0.1
+[instances.ramp]
+fmu = "{fmus['ramp3']}"
+step = 0.1
+[instances.bad]
+fmu = "{bad}"
+step = 0.1
+"""
+    with pytest.raises(SimulationFailedError, match=r"instance 'bad' returned (Error|Fatal) from "
+                                                    r"fmi3SetTime at t = 0\.4 s.*bad time 0\.45"
+                                                    ) as info:
+        run_scenario(load_scenario(write(tmp_path, text)), tmp_path / "out", progress=False)
+    meta = info.value.meta
+    status = meta["failure"]["status"]
+    assert meta["instances"]["bad"]["freed"] is (status != "Fatal")
+    assert meta["instances"]["ramp"]["freed"] is True
+    assert columns(tmp_path / "out" / "result.csv")["time"][-1] == pytest.approx(0.4)

@@ -283,17 +283,22 @@ class Fmu3ModelInstance(Fmu3Instance):
         d_c = (ctypes.c_double * max(n, 1))()
         enter_event_flag, terminate_flag = ctypes.c_bool(), ctypes.c_bool()
         idx = range(n)
+        failed = [OK]  # the status of the call that failed in derivative()
 
         def derivative(t: float, x: list[float]) -> list[float] | None:
-            if set_time(comp, t) > WARNING:
-                self.failed_call = "fmi3SetTime"
+            """The derivatives at (t, x), or None (failed_call and failed[0] say why)."""
+            st = int(set_time(comp, t))
+            if st > WARNING:
+                self.failed_call, failed[0] = "fmi3SetTime", st
                 return None
             x_c[:n] = x
-            if set_states(comp, x_c, n) > WARNING:
-                self.failed_call = "fmi3SetContinuousStates"
+            st = int(set_states(comp, x_c, n))
+            if st > WARNING:
+                self.failed_call, failed[0] = "fmi3SetContinuousStates", st
                 return None
-            if get_derivatives(comp, d_c, n) > WARNING:
-                self.failed_call = "fmi3GetContinuousStateDerivatives"
+            st = int(get_derivatives(comp, d_c, n))
+            if st > WARNING:
+                self.failed_call, failed[0] = "fmi3GetContinuousStateDerivatives", st
                 return None
             return d_c[:n]
 
@@ -301,9 +306,10 @@ class Fmu3ModelInstance(Fmu3Instance):
             """RK4, ``solver_steps`` steps over [t0, t0 + h] with the inputs held (the formula
             of :meth:`wmr_fmu.model.robot.UnicycleDynamics.step`)."""
             self.failed_call = ""
-            if get_states(comp, x_c, n) > WARNING:
+            st = int(get_states(comp, x_c, n))
+            if st > WARNING:
                 self.failed_call = "fmi3GetContinuousStates"
-                return 3
+                return st
             x = x_c[:n]
             substeps = self.solver_steps
             dt = h / substeps
@@ -312,16 +318,16 @@ class Fmu3ModelInstance(Fmu3Instance):
                 ts = t0 + k * dt
                 k1 = derivative(ts, x)
                 if k1 is None:
-                    return 3
+                    return failed[0]
                 k2 = derivative(ts + half, [x[i] + half * k1[i] for i in idx])
                 if k2 is None:
-                    return 3
+                    return failed[0]
                 k3 = derivative(ts + half, [x[i] + half * k2[i] for i in idx])
                 if k3 is None:
-                    return 3
+                    return failed[0]
                 k4 = derivative(ts + dt, [x[i] + dt * k3[i] for i in idx])
                 if k4 is None:
-                    return 3
+                    return failed[0]
                 x = [x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in idx]
             t1 = t0 + h
             st = set_time(comp, t1)
