@@ -514,3 +514,27 @@ step = 0.1
     assert meta["instances"]["bad"]["freed"] is (status != "Fatal")
     assert meta["instances"]["ramp"]["freed"] is True
     assert columns(tmp_path / "out" / "result.csv")["time"][-1] == pytest.approx(0.4)
+
+
+def test_fmi3_terminate_simulation_stops_the_run(tmp_path: Path, fmus: dict[str, Path]) -> None:
+    """An FMI 3 step that returns OK with ``terminateSimulation``: the run stops there like a
+    Discard of fmi3DoStep (rows up to that point kept, every instance terminated and freed)."""
+    from pythonfmu3.builder import FmuBuilder
+
+    script = tmp_path / "wmrtest3_quit.py"
+    source = (Path(__file__).parent / "master_fmus3" / "wmrtest3_integrator.py").read_text()
+    script.write_text(source.replace("class WmrTest3Integrator", "class WmrTest3Quit").replace(
+        "from pythonfmu3 import ", "from pythonfmu3 import Fmi3StepResult, ").replace(
+        "        self.x = self.x + step_size * self.u\n        return True\n",
+        "        self.x = self.x + step_size * self.u\n"
+        "        return Fmi3StepResult(terminateSimulation=current_time >= 0.55)\n"),
+        encoding="utf-8")
+    quit_fmu = Path(FmuBuilder.build_FMU(script, dest=tmp_path / "quit"))
+    p = write(tmp_path, FAILING.format(ramp=fmus["ramp3"], integ=quit_fmu, x0=0.0))
+    with pytest.raises(SimulationFailedError, match=r"instance 'integ' returned Discard from "
+                                                    r"fmi3DoStep \(terminateSimulation\) at "
+                                                    r"t = 0\.6 s") as info:
+        run_scenario(load_scenario(p), tmp_path / "out", progress=False)
+    meta = info.value.meta
+    assert meta["instances"]["integ"]["freed"] and meta["instances"]["ramp"]["freed"]
+    assert columns(tmp_path / "out" / "result.csv")["time"][-1] == pytest.approx(0.6)
