@@ -205,6 +205,9 @@ step = 0.1
     with pytest.raises(WmrFmuError, match=r"instances\.ramp\.fmi: asks for FMI 3\.0 but "
                                           r".*WmrTestRamp\.fmu is FMI 2\.0"):
         load_system(sc)
+    with pytest.raises(WmrFmuError, match=r"instances\.ramp\.solver_steps: only for a model "
+                                          r"exchange FMU; .*WmrTestRamp\.fmu is a co-simulation"):
+        load_system(load_scenario(write(tmp_path, base.format(top="", inst="solver_steps = 2"))))
     # the scenario's fmi applies to our FMUs by name: a given file is left as it is
     sc = load_scenario(write(tmp_path, base.format(top="fmi = 3", inst="")))
     assert sc.fmi_of("ramp") == 3

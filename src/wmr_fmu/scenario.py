@@ -169,8 +169,8 @@ class InstanceSpec:
     given: dict[str, ParameterValue] | None = None
     #: the instance's own ``fmi`` key (2 or 3; ``None``: the scenario's, see :meth:`Scenario.fmi_of`)
     fmi: int | None = None
-    #: model exchange FMUs only: RK4 steps per communication step (docs/master.md)
-    solver_steps: int = 1
+    #: model exchange FMUs only: RK4 steps per communication step (docs/master.md; ``None``: 1)
+    solver_steps: int | None = None
 
     @property
     def fmu_is_path(self) -> bool:
@@ -523,8 +523,8 @@ def _parse_instance(path: Path, name: str, table: object) -> InstanceSpec:
     if "estimates" in table:
         estimates = parse_estimates(path, f"{item}.estimates", table["estimates"])
     fmi = _fmi_version(path, table, f"{item}.fmi")
-    solver_steps = _get(path, table, "solver_steps", (int,), f"{item}.solver_steps", 1)
-    if solver_steps < 1:
+    solver_steps = _get(path, table, "solver_steps", (int,), f"{item}.solver_steps", None)
+    if solver_steps is not None and solver_steps < 1:
         raise _fail(path, f"{item}.solver_steps", f"must be >= 1, got {solver_steps!r}")
     return InstanceSpec(name=name, fmu=fmu, step=step, parameters=params, description=desc,
                         estimates=estimates, given=params if estimates is not None else None,

@@ -132,6 +132,10 @@ def resolve_fmus(scenario: Scenario, resolve_fmu: FmuResolver | None = None,
                 if loaded_fmus is not None:
                     loaded_fmus[path] = fmus[path]
         instance_fmu[name] = fmus[path]
+        if scenario.instances[name].solver_steps is not None and fmus[path].interface != "me":
+            raise WmrFmuError(f"{scenario.where(f'instances.{name}.solver_steps')}: only for a "
+                              f"model exchange FMU; {path} is a co-simulation FMU (it steps "
+                              "itself)")
         asked = scenario.instances[name].fmi
         if asked is not None and fmus[path].fmi_version != asked:
             raise WmrFmuError(f"{scenario.where(f'instances.{name}.fmi')}: asks for FMI {asked}.0 "

@@ -130,7 +130,7 @@ class Master:
             from .fmu3 import calls_for, instance_for
         for name, spec in self.scenario.instances.items():
             inst = (instance_for(name, self.system.instance_fmu[name], wrap=wrap,
-                                 solver_steps=spec.solver_steps) if fmi3
+                                 solver_steps=spec.solver_steps or 1) if fmi3
                     else FmuInstance(name, self.system.instance_fmu[name], wrap=wrap))
             self.instances[name] = inst
             inst.instantiate(batching=self.batching)
