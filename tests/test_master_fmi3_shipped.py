@@ -132,18 +132,12 @@ def test_model_exchange_plant_reproduces_the_cs_plant(name: str, built_fmus: dic
     ``plant.omega``, where the ME plant shows the command it is given at t = 0 and the CS plant
     v0, ω0 (it shows a command only once it has stepped with it).
 
-    WmrPlantME declares no output dependencies (each output then depends on every input, FMI
-    3.0), which makes a loop of plant → controller → plant: a copy of it gets the dependencies
-    the CS plant declares (outputs from the states only) in its modelDescription.xml."""
-    import shutil
-
-    from master_support3 import post_process
-
+    WmrPlantME declares its outputs on the states, and ``v``, ``omega`` also on ``v_cmd``,
+    ``omega_cmd`` (ideal kinematic mode passes them through): as those outputs feed nothing,
+    the derived Gauss–Seidel order is the CS plant's."""
     from wmr_fmu.master.recorder import MemoryRecorder
 
-    me_fmu = tmp_path / "WmrPlantME.fmu"
-    shutil.copy(built_fmus3["WmrPlantME"], me_fmu)
-    post_process(me_fmu, {}, {n: [] for n in ("x_b", "y_b", "theta", "v", "omega", "x_p", "y_p")})
+    me_fmu = built_fmus3["WmrPlantME"]
     scenario = with_overrides(load_scenario(SCENARIOS / f"{name}.toml"), stop_time="2.0")
     plant = scenario.instances["plant"]
     parameters = {k: v for k, v in plant.parameters.items() if k != "substeps"}

@@ -312,9 +312,12 @@ def model_description(name: str, instance: object, digest: str) -> bytes:
     inputs = [vrs[p.name] for p in ports.values() if p.causality == "input"]
     depends = " ".join(map(str, inputs)) if getattr(cls, "direct_feedthrough", False) else ""
     derivatives = [vr for vr, v in sorted(extras.items()) if v.derivative is not None]
-    for port in outputs:  # Model Exchange: no dependencies attribute (on every known)
-        ET.SubElement(structure, "Output", valueReference=str(vrs[port.name]),
-                      **({} if model_exchange else {"dependencies": depends}))
+    states_text = " ".join(str(int(extras[vr].derivative)) for vr in derivatives)
+    for port in outputs:
+        if model_exchange:  # on the continuous states, and the inputs it passes through
+            passed = " ".join(str(vrs[i]) for i in getattr(cls, "me_feedthrough", {}).get(port.name, ()))
+            depends = " ".join(t for t in (states_text, passed) if t)
+        ET.SubElement(structure, "Output", valueReference=str(vrs[port.name]), dependencies=depends)
     for vr in derivatives:
         ET.SubElement(structure, "ContinuousStateDerivative", valueReference=str(vr))
     states = [int(extras[vr].derivative) for vr in derivatives]

@@ -52,6 +52,10 @@ class PlantModelExchange:
     model_exchange: ClassVar[bool] = True
     #: In ideal kinematic mode the outputs v, ω follow the inputs at once.
     direct_feedthrough: ClassVar[bool] = True
+    #: Read by the build: the inputs each output depends on directly (every output also depends
+    #: on the continuous states); declared in ``<ModelStructure>``.
+    me_feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {
+        "v": ("v_cmd", "omega_cmd"), "omega": ("v_cmd", "omega_cmd")}
 
     def declare(self) -> None:
         super().declare()  # type: ignore[misc]  (the WmrPlant ports)

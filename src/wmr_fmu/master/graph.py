@@ -139,6 +139,30 @@ def initialization_groups(
     return strongly_connected(list(instances), succ)
 
 
+def connected_feedthrough(
+    names: Sequence[str], edges: Sequence[Edge],
+    feedthrough: Mapping[str, Mapping[str, Sequence[str]]],
+) -> dict[str, dict[str, Sequence[str]]]:
+    """``feedthrough`` restricted to connections: outputs that feed one, on inputs fed by one.
+
+    A coupling scheme waits for an instance only when a connected output depends on a connected
+    input (an unconnected input keeps its start value): an instance whose feed-through outputs
+    or inputs are not connected (the Model Exchange plant's ``v``, ``omega`` pass ``v_cmd``,
+    ``omega_cmd`` through in ideal kinematic mode) is handled like a state-only instance, its
+    recorded values those at the point before its new inputs.
+    """
+    sources = {(e.source_instance, e.source_var) for e in edges}
+    targets = {(e.target_instance, e.target_var) for e in edges}
+    out: dict[str, dict[str, Sequence[str]]] = {}
+    for n in names:
+        out[n] = {}
+        for o, ins in feedthrough.get(n, {}).items():
+            fed = tuple(i for i in ins if (n, i) in targets)
+            if (n, o) in sources and fed:
+                out[n][o] = fed
+    return out
+
+
 def has_feedthrough(feedthrough: Mapping[str, Sequence[str]]) -> bool:
     """Whether any output of an instance depends directly on one of its inputs."""
     return any(bool(ins) for ins in feedthrough.values())

@@ -26,7 +26,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
-from ..graph import Edge, has_feedthrough
+from ..graph import Edge, connected_feedthrough, has_feedthrough
 from ..timebase import build_pattern
 
 READ, WRITE, STEP, KEEP = "read", "write", "step", "keep"
@@ -61,8 +61,10 @@ class CouplingScheme(ABC):
                  feedthrough: Mapping[str, Mapping[str, Sequence[str]]]) -> None:
         self.names = list(names)
         self.edges = list(edges)
-        #: per instance index: some output depends directly on an input
-        self.feeds = [has_feedthrough(feedthrough.get(n, {})) for n in self.names]
+        #: per instance: the connected outputs' direct dependencies on inputs
+        self.feedthrough = connected_feedthrough(self.names, self.edges, feedthrough)
+        #: per instance index: some connected output depends directly on an input
+        self.feeds = [has_feedthrough(self.feedthrough[n]) for n in self.names]
         #: instance names in the order they are handled at a point (subclasses may reorder)
         self.order: list[str] = list(self.names)
 

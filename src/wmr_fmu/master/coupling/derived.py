@@ -30,7 +30,7 @@ class DerivedGaussSeidel(CouplingScheme):
     def __init__(self, names: Sequence[str], edges: Sequence[Edge],
                  feedthrough: Mapping[str, Mapping[str, Sequence[str]]]) -> None:
         super().__init__(names, edges, feedthrough)
-        self.order = gauss_seidel_order(self.names, self.edges, feedthrough)
+        self.order = gauss_seidel_order(self.names, self.edges, self.feedthrough)
 
     def point(self, due: Sequence[int], keep: frozenset[int], last: bool) -> PointActions:
         state_only = [i for i in due if not self.feeds[i]]
