@@ -22,6 +22,10 @@ from fmpy.validation import validate_fmu
 from wmr_fmu import fmubuild, fmubuild3
 from wmr_fmu.commands.validate import validate_one
 from wmr_fmu.fmu_adapter import STATE_MAGIC
+from wmr_fmu.model.choices import CHOICES
+
+#: The choices' companions (Integer in FMI 2.0, Enumeration in FMI 3.0).
+CHOICE_CODES = {choice.code_name for choice in CHOICES.values()}
 
 #: Start values and time-varying inputs (offset + amplitude·sin(k·t), one k per input) that make
 #: every FMU move. The plant runs in dynamic mode with the built-in disturbance and sub-steps,
@@ -89,7 +93,8 @@ def test_same_ports_as_the_fmi2_twin(built_fmus: dict[str, Path], built_fmus3: d
                                      name: str) -> None:
     """Names, value references, types, units (with base units), descriptions, causality,
     variability, initial, min/max, start and output dependencies; plus FMI 3.0's independent
-    variable ``time``."""
+    variable ``time``. The choices' Integer companions are Enumerations (same value reference,
+    start, min/max; "as an Enumeration" in the description: ``test_fmus_fmi3_enumerations``)."""
     two = read_model_description(str(built_fmus[name]))
     three = read_model_description(str(built_fmus3[name]))
     assert three.fmiVersion == "3.0" and three.coSimulation is not None
@@ -102,10 +107,12 @@ def test_same_ports_as_the_fmi2_twin(built_fmus: dict[str, Path], built_fmus3: d
     assert [v.name for v in two.modelVariables] == [n for n in by_name3]
     for v2 in two.modelVariables:
         v3 = by_name3[v2.name]
-        assert v3.type == types[v2.type], v2.name
+        companion = v2.name in CHOICE_CODES
+        assert v3.type == ("Enumeration" if companion else types[v2.type]), v2.name
         for attribute in ("valueReference", "description", "causality", "variability", "initial",
                           "unit", "min", "max", "start"):
-            assert getattr(v3, attribute) == getattr(v2, attribute), (v2.name, attribute)
+            if not (companion and attribute == "description"):
+                assert getattr(v3, attribute) == getattr(v2, attribute), (v2.name, attribute)
     units2, units3 = ({u.name: _base_unit(u) for u in md.unitDefinitions} for md in (two, three))
     assert units3 == {**units2, "s": ((0, 0, 1, 0, 0, 0, 0, 0), 1.0, 0.0)}
     deps2 = {u.variable.name: sorted(d.name for d in u.dependencies) for u in two.outputs}

@@ -16,7 +16,10 @@ The same slave scripts ``fmus/<Name>.py`` and the same pure model as the FMI 2.0
    ``to_xml`` has no min/max, writes reals with 16 digits, gives
    ``canHandleVariableCommunicationStepSize`` the value of another flag and has no output
    dependencies): units with base units, descriptions, min/max, exact starts, ``initial``,
-   ``Output``/``InitialUnknown`` with dependencies, the instantiation token from the content hash.
+   ``Output``/``InitialUnknown`` with dependencies, the instantiation token from the content hash;
+   each choice's companion ``<name>_code`` as an ``Enumeration`` of an ``EnumerationType``
+   (:attr:`~wmr_fmu.model.choices.Choice.type_name`, items ``use_<name>`` = 0 and the choice's
+   items 1..n, :meth:`~wmr_fmu.model.choices.Choice.enumeration_items`), same value reference.
 4. **The binary** for Linux/macOS is our FMI 3.0 runtime ``fmi_runtime/wmr_fmi3_runtime.c``
    (:func:`fmubuild.compile_runtime` with ``fmi=3``, cached by source hash), with the properties
    of the FMI 2.0 one: finds and starts a Python itself, checks the archive, manifest and
@@ -70,6 +73,13 @@ FMU_NAMES: tuple[str, ...] = (*fb.FMU_NAMES, *ME_FMUS)
 PLANT_ME = fb.PACKAGE_DIR / "plant_me.py"
 #: FMI 3.0 type element of each port type.
 _FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+
+
+def is_enumeration(port: object) -> bool:
+    """True for a port of an FMI 3.0 variant that is an Enumeration: a choice's companion (an
+    Integer port with a choice; as ``fmu_adapter.fmi3.is_enumeration``, which imports
+    pythonfmu3)."""
+    return getattr(port, "type", None) == "Integer" and getattr(port, "choice", None) is not None
 
 
 def _pythonfmu3_dir() -> Path:
@@ -263,6 +273,17 @@ def model_description(name: str, instance: object, digest: str) -> bytes:
             element = ET.SubElement(definitions, "Unit", name=unit)
             if fb.UNIT_DEFINITIONS[unit]:
                 ET.SubElement(element, "BaseUnit", dict(fb.UNIT_DEFINITIONS[unit]))
+    choices = {p.choice.type_name: p.choice for p in ports.values() if is_enumeration(p)}
+    if choices:
+        types = ET.SubElement(root, "TypeDefinitions")
+        for type_name, choice in choices.items():
+            if not type_name or type_name in ports:
+                raise WmrFmuError(f"{name}: choice {choice.name!r} needs a type name that is no "
+                                  f"variable name, got {type_name!r}")
+            enumeration = ET.SubElement(types, "EnumerationType", name=type_name,
+                                        description=choice.description)
+            for item, value, text in choice.enumeration_items():
+                ET.SubElement(enumeration, "Item", name=item, value=str(value), description=text)
     categories = ET.SubElement(root, "LogCategories")
     for category, text in instance.log_categories.items():  # type: ignore[attr-defined]
         ET.SubElement(categories, "Category", name=category, description=text)
@@ -303,7 +324,12 @@ def model_description(name: str, instance: object, digest: str) -> bytes:
             attributes["start"] = str(int(start))
         elif start is not None and port.type == "Boolean":
             attributes["start"] = "true" if start else "false"
-        element = ET.SubElement(variables, _FMI3_TYPES[port.type], attributes)
+        tag = _FMI3_TYPES[port.type]
+        if is_enumeration(port):
+            tag = "Enumeration"
+            attributes["declaredType"] = port.choice.type_name
+            attributes["description"] = port.choice.code_description("Enumeration")
+        element = ET.SubElement(variables, tag, attributes)
         if start is not None and port.type == "String":
             ET.SubElement(element, "Start", value=str(start))
     structure = ET.SubElement(root, "ModelStructure")

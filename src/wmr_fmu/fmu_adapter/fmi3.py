@@ -6,7 +6,12 @@ The core keeps its behaviour — ports, state machine, checks, FMU state, messag
 layer maps it onto pythonfmu3's Python interface:
 
 - **Types**: Real → ``Float64``, Integer → ``Int32``, Boolean, String (``get_float64`` ...);
-  Int64/UInt64 calls (no such ports) are errors naming the value reference.
+  a choice's companion ``<name>_code`` (an Integer port with :attr:`Port.choice`) →
+  ``Enumeration`` of the choice's type (``CameraPreset`` ..., written by the build), read and
+  written with ``get_int64``/``set_int64`` as FMI 3.0 wants; the value is the code as in FMI 2.0
+  and the core resolves it at the end of initialisation (a value that is no item is fmi3Error
+  of ``fmi3ExitInitializationMode`` naming the parameter). Int32 calls on an Enumeration and
+  Int64 calls on anything else, UInt64 calls (no such ports): errors naming the value reference.
 - **Messages** name the FMI 3.0 calls, types and states (:func:`.state.fmi3_text`,
   :func:`.state.fmi3_refusal`): ``fmi3DoStep at t=0.5 is not allowed in the Terminated state``.
 - **Status**: our runtime (``fmi_runtime/wmr_fmi3_runtime.c``) returns the worst status logged
@@ -31,7 +36,7 @@ from typing import Any
 
 from pythonfmu3 import Fmi3Slave, Fmi3StepResult
 from pythonfmu3.enums import Fmi3Causality, Fmi3Initial, Fmi3Status, Fmi3Variability
-from pythonfmu3.variables import Boolean, Float64, Int32, ModelVariable, String
+from pythonfmu3.variables import Boolean, Enumeration, Float64, Int32, ModelVariable, String
 
 from .ports import Port
 from .slave import WmrSlaveCore
@@ -54,6 +59,11 @@ _STEP_RESULTS = {int(s): Fmi3StepResult(status=s) for s in Fmi3Status}
 _SHADOWED = ("description", "author", "license", "default_experiment")
 
 
+def is_enumeration(port: Port) -> bool:
+    """True for a port the FMI 3.0 variant declares as an Enumeration: a choice's companion."""
+    return port.type == "Integer" and port.choice is not None
+
+
 class WmrSlave(WmrSlaveCore, Fmi3Slave):
     """Base class of every wmr-fmu slave, FMI 3.0 co-simulation (pythonfmu3)."""
 
@@ -65,6 +75,8 @@ class WmrSlave(WmrSlaveCore, Fmi3Slave):
         #: derivatives): value reference → getter, and the message refusing to set each.
         self._extra_getters: dict[int, Callable[[], float]] = {}
         self._read_only: dict[int, str] = {}
+        #: The Enumeration variables (the choices' companions): value reference → name.
+        self._enumerations: dict[int, str] = {}
         super().__init__(**kwargs)
         for name in _SHADOWED:
             if self.__dict__.get(name, "") is None:
@@ -91,17 +103,21 @@ class WmrSlave(WmrSlaveCore, Fmi3Slave):
 
     def _register_port(self, port: Port, get: Callable[[], Any],
                        set_: Callable[[Any], None]) -> int:
+        common = {"causality": Fmi3Causality[port.causality],
+                  "variability": Fmi3Variability[port.variability],
+                  "initial": Fmi3Initial.calculated if port.causality == "output" else None,
+                  "getter": get, "setter": set_}
+        if is_enumeration(port):
+            assert port.choice is not None
+            variable: ModelVariable = Enumeration(
+                port.name, start=int(port.start), declared_type=port.choice.type_name,
+                description=port.choice.code_description("Enumeration"), **common)
+            self.register_variable(variable, nested=False)
+            self._enumerations[variable.value_reference] = port.name
+            return variable.value_reference
         extra = {"unit": port.unit} if port.type == "Real" and port.unit else {}
-        variable = VARIABLE_CLASSES[port.type](
-            port.name,
-            causality=Fmi3Causality[port.causality],
-            variability=Fmi3Variability[port.variability],
-            description=port.description,
-            initial=Fmi3Initial.calculated if port.causality == "output" else None,
-            getter=get,
-            setter=set_,
-            **extra,
-        )
+        variable = VARIABLE_CLASSES[port.type](port.name, description=port.description,
+                                               **common, **extra)
         self.register_variable(variable, nested=False)
         return variable.value_reference
 
@@ -137,7 +153,9 @@ class WmrSlave(WmrSlaveCore, Fmi3Slave):
         return [extra[vr]() if vr in extra else self._get("Real", [vr], 0.0)[0] for vr in vrs]
 
     def get_int32(self, vrs: list[int]) -> list[int]:
-        return self._get("Integer", vrs, 0)
+        if self._enumerations.keys().isdisjoint(vrs):
+            return self._get("Integer", vrs, 0)
+        return self._wrong_integer_call("fmi3GetInt32", vrs)
 
     def set_float64(self, vrs: list[int], values: list[float]) -> None:
         read_only = self._read_only
@@ -153,21 +171,41 @@ class WmrSlave(WmrSlaveCore, Fmi3Slave):
         self._set("Real", vrs, values)
 
     def set_int32(self, vrs: list[int], values: list[int]) -> None:
-        self._set("Integer", vrs, values)
+        if self._enumerations.keys().isdisjoint(vrs):
+            return self._set("Integer", vrs, values)
+        self._wrong_integer_call("fmi3SetInt32", vrs)
 
     def _no_such_type(self, call: str, kind: str, vrs: list[int]) -> list[int]:
         for vr in vrs:
             self.log_error(f"{call}: value reference {vr} is not an {kind} variable")
         return [0] * len(vrs)
 
+    def _wrong_integer_call(self, call: str, vrs: list[int]) -> list[int]:
+        """An Int32 call naming an Enumeration, or an Int64 call naming anything else: fmi3Error
+        for each such value reference, nothing read or set (zeros returned)."""
+        enumerations = self._enumerations
+        for vr in vrs:
+            name = enumerations.get(vr)
+            if call.endswith("Int32") and name is not None:
+                self.log_error(f"{call}: value reference {vr} is the Enumeration {name!r}: use "
+                               f"fmi3{call[4:7]}Int64")
+            elif call.endswith("Int64") and name is None:
+                self.log_error(f"{call}: value reference {vr} is not an Int64 or Enumeration "
+                               "variable")
+        return [0] * len(vrs)
+
     def get_int64(self, vrs: list[int]) -> list[int]:
-        return self._no_such_type("fmi3GetInt64", "Int64", vrs)
+        if self._enumerations.keys() >= set(vrs):
+            return self._get("Integer", vrs, 0, "fmi3GetInt64")
+        return self._wrong_integer_call("fmi3GetInt64", vrs)
 
     def get_uint64(self, vrs: list[int]) -> list[int]:
         return self._no_such_type("fmi3GetUInt64", "UInt64", vrs)
 
     def set_int64(self, vrs: list[int], values: list[int]) -> None:
-        self._no_such_type("fmi3SetInt64", "Int64", vrs)
+        if self._enumerations.keys() >= set(vrs):
+            return self._set("Integer", vrs, values, "fmi3SetInt64")
+        self._wrong_integer_call("fmi3SetInt64", vrs)
 
     def set_uint64(self, vrs: list[int], values: list[int]) -> None:
         self._no_such_type("fmi3SetUInt64", "UInt64", vrs)

@@ -303,12 +303,13 @@ class WmrSlaveCore(PortTable):
         except Exception:  # reported by fmi2ExitInitializationMode
             self.values.update(values)
 
-    def _get(self, kind: str, vrs: list[int], fallback: Any) -> list[Any]:
+    def _get(self, kind: str, vrs: list[int], fallback: Any, call: str | None = None) -> list[Any]:
+        """The values of ports of type ``kind`` (``call``: the FMI call named in messages, default
+        ``fmi2Get<kind>``; an FMI 3.0 Enumeration is an Integer port read by fmi3GetInt64)."""
         state = self.state
         if state is not _STEP_COMPLETE:  # off the hot path: is the call allowed, and what to do
-            call = _GET_NAMES[kind]
-            if not allowed(call, state):
-                self._refuse(call)
+            if not allowed(_GET_NAMES[kind], state):
+                self._refuse(call or _GET_NAMES[kind])
                 return [fallback] * len(vrs)
             if state is _INITIALIZATION_MODE and self.initial_outputs_stale:
                 self._initial_outputs()
@@ -326,13 +327,15 @@ class WmrSlaveCore(PortTable):
         for vr in vrs:
             port = by_vr.get(vr)
             if port is None:
-                self.log_error(f"fmi2Get{kind}: value reference {vr} is not a {kind} variable")
+                self.log_error(f"{call or _GET_NAMES[kind]}: value reference {vr} is not a {kind} "
+                               "variable")
                 out.append(fallback)
             else:
                 out.append(values[port.name])
         return out
 
-    def _set(self, kind: str, vrs: list[int], values: list[Any]) -> None:
+    def _set(self, kind: str, vrs: list[int], values: list[Any], call: str | None = None) -> None:
+        """Set ports of type ``kind`` (``call``: as for :meth:`_get`, default ``fmi2Set<kind>``)."""
         state = self.state
         if state is _STEP_COMPLETE and self._input_vrs[kind].issuperset(vrs):
             # the hot path: inputs only, after initialisation
@@ -347,9 +350,9 @@ class WmrSlaveCore(PortTable):
             if vrs and self._feedthrough_inputs:
                 self.outputs_stale = True
             return
-        call = _SET_NAMES[kind]
-        if not allowed(call, state):
-            return self._refuse(call)
+        if not allowed(_SET_NAMES[kind], state):
+            return self._refuse(call or _SET_NAMES[kind])
+        call = call or _SET_NAMES[kind]
         by_vr = self._ports_by_vr[kind]
         for vr, value in zip(vrs, values, strict=False):
             port = by_vr.get(vr)

@@ -13,6 +13,11 @@ can select every value:
 This module is the only place that lists the values (the model modules take their name tuples
 from it, the FMUs declare both variables from it with ``WmrSlave.choice``, the SSP export writes
 the codes from it). Pure data: no FMI import.
+
+In the FMI 3.0 variants the companion is an **Enumeration** of the type :attr:`Choice.type_name`
+(``CameraPreset`` ...) whose items are :meth:`Choice.enumeration_items`: value 0 named
+``use_<name>`` (:attr:`Choice.zero_item`), then the items of the table with their codes; in FMI
+2.0 it is an Integer with the same values.
 """
 
 from __future__ import annotations
@@ -38,10 +43,16 @@ class Choice:
     description: str  # what is chosen (the parameter's description starts with it)
     kind: str = "String"  # "String" or "Boolean" (items "false", "true")
     case_sensitive: bool = True  # False: "UPCC" is "upcc" (the camera's preset)
+    #: The name of the companion's FMI 3.0 EnumerationType (CamelCase, distinct from every
+    #: variable name); "" only for a choice no FMU declares.
+    type_name: str = ""
 
     def __post_init__(self) -> None:
         if self.default not in self.names:
             raise ValueError(f"choice {self.name}: default {self.default!r} is not an item")
+        if self.zero_item in self.names or len(set(self.names)) != len(self.names):
+            raise ValueError(f"choice {self.name}: the item names must be distinct and not "
+                             f"{self.zero_item!r}")
         if self.kind == "Boolean" and self.names != ("false", "true"):
             raise ValueError(f"choice {self.name}: a Boolean choice has the items false, true")
 
@@ -59,6 +70,17 @@ class Choice:
     def start(self) -> str | bool:
         """The parameter's start value in its own type."""
         return self.default == "true" if self.kind == "Boolean" else self.default
+
+    @property
+    def zero_item(self) -> str:
+        """The name of code 0 in the FMI 3.0 Enumeration: ``use_<name>``."""
+        return f"use_{self.name}"
+
+    def enumeration_items(self) -> tuple[tuple[str, int, str], ...]:
+        """The FMI 3.0 EnumerationType's items, (name, value, description): 0 = ``use_<name>``,
+        then the table's items with their codes 1..n."""
+        return ((self.zero_item, 0, f"use the {self.kind} parameter {self.name}"),
+                *((item.name, k, item.description) for k, item in enumerate(self.items, 1)))
 
     def codes(self) -> dict[str, int]:
         """Item name → code."""
@@ -106,9 +128,11 @@ class Choice:
         """``1 = pcc, 2 = upcc, 3 = custom``."""
         return ", ".join(f"{k} = {item.name}" for k, item in enumerate(self.items, 1))
 
-    def code_description(self) -> str:
-        """The companion's description (written into modelDescription.xml)."""
-        return (f"{self.description}, as an Integer for hosts that set no {self.kind}: "
+    def code_description(self, as_type: str = "Integer") -> str:
+        """The companion's description (written into modelDescription.xml; ``as_type``: its FMI
+        type, Integer in FMI 2.0, Enumeration in FMI 3.0)."""
+        article = "an" if as_type[0] in "AEIOU" else "a"
+        return (f"{self.description}, as {article} {as_type} for hosts that set no {self.kind}: "
                 f"0 = use {self.name}; {self.legend()}")
 
 
@@ -122,7 +146,7 @@ CAMERA_PRESET = Choice(
     _items(("pcc", "parallel camera case of Table 1 (p = (1, 1, 3) m, roll π)"),
            ("upcc", "unparallel camera case of Table 1 (the PCC camera tilted by π/10)"),
            ("custom", "the explicit intrinsics and pose parameters")),
-    "pcc", "camera of Table 1", case_sensitive=False,
+    "pcc", "camera of Table 1", case_sensitive=False, type_name="CameraPreset",
 )
 
 #: WmrPlant ``mode``: velocity commands (kinematics (1)-(5)) or force/torque (dynamics (19)).
@@ -130,7 +154,7 @@ PLANT_MODE = Choice(
     "mode",
     _items(("kinematic", "inputs v_cmd, omega_cmd, kinematics (1)-(5)"),
            ("dynamic", "inputs force_cmd, torque_cmd and the disturbance, dynamics (19), (58)")),
-    "kinematic", "plant mode",
+    "kinematic", "plant mode", type_name="PlantMode",
 )
 
 #: ImageTrajectory ``shape``: the desired image trajectory.
@@ -138,7 +162,7 @@ TRAJECTORY_SHAPE = Choice(
     "shape",
     _items(("circle", "circle (56)"), ("line", "straight line (57)"),
            ("figure_eight", "figure eight (a Lissajous curve)")),
-    "circle", "trajectory shape",
+    "circle", "trajectory shape", type_name="TrajectoryShape",
 )
 
 #: AvsdcController ``velocity_estimator``: the source of the image velocity ẏ.
@@ -147,7 +171,7 @@ VELOCITY_ESTIMATOR = Choice(
     _items(("model", "frames, and the estimated camera model with the wheel velocities between"),
            ("finite_difference", "differences of consecutive frames"),
            ("fused", "frames, the nominal camera model and a learnt bias between")),
-    "model", "image velocity estimate",
+    "model", "image velocity estimate", type_name="VelocityEstimator",
 )
 
 #: AvsdcController ``phi_d_bounded`` (Boolean): φ̂_d free as (48) or projected onto its box.
@@ -155,7 +179,7 @@ PHI_D_BOUNDED = Choice(
     "phi_d_bounded",
     _items(("false", "φ̂_d free, as (48)"),
            ("true", "φ̂_d projected onto [phi_d_lower, phi_d_upper]")),
-    "false", "project φ̂_d onto its box", kind="Boolean",
+    "false", "project φ̂_d onto its box", kind="Boolean", type_name="PhiDBounded",
 )
 
 #: Every choice, by parameter name (the names are distinct across the FMUs).
