@@ -228,3 +228,24 @@ def test_int64_sets_and_reads_the_code_and_errors_name_the_parameter(camera3: In
     assert _status(slave.setInt64, [code], [2]) == fmi3Error
     assert camera.errors() == ["fmi3SetInt64 is not allowed in the Terminated state (call "
                                "fmi3Reset to simulate again)"]
+
+
+def test_cli_info_and_validate_show_the_enumerations(built_fmus3: dict[str, Path],
+                                                     capsys: pytest.CaptureFixture) -> None:
+    """``wmr-fmu info`` names an Enumeration's type (and reads the Model Exchange plant, which has
+    no co-simulation interface); ``wmr-fmu validate`` finds no problems in the FMI 3.0 FMUs."""
+    from wmr_fmu.cli import main
+
+    for fmu_name, type_names in (("CameraSensor", ["CameraPreset"]), ("WmrPlantME", ["PlantMode"]),
+                                 ("AvsdcController", ["VelocityEstimator", "PhiDBounded"])):
+        assert main(["info", str(built_fmus3[fmu_name])]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        kind = "model exchange" if fmu_name == "WmrPlantME" else "co-simulation"
+        assert lines[2].startswith(f"FMI 3.0 {kind}, modelIdentifier {fmu_name}")
+        rows = {line.split()[0]: line.split() for line in lines[8:]}
+        for type_name, choice in zip(type_names, FMU_CHOICES[fmu_name.removesuffix("ME")],
+                                     strict=True):
+            assert rows[f"{choice}_code"][:6] == [f"{choice}_code", "Enumeration", type_name,
+                                                 "parameter", "fixed", "0"]
+    assert main(["validate", *map(str, built_fmus3.values())]) == 0
+    assert capsys.readouterr().out.count("no problems found") == len(built_fmus3)
