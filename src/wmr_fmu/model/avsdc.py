@@ -70,75 +70,94 @@ def avsdc_terms(
     theta: float, xb: float, yb: float, v: float, omega: float,
     gains: AvsdcGains, box_a: ParameterBox, box_b: ParameterBox,
 ) -> AvsdcTerms:
-    """Evaluate the AVSDC (39)-(51) at one instant (continuous-time right-hand side)."""
-    g = gains
+    """Evaluate the AVSDC (39)-(51) at one instant (continuous-time right-hand side).
+
+    Written for speed (it runs at every controller step, 5 kHz in ``tcc``) with every
+    floating-point operation of the vector formulation in its order: vectors unpacked into
+    locals, sums written out left to right (``sum`` of the 3.11 runtime starts from 0, hence the
+    ``0.0 +``); ``tests/test_model_fast_paths.py`` checks it bit for bit against the vector form.
+    """
+    gamma = gains.gamma
     c, s = math.cos(theta), math.sin(theta)
-    a, b, p = phi_a_hat, phi_b_hat, phi_d_hat
+    a0, a1, a2, a3, a4, a5, a6, a7 = phi_a_hat
+    b0, b1, b2, b3, b4 = phi_b_hat
+    p = phi_d_hat
+    y1, y2 = y[0], y[1]
+    yd1, yd2 = y_dot[0], y_dot[1]
+    ydd1, ydd2 = yd_dot[0], yd_dot[1]
     # N̂_a, N̂_b (9) and ẑ (7), (14)
-    na11 = a[0] * c + a[1] * s
-    na12 = -a[2] * s + a[3] * c
-    na21 = a[4] * c + a[5] * s
-    na22 = -a[6] * s + a[7] * c
-    nb1 = b[0] * c + b[1] * s
-    nb2 = -b[2] * s + b[3] * c
-    row = (xb, yb, c, s, 1.0)
-    z_hat = b[0] * xb + b[1] * yb + b[2] * c + b[3] * s + b[4]
-    n11 = na11 - y[0] * nb1
-    n12 = na12 - y[0] * nb2
-    n21 = na21 - y[1] * nb1
-    n22 = na22 - y[1] * nb2
-    e1, e2 = y[0] - y_d[0], y[1] - y_d[1]
+    na11 = a0 * c + a1 * s
+    na12 = -a2 * s + a3 * c
+    na21 = a4 * c + a5 * s
+    na22 = -a6 * s + a7 * c
+    nb1 = b0 * c + b1 * s
+    nb2 = -b2 * s + b3 * c
+    z_hat = b0 * xb + b1 * yb + b2 * c + b3 * s + b4
+    n11 = na11 - y1 * nb1
+    n12 = na12 - y1 * nb2
+    n21 = na21 - y2 * nb1
+    n22 = na22 - y2 * nb2
+    e1, e2 = y1 - y_d[0], y2 - y_d[1]
     # (39), (40)
-    yr1 = yd_dot[0] - g.gamma * e1
-    yr2 = yd_dot[1] - g.gamma * e2
-    ry1 = y_dot[0] - yr1
-    ry2 = y_dot[1] - yr2
+    yr1 = ydd1 - gamma * e1
+    yr2 = ydd2 - gamma * e2
+    ry1 = yd1 - yr1
+    ry2 = yd2 - yr2
     what = "estimated interaction matrix N̂ of (41)"
     # (41), (43)
     tr1, tr2 = solve_2x2(n11, n12, n21, n22, z_hat * yr1, z_hat * yr2, what)
     rt1, rt2 = v - tr1, omega - tr2
-    # Adaptation (49)-(51), projected
-    k = g.beta_y * z_hat
+    # Adaptation (49)-(51), projected; r = (v c, v s, −ω s, ω c)
+    k = gains.beta_y * z_hat
     ky1, ky2 = k * ry1, k * ry2
-    r = (v * c, v * s, -omega * s, omega * c)
-    ka = 1.0 / g.adaptation_gain_a
-    ua = [ka * ri * ky1 for ri in r] + [ka * ri * ky2 for ri in r]
-    # [Ē_Kbᵀ(ẏ) + E_Kbᵀ(τ_K, y)] (β_y ẑ r_y) = (ẏ·k r_y) row + (y·k r_y) [r, 0]
-    ydot_k = y_dot[0] * ky1 + y_dot[1] * ky2
-    y_k = y[0] * ky1 + y[1] * ky2
-    kb = -1.0 / g.adaptation_gain_b
-    ub = [kb * (ydot_k * row[i] + y_k * r[i]) for i in range(4)] + [kb * ydot_k]
-    rates_a, act_a = project_rates(a, ua, box_a)
-    rates_b, act_b = project_rates(b, ub, box_b)
+    r0, r1, r2, r3 = v * c, v * s, -omega * s, omega * c
+    ka = 1.0 / gains.adaptation_gain_a
+    ua = [ka * r0 * ky1, ka * r1 * ky1, ka * r2 * ky1, ka * r3 * ky1,
+          ka * r0 * ky2, ka * r1 * ky2, ka * r2 * ky2, ka * r3 * ky2]
+    # [Ē_Kbᵀ(ẏ) + E_Kbᵀ(τ_K, y)] (β_y ẑ r_y) = (ẏ·k r_y) row + (y·k r_y) [r, 0],
+    # row = [x_b, y_b, c, s, 1]
+    ydot_k = yd1 * ky1 + yd2 * ky2
+    y_k = y1 * ky1 + y2 * ky2
+    kb = -1.0 / gains.adaptation_gain_b
+    ub = [kb * (ydot_k * xb + y_k * r0), kb * (ydot_k * yb + y_k * r1),
+          kb * (ydot_k * c + y_k * r2), kb * (ydot_k * s + y_k * r3), kb * ydot_k]
+    rates_a, act_a = project_rates(phi_a_hat, ua, box_a)
+    rates_b, act_b = project_rates(phi_b_hat, ub, box_b)
     # ẑ̇ = N̂_b τ_K + row · φ̂̇_b ;  N̂̇ = N̂̇_a − ẏ N̂_b − y N̂̇_b
-    da, db = rates_a, rates_b
-    z_hat_dot = nb1 * v + nb2 * omega + sum(row[i] * db[i] for i in range(5))
-    dna11 = da[0] * c + da[1] * s + (-a[0] * s + a[1] * c) * omega
-    dna12 = -da[2] * s + da[3] * c + (-a[2] * c - a[3] * s) * omega
-    dna21 = da[4] * c + da[5] * s + (-a[4] * s + a[5] * c) * omega
-    dna22 = -da[6] * s + da[7] * c + (-a[6] * c - a[7] * s) * omega
-    dnb1 = db[0] * c + db[1] * s + (-b[0] * s + b[1] * c) * omega
-    dnb2 = -db[2] * s + db[3] * c + (-b[2] * c - b[3] * s) * omega
-    dn11 = dna11 - y_dot[0] * nb1 - y[0] * dnb1
-    dn12 = dna12 - y_dot[0] * nb2 - y[0] * dnb2
-    dn21 = dna21 - y_dot[1] * nb1 - y[1] * dnb1
-    dn22 = dna22 - y_dot[1] * nb2 - y[1] * dnb2
+    da0, da1, da2, da3, da4, da5, da6, da7 = rates_a
+    db0, db1, db2, db3, db4 = rates_b
+    z_hat_dot = nb1 * v + nb2 * omega + (0.0 + xb * db0 + yb * db1 + c * db2 + s * db3
+                                         + 1.0 * db4)
+    dna11 = da0 * c + da1 * s + (-a0 * s + a1 * c) * omega
+    dna12 = -da2 * s + da3 * c + (-a2 * c - a3 * s) * omega
+    dna21 = da4 * c + da5 * s + (-a4 * s + a5 * c) * omega
+    dna22 = -da6 * s + da7 * c + (-a6 * c - a7 * s) * omega
+    dnb1 = db0 * c + db1 * s + (-b0 * s + b1 * c) * omega
+    dnb2 = -db2 * s + db3 * c + (-b2 * c - b3 * s) * omega
+    dn11 = dna11 - yd1 * nb1 - y1 * dnb1
+    dn12 = dna12 - yd1 * nb2 - y1 * dnb2
+    dn21 = dna21 - yd2 * nb1 - y2 * dnb1
+    dn22 = dna22 - yd2 * nb2 - y2 * dnb2
     # (42) corrected
-    yrr1 = yd_ddot[0] - g.gamma * (y_dot[0] - yd_dot[0])
-    yrr2 = yd_ddot[1] - g.gamma * (y_dot[1] - yd_dot[1])
+    yrr1 = yd_ddot[0] - gamma * (yd1 - ydd1)
+    yrr2 = yd_ddot[1] - gamma * (yd2 - ydd2)
     q1 = z_hat_dot * yr1 + z_hat * yrr1 - (dn11 * tr1 + dn12 * tr2)
     q2 = z_hat_dot * yr2 + z_hat * yrr2 - (dn21 * tr1 + dn22 * tr2)
     trd1, trd2 = solve_2x2(n11, n12, n21, n22, q1, q2, what)
-    # (46): E_D(ω, τ_r, τ̇_r) φ̂_d − β_τ r_τ − N̂ᵀ β_y ẑ r_y
-    ed1 = (trd1, -omega * tr2, 0.0, tr1, 0.0)
-    ed2 = (0.0, omega * tr1, trd2, 0.0, tr2)
-    force = (ed1[0] * p[0] + ed1[1] * p[1] + ed1[3] * p[3]
-             - g.beta_tau * rt1 - (n11 * ky1 + n21 * ky2))
-    torque = (ed2[1] * p[1] + ed2[2] * p[2] + ed2[4] * p[4]
-              - g.beta_tau * rt2 - (n12 * ky1 + n22 * ky2))
-    # (48)
-    kd = -1.0 / g.adaptation_gain_d
-    rates_d = [kd * (ed1[i] * rt1 + ed2[i] * rt2) for i in range(5)]
+    # (46): E_D(ω, τ_r, τ̇_r) φ̂_d − β_τ r_τ − N̂ᵀ β_y ẑ r_y, with
+    # E_D = [[τ̇_r1, −ω τ_r2, 0, τ_r1, 0], [0, ω τ_r1, τ̇_r2, 0, τ_r2]] (22)
+    ed12 = -omega * tr2
+    ed22 = omega * tr1
+    beta_tau = gains.beta_tau
+    force = (trd1 * p[0] + ed12 * p[1] + tr1 * p[3]
+             - beta_tau * rt1 - (n11 * ky1 + n21 * ky2))
+    torque = (ed22 * p[1] + trd2 * p[2] + tr2 * p[4]
+              - beta_tau * rt2 - (n12 * ky1 + n22 * ky2))
+    # (48): −Φ_d⁻¹ E_Dᵀ r_τ (the zero entries of E_D kept: they fix the sign of a zero rate)
+    kd = -1.0 / gains.adaptation_gain_d
+    rates_d = [kd * (trd1 * rt1 + 0.0 * rt2), kd * (ed12 * rt1 + ed22 * rt2),
+               kd * (0.0 * rt1 + trd2 * rt2), kd * (tr1 * rt1 + 0.0 * rt2),
+               kd * (0.0 * rt1 + tr2 * rt2)]
     return AvsdcTerms(
         force, torque, rates_a, rates_b, rates_d, z_hat, (ry1, ry2), (rt1, rt2),
         (tr1, tr2), (trd1, trd2), act_a or act_b,

@@ -78,12 +78,18 @@ def project_rates(
     a modelling choice, not a bound the adaptation ran into.
     """
     out = []
+    append = out.append
     active = False
     for x, u, lo, hi in zip(estimate, rates, box.lower, box.upper, strict=True):
-        p = project_rate(x, u, lo, hi)
-        if p != u and lo != hi:
-            active = True
-        out.append(p)
+        # project_rate(x, u, lo, hi), inlined (it runs 13 times per AVSDC step)
+        if (x >= hi and u > 0.0) or (x <= lo and u < 0.0):
+            if lo != hi:  # 0.0 != u here: u > 0 or u < 0
+                active = True
+            append(0.0)
+        else:
+            if u != u and lo != hi:  # NaN passes through, and counted active as NaN != NaN
+                active = True
+            append(u)
     return out, active
 
 

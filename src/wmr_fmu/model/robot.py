@@ -13,6 +13,7 @@ skew-symmetric (Property 3).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -160,6 +161,70 @@ class SinusoidalDisturbance:
         return sinusoidal_disturbance(t, self.amplitude, self.rate, self.phase)
 
 
+def rk4_dynamic(
+    state: Sequence[float], t0: float, h: float, substeps: int, u1: float, u2: float,
+    f1: float, f2: float, robot: RobotParameters, disturbance: SinusoidalDisturbance | None,
+) -> list[float]:
+    """``substeps`` classical RK4 steps over h of the reduced dynamics (19) with the disturbance
+    (58): the state [x_b, y_b, θ, v, ω] after them, from t0 with τ_D = (u1, u2) (saturated by
+    the caller) and f = (f1, f2) held, plus ``disturbance`` f(t) at every stage time.
+
+    Exactly :meth:`PlantModel.derivative` in :meth:`PlantModel.step`'s RK4 loop, written out for
+    speed (the plant of ``tcc`` steps at 10 kHz): the same floating-point operations in the same
+    order, with the stage states' x_b, y_b (which no derivative reads) not formed, the
+    disturbance evaluated as :func:`sinusoidal_disturbance` does and the robot's constants
+    (m a, I_c + m a²) computed once. ``tests/test_model_fast_paths.py`` checks it bit for bit.
+    """
+    m = robot.mass
+    ma = robot.mass * robot.com_offset
+    inertia = robot.rotational_inertia
+    fv, fw = robot.friction_linear, robot.friction_angular
+    sin, cos = math.sin, math.cos
+    xb, yb, th, v, w = state
+    dt = h / substeps
+    half = 0.5 * dt
+    sixth = dt / 6.0
+    fa1 = fb1 = fc1 = f1
+    fa2 = fb2 = fc2 = f2
+    for k in range(substeps):
+        if disturbance is not None:
+            amp, rate, phase = disturbance.amplitude, disturbance.rate, disturbance.phase
+            ts = t0 + k * dt
+            a, b, e = rate * ts + phase, rate * (ts + half) + phase, rate * (ts + dt) + phase
+            fa1, fa2 = f1 + amp * sin(a), f2 + amp * cos(a)
+            fb1, fb2 = f1 + amp * sin(b), f2 + amp * cos(b)
+            fc1, fc2 = f1 + amp * sin(e), f2 + amp * cos(e)
+        # k1 at (θ, v, ω)
+        c, s = cos(th), sin(th)
+        k1x, k1y = v * c, v * s
+        k1v = (u1 + fa1 + ma * w * w - fv * v) / m
+        k1w = (u2 + fa2 - ma * w * v - fw * w) / inertia
+        # k2 at x + h/2 k1
+        th2, v2, w2 = th + half * w, v + half * k1v, w + half * k1w
+        c, s = cos(th2), sin(th2)
+        k2x, k2y = v2 * c, v2 * s
+        k2v = (u1 + fb1 + ma * w2 * w2 - fv * v2) / m
+        k2w = (u2 + fb2 - ma * w2 * v2 - fw * w2) / inertia
+        # k3 at x + h/2 k2
+        th3, v3, w3 = th + half * w2, v + half * k2v, w + half * k2w
+        c, s = cos(th3), sin(th3)
+        k3x, k3y = v3 * c, v3 * s
+        k3v = (u1 + fb1 + ma * w3 * w3 - fv * v3) / m
+        k3w = (u2 + fb2 - ma * w3 * v3 - fw * w3) / inertia
+        # k4 at x + h k3
+        th4, v4, w4 = th + dt * w3, v + dt * k3v, w + dt * k3w
+        c, s = cos(th4), sin(th4)
+        k4x, k4y = v4 * c, v4 * s
+        k4v = (u1 + fc1 + ma * w4 * w4 - fv * v4) / m
+        k4w = (u2 + fc2 - ma * w4 * v4 - fw * w4) / inertia
+        xb = xb + sixth * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+        yb = yb + sixth * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
+        th, v, w = (th + sixth * (w + 2.0 * w2 + 2.0 * w3 + w4),
+                    v + sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v),
+                    w + sixth * (k1w + 2.0 * k2w + 2.0 * k3w + k4w))
+    return [xb, yb, th, v, w]
+
+
 class PlantModel:
     """The robot as a fixed-step RK4 system, in kinematic or dynamic mode.
 
@@ -237,6 +302,12 @@ class PlantModel:
         ``substeps`` classical RK4 steps. Returns the state."""
         u1, u2 = self.saturated_inputs(u1, u2)
         x = self.state
+        if self.mode == "dynamic":  # the same RK4, written out (rk4_dynamic)
+            t0 = self.time if t is None else t
+            self.state = x = rk4_dynamic(x, t0, h, substeps, u1, u2, f1, f2, self.robot,
+                                         self.disturbance)
+            self.time = t0 + h
+            return x
         if self.mode == "kinematic" and not self._lag:
             x[3], x[4] = u1, u2
         t0 = self.time if t is None else t
