@@ -51,6 +51,9 @@ PHI_B_UNITS = ("1", "1", "m", "m", "m")
 #: Output names of the estimates (built once: written at every output update).
 _PHI_A_OUTPUTS = tuple(f"phi_a_{i}" for i in range(1, len(PHI_A_UNITS) + 1))
 _PHI_B_OUTPUTS = tuple(f"phi_b_{i}" for i in range(1, len(PHI_B_UNITS) + 1))
+#: The Real logging outputs in the order :func:`write_logging_outputs` writes them.
+_LOGGING_REAL_OUTPUTS = ("image_error_u", "image_error_v", "image_error_norm", "depth_estimate",
+                         *_PHI_A_OUTPUTS, *_PHI_B_OUTPUTS)
 #: φ_d = [m, m a, I_c + m a², f_v, f_ω].
 PHI_D_UNITS = ("kg", "kg.m", "kg.m2", "N.s/m", "N.m.s")
 
@@ -113,11 +116,10 @@ def write_logging_outputs(
     phi_b: list[float], projection_active: bool,
 ) -> None:
     out = slave.values
-    out["image_error_u"], out["image_error_v"] = error
-    out["image_error_norm"] = math.hypot(error[0], error[1])
-    out["depth_estimate"] = depth
-    out.update(zip(_PHI_A_OUTPUTS, map(float, phi_a), strict=True))
-    out.update(zip(_PHI_B_OUTPUTS, map(float, phi_b), strict=True))
+    e1, e2 = error
+    # one C-level update (this runs at every controller step); 8 φ̂_a and 5 φ̂_b (strict)
+    out.update(zip(_LOGGING_REAL_OUTPUTS, (e1, e2, math.hypot(e1, e2), depth,
+                                           *map(float, phi_a), *map(float, phi_b)), strict=True))
     out["projection_active"] = bool(projection_active)
 
 

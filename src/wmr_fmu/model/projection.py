@@ -77,19 +77,36 @@ def project_rates(
     A frozen element (lower = upper, a zero nominal value) is not counted as active: its box is
     a modelling choice, not a bound the adaptation ran into.
     """
+    lower, upper = box.lower, box.upper
+    if not len(estimate) == len(rates) == len(lower):
+        raise ValueError(f"{box.name}: {len(estimate)} estimates, {len(rates)} rates and "
+                         f"{len(lower)} bounds")
+    out = list(rates)
+    total = sum(out)
+    if total != total:  # a NaN rate (or +inf and -inf): element-wise, as project_rate does
+        return _project_rates_elementwise(estimate, rates, box)
+    active = False
+    for i, x in enumerate(estimate):  # project_rate, inlined (13 times per AVSDC step)
+        u = out[i]
+        if (x >= upper[i] and u > 0.0) or (x <= lower[i] and u < 0.0):
+            out[i] = 0.0
+            if lower[i] != upper[i]:
+                active = True
+    return out, active
+
+
+def _project_rates_elementwise(
+    estimate: Sequence[float], rates: Sequence[float], box: ParameterBox
+) -> tuple[list[float], bool]:
+    """:func:`project_rates` by :func:`project_rate`: with a NaN rate, which passes through
+    and counts as active (NaN != NaN)."""
     out = []
-    append = out.append
     active = False
     for x, u, lo, hi in zip(estimate, rates, box.lower, box.upper, strict=True):
-        # project_rate(x, u, lo, hi), inlined (it runs 13 times per AVSDC step)
-        if (x >= hi and u > 0.0) or (x <= lo and u < 0.0):
-            if lo != hi:  # 0.0 != u here: u > 0 or u < 0
-                active = True
-            append(0.0)
-        else:
-            if u != u and lo != hi:  # NaN passes through, and counted active as NaN != NaN
-                active = True
-            append(u)
+        p = project_rate(x, u, lo, hi)
+        if p != u and lo != hi:
+            active = True
+        out.append(p)
     return out, active
 
 
