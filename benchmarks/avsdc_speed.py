@@ -9,7 +9,10 @@ no loading, instantiation or final CSV flush). Candidates: *now* (this checkout,
 ``PYTHONPATH=SRC`` (its own FMU builds in its checkout's ``fmus/build``; build them first, see
 ``benchmarks/README.md``). Scenarios and trees alternate with a rotating order, ``--repeat``
 times; printed: medians (min–max) of the per-process bests, × real time (simulated seconds per
-second of stepping), µs per FMU step and the ratio before / now.
+second of stepping), µs per FMU step and the ratio before / now, for the stepping wall time and
+for the process's CPU time from the end of initialisation to the end of the run (an observer's
+``initialized`` and ``run_finished``: the step loop plus the last CSV chunk and the clean-up),
+which a loaded machine disturbs less than the wall time.
 
 ``--split``: where the stepping time of this checkout goes instead, per scenario, in-process:
 an observer that sees the batched calls (``wraps_batches``) times every foreign call per
@@ -41,14 +44,23 @@ from wmr_fmu.master import Master, load_system
 from wmr_fmu.scenario import load_scenario, with_overrides
 root, name, stop, runs = Path(sys.argv[1]), sys.argv[2], sys.argv[3], int(sys.argv[4])
 scenario = with_overrides(load_scenario(root / "scenarios" / f"{name}.toml"), stop_time=stop)
-stepping = []
+import time
+from wmr_fmu.master import Observer
+class CpuClock(Observer):  # CPU time of this process from initialised to finished
+    def initialized(self, run):
+        self.t0 = time.process_time()
+    def run_finished(self, run):
+        self.cpu = time.process_time() - self.t0
+stepping, cpu = [], []
 for _ in range(runs):
     system = load_system(scenario)
+    clock = CpuClock()
     with tempfile.TemporaryDirectory(prefix="wmr_bench_avsdc_") as out:
-        meta = Master(system, Path(out), progress=False).run().meta
+        meta = Master(system, Path(out), progress=False, observers=[clock]).run().meta
     assert meta["status"] == "ok", meta["status"]
     stepping.append(meta["stepping_wall_time_s"])
-print(json.dumps({"package": wmr_fmu.__file__, "stepping": min(stepping),
+    cpu.append(clock.cpu)
+print(json.dumps({"package": wmr_fmu.__file__, "stepping": min(stepping), "cpu": min(cpu),
                   "simulated": meta["simulated_until"] - meta["start_time"],
                   "fmu_steps": sum(i["steps_done"] for i in meta["instances"].values())}))
 """
@@ -159,18 +171,23 @@ def main() -> None:
           f"{args.runs} runs:")
     for case in cases:
         name, stop = case
-        line = []
-        med: dict[str, float] = {}
-        for tree in trees:
-            rows = results[(case, tree)]
-            times = [x["stepping"] for x in rows]
-            med[tree] = m = statistics.median(times)
-            sim, steps = rows[0]["simulated"], rows[0]["fmu_steps"]
-            line.append(f"{tree} {m:.3f} s ({min(times):.3f}–{max(times):.3f}) = "
-                        f"{sim / m:.2f}× real time, {m / steps * 1e6:.1f} µs/FMU step")
-        print(f"  {name} {stop} s ({rows[0]['fmu_steps']} FMU steps): " + "; ".join(line))
-        if "before" in med:
-            print(f"    before / now = {med['before'] / med['now']:.2f}")
+        for what, key in (("stepping wall", "stepping"), ("CPU, initialised to finished", "cpu")):
+            line = []
+            med: dict[str, float] = {}
+            for tree in trees:
+                rows = results[(case, tree)]
+                times = [x[key] for x in rows]
+                med[tree] = m = statistics.median(times)
+                sim, steps = rows[0]["simulated"], rows[0]["fmu_steps"]
+                line.append(f"{tree} {m:.3f} s ({min(times):.3f}–{max(times):.3f}) = "
+                            f"{sim / m:.2f}× real time, {m / steps * 1e6:.1f} µs/FMU step")
+            print(f"  {name} {stop} s ({rows[0]['fmu_steps']} FMU steps), {what}: "
+                  + "; ".join(line))
+            if "before" in med:
+                best = min(x[key] for x in results[(case, "before")]) / min(
+                    x[key] for x in results[(case, "now")])
+                print(f"    before / now = {med['before'] / med['now']:.2f} (medians), "
+                      f"{best:.2f} (minimums)")
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ from wmr_fmu.model.robot import (
     PlantModel,
     RobotParameters,
     SinusoidalDisturbance,
+    dynamics_constants,
     rk4_dynamic,
 )
 
@@ -137,12 +138,20 @@ def reference_avsdc_terms(
 
 
 
+def reference_saturate(value: float, limit: float) -> float:
+    """The saturation of PlantModel.saturated_inputs before its limits were decided once."""
+    if limit <= 0.0 or math.isinf(limit):
+        return value
+    return max(-limit, min(limit, value))
+
+
 def reference_rk4(
     plant: PlantModel, h: float, u1: float, u2: float, f1: float, f2: float, substeps: int,
     t0: float,
 ) -> list[float]:
     """PlantModel.step's generic RK4 loop over PlantModel.derivative (dynamic mode)."""
-    u1, u2 = plant.saturated_inputs(u1, u2)
+    u1 = reference_saturate(u1, plant.limits.max_force)
+    u2 = reference_saturate(u2, plant.limits.max_torque)
     x = list(plant.state)
     dt = h / substeps
     half = 0.5 * dt
@@ -255,12 +264,15 @@ def test_rk4_dynamic_is_the_generic_rk4(seed: int) -> None:
         disturbance = (SinusoidalDisturbance(rng.uniform(-5.0, 5.0), rng.uniform(-3.0, 3.0),
                                              rng.uniform(-1.0, 1.0))
                        if rng.random() < 0.7 else None)
-        limits = ActuatorLimits(*rng.choice(((0.0, 0.0), (300.0, 30.0), (1.0, 0.1))))
+        limits = ActuatorLimits(*rng.choice(((0.0, 0.0), (300.0, 30.0), (1.0, 0.1),
+                                             (math.inf, 0.5), (0.0, math.inf))))
         plant = PlantModel(robot, "dynamic", x0=_value(rng, 2.0), y0=_value(rng, 2.0),
                            theta0=_value(rng, 3.0), v0=_value(rng, 1.0),
                            omega0=_value(rng, 2.0), limits=limits, disturbance=disturbance)
         h, substeps, t0 = 10.0 ** rng.uniform(-5.0, -1.0), rng.choice((1, 2, 5)), _value(rng, 20.0)
         u1, u2, f1, f2 = _value(rng, 500.0), _value(rng, 50.0), _value(rng, 3.0), _value(rng, 3.0)
+        if rng.random() < 0.05:
+            u1 = math.nan  # min/max keep the limit for a NaN command, as they did
         expected = reference_rk4(plant, h, u1, u2, f1, f2, substeps, t0)
         state = plant.step(h, u1, u2, f1, f2, substeps=substeps, t=t0)
         assert bits(state) == bits(expected)
@@ -268,6 +280,6 @@ def test_rk4_dynamic_is_the_generic_rk4(seed: int) -> None:
         assert plant.time == t0 + h
         # the function itself, on saturated inputs
         again = rk4_dynamic(expected, t0, h, substeps, *plant.saturated_inputs(u1, u2), f1, f2,
-                            robot, disturbance)
+                            dynamics_constants(robot), disturbance)
         plant.state = list(expected)
         assert bits(again) == bits(reference_rk4(plant, h, u1, u2, f1, f2, substeps, t0))

@@ -40,6 +40,7 @@ import copy
 import math
 import pickle
 from collections.abc import Callable
+from operator import itemgetter
 from typing import Any, ClassVar
 
 from pythonfmu import Fmi2Slave
@@ -57,8 +58,9 @@ _STEP_COMPLETE = FmiState.STEP_COMPLETE
 _TERMINATED = FmiState.TERMINATED
 #: States in which outputs made stale by new inputs (or a lazy step) are recomputed when read.
 _COMPUTING = frozenset({_STEP_COMPLETE, _TERMINATED})
-_GET_NAMES = {kind: f"fmi2Get{kind}" for kind in ("Real", "Integer", "Boolean", "String")}
-_SET_NAMES = {kind: f"fmi2Set{kind}" for kind in ("Real", "Integer", "Boolean", "String")}
+_KINDS = ("Real", "Integer", "Boolean", "String")
+_GET_NAMES = {kind: f"fmi2Get{kind}" for kind in _KINDS}
+_SET_NAMES = {kind: f"fmi2Set{kind}" for kind in _KINDS}
 
 
 class StepError(Exception):
@@ -103,6 +105,11 @@ class WmrSlave(PortTable, Fmi2Slave):
         self._init_ports()
         self.declare()
         self._build_tables(self.direct_feedthrough)
+        #: per kind, (references, names or getter) of the last hot-path set / get: the runtime
+        #: passes the same tuple object while the references do not change
+        self._last_set: dict[str, tuple[Any, tuple[str, ...]] | None] = dict.fromkeys(_KINDS)
+        self._last_get: dict[str, tuple[Any, Callable[[dict], tuple]] | None] = dict.fromkeys(
+            _KINDS)
 
     # ---------------------------------------------------------------------- slave hooks
     def declare(self) -> None:  # pragma: no cover - every slave overrides it
@@ -313,10 +320,19 @@ class WmrSlave(PortTable, Fmi2Slave):
         elif self.outputs_stale:
             self._refresh_outputs()
         values = self.values
+        last = self._last_get[kind]
+        if last is not None and last[0] is vrs:  # the references of the previous call
+            return list(last[1](values))
         try:  # the hot path: every reference valid (C-level maps, no Python loop)
-            return list(map(values.__getitem__, map(self._name_by_vr[kind].__getitem__, vrs)))
+            names = tuple(map(self._name_by_vr[kind].__getitem__, vrs))
         except KeyError:
             pass
+        else:
+            if type(vrs) is tuple and len(names) > 1:
+                # the runtime hands over the same tuple while the references stay the same
+                # (it holds them, and so do we): one C-level itemgetter from then on
+                self._last_get[kind] = (vrs, itemgetter(*names))
+            return list(map(values.__getitem__, names))
         by_vr = self._ports_by_vr[kind]
         out = []
         for vr in vrs:
@@ -330,19 +346,27 @@ class WmrSlave(PortTable, Fmi2Slave):
 
     def _set(self, kind: str, vrs: list[int], values: list[Any]) -> None:
         state = self.state
-        if state is _STEP_COMPLETE and self._input_vrs[kind].issuperset(vrs):
-            # the hot path: inputs only, after initialisation
-            name_of = self._name_by_vr[kind]
-            own = self.values
-            if kind == "Real":
-                # the runtime hands over Python floats (PyFloat_FromDouble): stored as they are
-                own.update(zip(map(name_of.__getitem__, vrs), values, strict=False))
+        if state is _STEP_COMPLETE:
+            last = self._last_set[kind]
+            if last is not None and last[0] is vrs:  # the inputs of the previous call
+                names: tuple[str, ...] | None = last[1]
+            elif self._input_vrs[kind].issuperset(vrs):  # inputs only: no further checks
+                names = tuple(map(self._name_by_vr[kind].__getitem__, vrs))
+                if type(vrs) is tuple:  # the runtime's tuple, the same while the set is
+                    self._last_set[kind] = (vrs, names)
             else:
-                for vr, value in zip(vrs, values, strict=False):
-                    own[name_of[vr]] = coerce(kind, value)
-            if vrs and self._feedthrough_inputs:
-                self.outputs_stale = True
-            return
+                names = None
+            if names is not None:  # the hot path
+                own = self.values
+                if kind == "Real":
+                    # the runtime hands over Python floats (PyFloat_FromDouble): stored as is
+                    own.update(zip(names, values, strict=False))
+                else:
+                    for name, value in zip(names, values, strict=False):
+                        own[name] = coerce(kind, value)
+                if vrs and self._feedthrough_inputs:
+                    self.outputs_stale = True
+                return
         call = _SET_NAMES[kind]
         if not allowed(call, state):
             return self._refuse(call)

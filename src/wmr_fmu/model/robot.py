@@ -101,10 +101,9 @@ class ActuatorLimits:
                 raise ValueError(f"{name} must be >= 0 (0 = unlimited), got {value!r}")
 
 
-def _saturate(value: float, limit: float) -> float:
-    if limit <= 0.0 or math.isinf(limit):
-        return value
-    return max(-limit, min(limit, value))
+def _active_limit(limit: float) -> float | None:
+    """``limit`` if it limits (clip to [−limit, limit]), None if it means unlimited (0 or inf)."""
+    return None if limit <= 0.0 or math.isinf(limit) else limit
 
 
 def feature_point(xb: float, yb: float, theta: float, d: float) -> tuple[float, float]:
@@ -161,9 +160,17 @@ class SinusoidalDisturbance:
         return sinusoidal_disturbance(t, self.amplitude, self.rate, self.phase)
 
 
+def dynamics_constants(robot: RobotParameters) -> tuple[float, float, float, float, float]:
+    """(m, m a, I_c + m a², f_v, f_ω): the constants of the reduced dynamics (19), computed as
+    :meth:`PlantModel.derivative` computes them."""
+    return (robot.mass, robot.mass * robot.com_offset, robot.rotational_inertia,
+            robot.friction_linear, robot.friction_angular)
+
+
 def rk4_dynamic(
     state: Sequence[float], t0: float, h: float, substeps: int, u1: float, u2: float,
-    f1: float, f2: float, robot: RobotParameters, disturbance: SinusoidalDisturbance | None,
+    f1: float, f2: float, constants: tuple[float, float, float, float, float],
+    disturbance: SinusoidalDisturbance | None,
 ) -> list[float]:
     """``substeps`` classical RK4 steps over h of the reduced dynamics (19) with the disturbance
     (58): the state [x_b, y_b, θ, v, ω] after them, from t0 with τ_D = (u1, u2) (saturated by
@@ -173,12 +180,10 @@ def rk4_dynamic(
     speed (the plant of ``tcc`` steps at 10 kHz): the same floating-point operations in the same
     order, with the stage states' x_b, y_b (which no derivative reads) not formed, the
     disturbance evaluated as :func:`sinusoidal_disturbance` does and the robot's constants
-    (m a, I_c + m a²) computed once. ``tests/test_model_fast_paths.py`` checks it bit for bit.
+    (:func:`dynamics_constants`) computed once. ``tests/test_model_fast_paths.py`` checks it
+    bit for bit.
     """
-    m = robot.mass
-    ma = robot.mass * robot.com_offset
-    inertia = robot.rotational_inertia
-    fv, fw = robot.friction_linear, robot.friction_angular
+    m, ma, inertia, fv, fw = constants
     sin, cos = math.sin, math.cos
     xb, yb, th, v, w = state
     dt = h / substeps
@@ -240,8 +245,8 @@ class PlantModel:
     Inputs are held constant over a call to :meth:`step`, which integrates ``substeps`` RK4 steps.
     """
 
-    __slots__ = ("_lag", "disturbance", "limits", "mode", "robot", "state", "time",
-                 "time_constant")
+    __slots__ = ("_constants", "_input_limits", "_lag", "disturbance", "limits", "mode", "robot",
+                 "state", "time", "time_constant")
 
     def __init__(
         self,
@@ -269,12 +274,22 @@ class PlantModel:
         self._lag = mode == "kinematic" and self.time_constant > 0.0
         self.state = [float(x0), float(y0), float(theta0), float(v0), float(omega0)]
         self.time = 0.0
+        # fixed at construction (robot, mode and limits are): per step only the arithmetic
+        self._constants = dynamics_constants(robot)
+        lim = self.limits
+        self._input_limits = (
+            (_active_limit(lim.max_linear_velocity), _active_limit(lim.max_angular_velocity))
+            if mode == "kinematic" else
+            (_active_limit(lim.max_force), _active_limit(lim.max_torque)))
 
     def saturated_inputs(self, u1: float, u2: float) -> tuple[float, float]:
-        lim = self.limits
-        if self.mode == "kinematic":
-            return _saturate(u1, lim.max_linear_velocity), _saturate(u2, lim.max_angular_velocity)
-        return _saturate(u1, lim.max_force), _saturate(u2, lim.max_torque)
+        """The inputs clipped to the velocity (kinematic) or force/torque (dynamic) limits."""
+        l1, l2 = self._input_limits
+        if l1 is not None:
+            u1 = max(-l1, min(l1, u1))
+        if l2 is not None:
+            u2 = max(-l2, min(l2, u2))
+        return u1, u2
 
     def derivative(
         self, state: list[float], u1: float, u2: float, f1: float, f2: float
@@ -304,7 +319,7 @@ class PlantModel:
         x = self.state
         if self.mode == "dynamic":  # the same RK4, written out (rk4_dynamic)
             t0 = self.time if t is None else t
-            self.state = x = rk4_dynamic(x, t0, h, substeps, u1, u2, f1, f2, self.robot,
+            self.state = x = rk4_dynamic(x, t0, h, substeps, u1, u2, f1, f2, self._constants,
                                          self.disturbance)
             self.time = t0 + h
             return x
