@@ -20,9 +20,12 @@ from wmr_fmu.model.robot import (
     PlantModel,
     RobotParameters,
     SinusoidalDisturbance,
+    feature_point,
 )
 
 _TRUE = RobotParameters()
+#: The outputs in the order update_outputs writes them: the state, then the feature point.
+_OUTPUTS = ("x_b", "y_b", "theta", "v", "omega", "x_p", "y_p")
 
 
 class WmrPlant(WmrSlave):
@@ -108,15 +111,19 @@ class WmrPlant(WmrSlave):
         )
 
     def update_outputs(self) -> None:
-        out = self.values
-        out["x_b"], out["y_b"], out["theta"], out["v"], out["omega"] = self.plant.state
-        out["x_p"], out["y_p"] = self.plant.feature_point()
+        plant = self.plant
+        xb, yb, theta, v, omega = plant.state
+        # (4), as PlantModel.feature_point; one C-level update (10 kHz in tcc)
+        self.values.update(zip(_OUTPUTS, (xb, yb, theta, v, omega,
+                                          *feature_point(xb, yb, theta,
+                                                         plant.robot.feature_offset)),
+                               strict=True))
 
     def advance(self, t: float, h: float) -> None:
         p = self.values
-        if self.plant.mode == "kinematic":
-            u1, u2, f1, f2 = p["v_cmd"], p["omega_cmd"], 0.0, 0.0
+        plant = self.plant
+        if plant.mode == "kinematic":
+            plant.step(h, p["v_cmd"], p["omega_cmd"], 0.0, 0.0, int(p["substeps"]), t)
         else:
-            u1, u2 = p["force_cmd"], p["torque_cmd"]
-            f1, f2 = p["disturbance_force"], p["disturbance_torque"]
-        self.plant.step(h, u1, u2, f1, f2, substeps=int(p["substeps"]), t=t)
+            plant.step(h, p["force_cmd"], p["torque_cmd"], p["disturbance_force"],
+                       p["disturbance_torque"], int(p["substeps"]), t)

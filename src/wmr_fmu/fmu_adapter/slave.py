@@ -102,6 +102,9 @@ class WmrSlave(PortTable, Fmi2Slave):
         self.start_time = 0.0
         self.outputs_stale = False  # feed-through outputs wait for a recomputation
         self.initial_outputs_stale = False  # initial unknowns in Initialization Mode (see below)
+        #: the Real inputs were found finite and not set since (a feed-through slave's output
+        #: refresh checks them; its fmi2DoStep need not check them again)
+        self.inputs_known_finite = False
         self._init_ports()
         self.declare()
         self._build_tables(self.direct_feedthrough)
@@ -247,7 +250,7 @@ class WmrSlave(PortTable, Fmi2Slave):
         try:
             if not (step_size > 0.0 and math.isfinite(step_size)):
                 raise StepError(f"communication step size must be > 0, got {step_size!r}")
-            if not self._inputs_finite():
+            if not self.inputs_known_finite and not self._inputs_finite():
                 self._check_finite("input", "input")  # raises, naming the port
             if self.direct_feedthrough and self.lazy_outputs_after_step:
                 self.advance(current_time, step_size)
@@ -279,6 +282,7 @@ class WmrSlave(PortTable, Fmi2Slave):
         self.outputs_stale = False
         if not self._inputs_finite():
             return
+        self.inputs_known_finite = True
         previous = self._output_values(self.values)
         try:
             self.update_outputs()
@@ -305,6 +309,7 @@ class WmrSlave(PortTable, Fmi2Slave):
             self._check_outputs(self._output_values(values))
         except Exception:  # reported by fmi2ExitInitializationMode
             self.values.update(values)
+            self.inputs_known_finite = False
 
     def _get(self, kind: str, vrs: list[int], fallback: Any) -> list[Any]:
         state = self.state
@@ -361,6 +366,7 @@ class WmrSlave(PortTable, Fmi2Slave):
                 if kind == "Real":
                     # the runtime hands over Python floats (PyFloat_FromDouble): stored as is
                     own.update(zip(names, values, strict=False))
+                    self.inputs_known_finite = False
                 else:
                     for name, value in zip(names, values, strict=False):
                         own[name] = coerce(kind, value)
@@ -383,6 +389,7 @@ class WmrSlave(PortTable, Fmi2Slave):
                 self.log_error(f"{call}: parameter {port.name!r} is fixed after initialization")
                 continue
             self.values[port.name] = coerce(kind, value)
+            self.inputs_known_finite = False
             if port.causality == "input" and self.direct_feedthrough:
                 self.outputs_stale = True
             if state is _INITIALIZATION_MODE:
@@ -448,6 +455,7 @@ class WmrSlave(PortTable, Fmi2Slave):
             fmi_state = FmiState(restored["fmi_state"])
             self.values.clear()
             self.values.update(restored["values"])
+            self.inputs_known_finite = False
             self.time = restored["time"]
             self.start_time = restored["start_time"]
             self.outputs_stale = restored["outputs_stale"]
