@@ -50,8 +50,6 @@ from wmr_fmu.model.robot import RobotParameters
 
 #: φ_d of the default (true) robot: the default φ̂_d box is [0.6 φ_d, 1.3 φ_d], as for φ_a, φ_b.
 _TRUE_PHI_D = RobotParameters().phi_d_values()
-#: Output names of φ̂_d (written at every output update).
-_PHI_D_OUTPUTS = tuple(f"phi_d_{i}" for i in range(1, len(PHI_D_UNITS) + 1))
 
 
 class AvsdcController(WmrSlave):
@@ -155,7 +153,8 @@ class AvsdcController(WmrSlave):
         out["force_cmd"], out["torque_cmd"] = command
         out["image_velocity_u"], out["image_velocity_v"] = velocity
         write_logging_outputs(self, error, depth, law.phi_a, law.phi_b, active)
-        out.update(zip(_PHI_D_OUTPUTS, map(float, law.phi_d), strict=True))
+        out["phi_d_1"], out["phi_d_2"], out["phi_d_3"], out["phi_d_4"], out["phi_d_5"] = map(
+            float, law.phi_d)
 
     def advance(self, t: float, h: float) -> None:
         if not self.values["visible"]:

@@ -20,12 +20,9 @@ from wmr_fmu.model.robot import (
     PlantModel,
     RobotParameters,
     SinusoidalDisturbance,
-    feature_point,
 )
 
 _TRUE = RobotParameters()
-#: The outputs in the order update_outputs writes them: the state, then the feature point.
-_OUTPUTS = ("x_b", "y_b", "theta", "v", "omega", "x_p", "y_p")
 
 
 class WmrPlant(WmrSlave):
@@ -111,13 +108,9 @@ class WmrPlant(WmrSlave):
         )
 
     def update_outputs(self) -> None:
-        plant = self.plant
-        xb, yb, theta, v, omega = plant.state
-        # (4), as PlantModel.feature_point; one C-level update (10 kHz in tcc)
-        self.values.update(zip(_OUTPUTS, (xb, yb, theta, v, omega,
-                                          *feature_point(xb, yb, theta,
-                                                         plant.robot.feature_offset)),
-                               strict=True))
+        out = self.values
+        out["x_b"], out["y_b"], out["theta"], out["v"], out["omega"] = self.plant.state
+        out["x_p"], out["y_p"] = self.plant.feature_point()
 
     def advance(self, t: float, h: float) -> None:
         p = self.values

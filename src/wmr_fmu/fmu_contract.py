@@ -48,12 +48,6 @@ KINEMATIC_INPUTS: tuple[tuple[str, str, str], ...] = (
 #: φ_b = [D31, D32, dD31, dD32, D34] (D rows 1-2 in px, row 3 dimensionless per metre of floor).
 PHI_A_UNITS = ("px", "px", "px.m", "px.m", "px", "px", "px.m", "px.m")
 PHI_B_UNITS = ("1", "1", "m", "m", "m")
-#: Output names of the estimates (built once: written at every output update).
-_PHI_A_OUTPUTS = tuple(f"phi_a_{i}" for i in range(1, len(PHI_A_UNITS) + 1))
-_PHI_B_OUTPUTS = tuple(f"phi_b_{i}" for i in range(1, len(PHI_B_UNITS) + 1))
-#: The Real logging outputs in the order :func:`write_logging_outputs` writes them.
-_LOGGING_REAL_OUTPUTS = ("image_error_u", "image_error_v", "image_error_norm", "depth_estimate",
-                         *_PHI_A_OUTPUTS, *_PHI_B_OUTPUTS)
 #: φ_d = [m, m a, I_c + m a², f_v, f_ω].
 PHI_D_UNITS = ("kg", "kg.m", "kg.m2", "N.s/m", "N.m.s")
 
@@ -117,9 +111,16 @@ def write_logging_outputs(
 ) -> None:
     out = slave.values
     e1, e2 = error
-    # one C-level update (this runs at every controller step); 8 φ̂_a and 5 φ̂_b (strict)
-    out.update(zip(_LOGGING_REAL_OUTPUTS, (e1, e2, math.hypot(e1, e2), depth,
-                                           *map(float, phi_a), *map(float, phi_b)), strict=True))
+    # plain stores: cheaper than dict.update(zip(...)) at this size (every controller step);
+    # the unpacking insists on 8 φ̂_a and 5 φ̂_b
+    out["image_error_u"] = e1
+    out["image_error_v"] = e2
+    out["image_error_norm"] = math.hypot(e1, e2)
+    out["depth_estimate"] = depth
+    (out["phi_a_1"], out["phi_a_2"], out["phi_a_3"], out["phi_a_4"], out["phi_a_5"],
+     out["phi_a_6"], out["phi_a_7"], out["phi_a_8"]) = map(float, phi_a)
+    out["phi_b_1"], out["phi_b_2"], out["phi_b_3"], out["phi_b_4"], out["phi_b_5"] = map(
+        float, phi_b)
     out["projection_active"] = bool(projection_active)
 
 

@@ -365,7 +365,9 @@ class WmrSlave(PortTable, Fmi2Slave):
                 own = self.values
                 if kind == "Real":
                     # the runtime hands over Python floats (PyFloat_FromDouble): stored as is
-                    own.update(zip(names, values, strict=False))
+                    # (a loop of stores: cheaper than dict.update(zip(...)) for a few values)
+                    for name, value in zip(names, values, strict=False):
+                        own[name] = value
                     self.inputs_known_finite = False
                 else:
                     for name, value in zip(names, values, strict=False):
