@@ -285,10 +285,13 @@ class PlantModel:
     def saturated_inputs(self, u1: float, u2: float) -> tuple[float, float]:
         """The inputs clipped to the velocity (kinematic) or force/torque (dynamic) limits."""
         l1, l2 = self._input_limits
+        # max(−l, min(l, u)) by comparisons: what min and max return, NaN (→ l) included
         if l1 is not None:
-            u1 = max(-l1, min(l1, u1))
+            u1 = u1 if u1 < l1 else l1
+            u1 = u1 if u1 > -l1 else -l1
         if l2 is not None:
-            u2 = max(-l2, min(l2, u2))
+            u2 = u2 if u2 < l2 else l2
+            u2 = u2 if u2 > -l2 else -l2
         return u1, u2
 
     def derivative(
