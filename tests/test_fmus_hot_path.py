@@ -1,0 +1,76 @@
+"""The adapter's hot-path shortcuts change nothing a host sees (real FMI calls on the built FMUs).
+
+The runtime hands a slave the same tuple of value references while a host passes the same
+references, so the slave keeps the names of its last set and an ``itemgetter`` of its last get
+per kind; a feed-through slave does not sum again in ``fmi2DoStep`` the inputs its output
+refresh found finite. Values read through the kept getter are those read one by one, a NaN
+set through the kept names still fails the step naming its port, and an output is still
+refused as a set target after inputs were set.
+"""
+
+from __future__ import annotations
+
+import math
+from ctypes import c_double, c_uint
+
+from conftest import FMI_ERROR, FMI_OK, FmuInstance
+
+
+def _refs(inst: FmuInstance, causality: str) -> list[str]:
+    return [n for n, v in inst.variables.items() if v.causality == causality and v.type == "Real"]
+
+
+def _set(inst: FmuInstance, names: list[str], values: list[float]) -> int:
+    refs = (c_uint * len(names))(*(inst.vr(n) for n in names))
+    return inst.status("SetReal", refs, len(names), (c_double * len(names))(*values))
+
+
+def _get(inst: FmuInstance, names: list[str]) -> list[float]:
+    refs = (c_uint * len(names))(*(inst.vr(n) for n in names))
+    out = (c_double * len(names))()
+    assert inst.status("GetReal", refs, len(names), out) == FMI_OK
+    return list(out)
+
+
+def test_kept_getter_reads_what_single_gets_read(built_fmus, fmu_instance) -> None:
+    for fmu in ("WmrPlant", "AvskcController"):
+        inst = fmu_instance(built_fmus[fmu])
+        assert inst.initialize() == FMI_OK
+        inputs, outputs = _refs(inst, "input"), _refs(inst, "output")
+        start = [inst.get(n) for n in inputs]
+        for k in range(4):  # the same references every time: the kept names and getter
+            values = [x + 0.01 * (k + 1) for x in start]
+            assert _set(inst, inputs, values) == FMI_OK
+            assert [inst.get(n) for n in inputs] == values
+            together = _get(inst, outputs)
+            assert _get(inst, outputs) == together
+            assert together == [inst.get(n) for n in outputs]
+            assert inst.step(0.001) == FMI_OK
+        assert inst.errors() == []
+
+
+def test_nan_through_the_kept_names_fails_the_step(built_fmus, fmu_instance) -> None:
+    inst = fmu_instance(built_fmus["AvskcController"])
+    assert inst.initialize() == FMI_OK
+    inputs, outputs = _refs(inst, "input"), _refs(inst, "output")
+    values = [inst.get(n) for n in inputs]
+    for _ in range(2):  # inputs found finite by the output refresh, then stepped
+        assert _set(inst, inputs, values) == FMI_OK
+        _get(inst, outputs)
+        assert inst.step(0.001) == FMI_OK
+    bad = list(values)
+    bad[0] = math.nan
+    assert _set(inst, inputs, bad) == FMI_OK  # the same references: the kept names
+    assert inst.step(0.001) == FMI_ERROR
+    assert any(f"input {inputs[0]!r} is nan" in m for m in inst.errors()), inst.errors()
+
+
+def test_output_still_refused_after_inputs_were_set(built_fmus, fmu_instance) -> None:
+    inst = fmu_instance(built_fmus["WmrPlant"])
+    assert inst.initialize() == FMI_OK
+    inputs, outputs = _refs(inst, "input"), _refs(inst, "output")
+    values = [inst.get(n) for n in inputs]
+    assert _set(inst, inputs, values) == FMI_OK
+    assert _set(inst, inputs, values) == FMI_OK
+    assert _set(inst, [outputs[0]], [1.0]) == FMI_ERROR
+    assert any("is an output and cannot be set" in m for m in inst.errors()), inst.errors()
