@@ -2,10 +2,10 @@
 
 The runtime hands a slave the same tuple of value references while a host passes the same
 references, so the slave keeps the names of its last set and an ``itemgetter`` of its last get
-per kind; a feed-through slave does not sum again in ``fmi2DoStep`` the inputs its output
-refresh found finite. Values read through the kept getter are those read one by one, a NaN
-set through the kept names still fails the step naming its port, and an output is still
-refused as a set target after inputs were set.
+per kind; ``fmi2DoStep`` does not sum again inputs found finite (by a feed-through slave's
+output refresh or an earlier step) and not set since. Values read through the kept getter are
+those read one by one, a NaN set through the kept names still fails the step naming its port,
+and an output is still refused as a set target after inputs were set.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from ctypes import c_double, c_uint
 
+import pytest
 from conftest import FMI_ERROR, FMI_OK, FmuInstance
 
 
@@ -49,12 +50,13 @@ def test_kept_getter_reads_what_single_gets_read(built_fmus, fmu_instance) -> No
         assert inst.errors() == []
 
 
-def test_nan_through_the_kept_names_fails_the_step(built_fmus, fmu_instance) -> None:
-    inst = fmu_instance(built_fmus["AvskcController"])
+@pytest.mark.parametrize("fmu", ["AvskcController", "WmrPlant"])
+def test_nan_through_the_kept_names_fails_the_step(built_fmus, fmu_instance, fmu: str) -> None:
+    inst = fmu_instance(built_fmus[fmu])
     assert inst.initialize() == FMI_OK
     inputs, outputs = _refs(inst, "input"), _refs(inst, "output")
     values = [inst.get(n) for n in inputs]
-    for _ in range(2):  # inputs found finite by the output refresh, then stepped
+    for _ in range(2):  # inputs found finite (by the output refresh or the step), stepped
         assert _set(inst, inputs, values) == FMI_OK
         _get(inst, outputs)
         assert inst.step(0.001) == FMI_OK

@@ -102,8 +102,8 @@ class WmrSlave(PortTable, Fmi2Slave):
         self.start_time = 0.0
         self.outputs_stale = False  # feed-through outputs wait for a recomputation
         self.initial_outputs_stale = False  # initial unknowns in Initialization Mode (see below)
-        #: the Real inputs were found finite and not set since (a feed-through slave's output
-        #: refresh checks them; its fmi2DoStep need not check them again)
+        #: the Real inputs were found finite and not set since (by fmi2DoStep or a feed-through
+        #: slave's output refresh): fmi2DoStep need not sum them again
         self.inputs_known_finite = False
         self._init_ports()
         self.declare()
@@ -250,8 +250,10 @@ class WmrSlave(PortTable, Fmi2Slave):
         try:
             if not (step_size > 0.0 and math.isfinite(step_size)):
                 raise StepError(f"communication step size must be > 0, got {step_size!r}")
-            if not self.inputs_known_finite and not self._inputs_finite():
-                self._check_finite("input", "input")  # raises, naming the port
+            if not self.inputs_known_finite:
+                if not self._inputs_finite():
+                    self._check_finite("input", "input")  # raises, naming the port
+                self.inputs_known_finite = True
             if self.direct_feedthrough and self.lazy_outputs_after_step:
                 self.advance(current_time, step_size)
                 self.time = current_time + step_size
