@@ -159,7 +159,8 @@ class AvsdcController(WmrSlave):
         out["force_cmd"], out["torque_cmd"] = command
         out["image_velocity_u"], out["image_velocity_v"] = velocity
         write_logging_outputs(self, error, depth, law.phi_a, law.phi_b, active)
-        self.set_vector("phi_d_", law.phi_d)
+        out["phi_d_1"], out["phi_d_2"], out["phi_d_3"], out["phi_d_4"], out["phi_d_5"] = map(
+            float, law.phi_d)
 
     def advance(self, t: float, h: float) -> None:
         if not self.values["visible"]:

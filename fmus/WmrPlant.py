@@ -116,9 +116,9 @@ class WmrPlant(WmrSlave):
 
     def advance(self, t: float, h: float) -> None:
         p = self.values
-        if self.plant.mode == "kinematic":
-            u1, u2, f1, f2 = p["v_cmd"], p["omega_cmd"], 0.0, 0.0
+        plant = self.plant
+        if plant.mode == "kinematic":
+            plant.step(h, p["v_cmd"], p["omega_cmd"], 0.0, 0.0, int(p["substeps"]), t)
         else:
-            u1, u2 = p["force_cmd"], p["torque_cmd"]
-            f1, f2 = p["disturbance_force"], p["disturbance_torque"]
-        self.plant.step(h, u1, u2, f1, f2, substeps=int(p["substeps"]), t=t)
+            plant.step(h, p["force_cmd"], p["torque_cmd"], p["disturbance_force"],
+                       p["disturbance_torque"], int(p["substeps"]), t)

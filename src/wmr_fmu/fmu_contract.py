@@ -48,9 +48,6 @@ KINEMATIC_INPUTS: tuple[tuple[str, str, str], ...] = (
 #: φ_b = [D31, D32, dD31, dD32, D34] (D rows 1-2 in px, row 3 dimensionless per metre of floor).
 PHI_A_UNITS = ("px", "px", "px.m", "px.m", "px", "px", "px.m", "px.m")
 PHI_B_UNITS = ("1", "1", "m", "m", "m")
-#: Output names of the estimates (built once: written at every output update).
-_PHI_A_OUTPUTS = tuple(f"phi_a_{i}" for i in range(1, len(PHI_A_UNITS) + 1))
-_PHI_B_OUTPUTS = tuple(f"phi_b_{i}" for i in range(1, len(PHI_B_UNITS) + 1))
 #: φ_d = [m, m a, I_c + m a², f_v, f_ω].
 PHI_D_UNITS = ("kg", "kg.m", "kg.m2", "N.s/m", "N.m.s")
 
@@ -113,11 +110,17 @@ def write_logging_outputs(
     phi_b: list[float], projection_active: bool,
 ) -> None:
     out = slave.values
-    out["image_error_u"], out["image_error_v"] = error
-    out["image_error_norm"] = math.hypot(error[0], error[1])
+    e1, e2 = error
+    # plain stores: cheaper than dict.update(zip(...)) at this size (every controller step);
+    # the unpacking insists on 8 φ̂_a and 5 φ̂_b
+    out["image_error_u"] = e1
+    out["image_error_v"] = e2
+    out["image_error_norm"] = math.hypot(e1, e2)
     out["depth_estimate"] = depth
-    out.update(zip(_PHI_A_OUTPUTS, map(float, phi_a), strict=True))
-    out.update(zip(_PHI_B_OUTPUTS, map(float, phi_b), strict=True))
+    (out["phi_a_1"], out["phi_a_2"], out["phi_a_3"], out["phi_a_4"], out["phi_a_5"],
+     out["phi_a_6"], out["phi_a_7"], out["phi_a_8"]) = map(float, phi_a)
+    out["phi_b_1"], out["phi_b_2"], out["phi_b_3"], out["phi_b_4"], out["phi_b_5"] = map(
+        float, phi_b)
     out["projection_active"] = bool(projection_active)
 
 

@@ -44,6 +44,7 @@ import copy
 import math
 import pickle
 from collections.abc import Callable
+from operator import itemgetter
 from typing import Any, ClassVar
 
 from .ports import PortTable, coerce
@@ -59,8 +60,9 @@ _STEP_COMPLETE = FmiState.STEP_COMPLETE
 _TERMINATED = FmiState.TERMINATED
 #: States in which outputs made stale by new inputs (or a lazy step) are recomputed when read.
 _COMPUTING = frozenset({_STEP_COMPLETE, _TERMINATED})
-_GET_NAMES = {kind: f"fmi2Get{kind}" for kind in ("Real", "Integer", "Boolean", "String")}
-_SET_NAMES = {kind: f"fmi2Set{kind}" for kind in ("Real", "Integer", "Boolean", "String")}
+_KINDS = ("Real", "Integer", "Boolean", "String")
+_GET_NAMES = {kind: f"fmi2Get{kind}" for kind in _KINDS}
+_SET_NAMES = {kind: f"fmi2Set{kind}" for kind in _KINDS}
 
 
 class StepError(Exception):
@@ -103,10 +105,18 @@ class WmrSlaveCore(PortTable):
         self.start_time = 0.0
         self.outputs_stale = False  # feed-through outputs wait for a recomputation
         self.initial_outputs_stale = False  # initial unknowns in Initialization Mode (see below)
+        #: the Real inputs were found finite and not set since (by fmi2DoStep or a feed-through
+        #: slave's output refresh): fmi2DoStep need not sum them again
+        self.inputs_known_finite = False
         self._init_ports()
         self.declare()
         self._declare_companions()  # the choices' Integer companions, after every other port
         self._build_tables(self.direct_feedthrough)
+        #: per kind, (references, names or getter) of the last hot-path set / get: the runtime
+        #: passes the same tuple object while the references do not change
+        self._last_set: dict[str, tuple[Any, tuple[str, ...]] | None] = dict.fromkeys(_KINDS)
+        self._last_get: dict[str, tuple[Any, Callable[[dict], tuple]] | None] = dict.fromkeys(
+            _KINDS)
 
     # ---------------------------------------------------------------------- slave hooks
     def declare(self) -> None:  # pragma: no cover - every slave overrides it
@@ -244,8 +254,10 @@ class WmrSlaveCore(PortTable):
         try:
             if not (step_size > 0.0 and math.isfinite(step_size)):
                 raise StepError(f"communication step size must be > 0, got {step_size!r}")
-            if not self._inputs_finite():
-                self._check_finite("input", "input")  # raises, naming the port
+            if not self.inputs_known_finite:
+                if not self._inputs_finite():
+                    self._check_finite("input", "input")  # raises, naming the port
+                self.inputs_known_finite = True
             if self.direct_feedthrough and self.lazy_outputs_after_step:
                 self.advance(current_time, step_size)
                 self.time = current_time + step_size
@@ -276,6 +288,7 @@ class WmrSlaveCore(PortTable):
         self.outputs_stale = False
         if not self._inputs_finite():
             return
+        self.inputs_known_finite = True
         previous = self._output_values(self.values)
         try:
             self.update_outputs()
@@ -302,6 +315,7 @@ class WmrSlaveCore(PortTable):
             self._check_outputs(self._output_values(values))
         except Exception:  # reported by fmi2ExitInitializationMode
             self.values.update(values)
+            self.inputs_known_finite = False
 
     def _get(self, kind: str, vrs: list[int], fallback: Any, call: str | None = None) -> list[Any]:
         """The values of ports of type ``kind`` (``call``: the FMI call named in messages, default
@@ -318,10 +332,19 @@ class WmrSlaveCore(PortTable):
         elif self.outputs_stale:
             self._refresh_outputs()
         values = self.values
+        last = self._last_get[kind]
+        if last is not None and last[0] is vrs:  # the references of the previous call
+            return list(last[1](values))
         try:  # the hot path: every reference valid (C-level maps, no Python loop)
-            return list(map(values.__getitem__, map(self._name_by_vr[kind].__getitem__, vrs)))
+            names = tuple(map(self._name_by_vr[kind].__getitem__, vrs))
         except KeyError:
             pass
+        else:
+            if type(vrs) is tuple and len(names) > 1:
+                # the runtime hands over the same tuple while the references stay the same
+                # (it holds them, and so do we): one C-level itemgetter from then on
+                self._last_get[kind] = (vrs, itemgetter(*names))
+            return list(map(values.__getitem__, names))
         by_vr = self._ports_by_vr[kind]
         out = []
         for vr in vrs:
@@ -337,19 +360,30 @@ class WmrSlaveCore(PortTable):
     def _set(self, kind: str, vrs: list[int], values: list[Any], call: str | None = None) -> None:
         """Set ports of type ``kind`` (``call``: as for :meth:`_get`, default ``fmi2Set<kind>``)."""
         state = self.state
-        if state is _STEP_COMPLETE and self._input_vrs[kind].issuperset(vrs):
-            # the hot path: inputs only, after initialisation
-            name_of = self._name_by_vr[kind]
-            own = self.values
-            if kind == "Real":
-                # the runtime hands over Python floats (PyFloat_FromDouble): stored as they are
-                own.update(zip(map(name_of.__getitem__, vrs), values, strict=False))
+        if state is _STEP_COMPLETE:
+            last = self._last_set[kind]
+            if last is not None and last[0] is vrs:  # the inputs of the previous call
+                names: tuple[str, ...] | None = last[1]
+            elif self._input_vrs[kind].issuperset(vrs):  # inputs only: no further checks
+                names = tuple(map(self._name_by_vr[kind].__getitem__, vrs))
+                if type(vrs) is tuple:  # the runtime's tuple, the same while the set is
+                    self._last_set[kind] = (vrs, names)
             else:
-                for vr, value in zip(vrs, values, strict=False):
-                    own[name_of[vr]] = coerce(kind, value)
-            if vrs and self._feedthrough_inputs:
-                self.outputs_stale = True
-            return
+                names = None
+            if names is not None:  # the hot path
+                own = self.values
+                if kind == "Real":
+                    # the runtime hands over Python floats (PyFloat_FromDouble): stored as is
+                    # (a loop of stores: cheaper than dict.update(zip(...)) for a few values)
+                    for name, value in zip(names, values, strict=False):
+                        own[name] = value
+                    self.inputs_known_finite = False
+                else:
+                    for name, value in zip(names, values, strict=False):
+                        own[name] = coerce(kind, value)
+                if vrs and self._feedthrough_inputs:
+                    self.outputs_stale = True
+                return
         if not allowed(_SET_NAMES[kind], state):
             return self._refuse(call or _SET_NAMES[kind])
         call = call or _SET_NAMES[kind]
@@ -366,6 +400,7 @@ class WmrSlaveCore(PortTable):
                 self.log_error(f"{call}: parameter {port.name!r} is fixed after initialization")
                 continue
             self.values[port.name] = coerce(kind, value)
+            self.inputs_known_finite = False
             if port.causality == "input" and self.direct_feedthrough:
                 self.outputs_stale = True
             if state is _INITIALIZATION_MODE:
@@ -431,6 +466,7 @@ class WmrSlaveCore(PortTable):
             fmi_state = FmiState(restored["fmi_state"])
             self.values.clear()
             self.values.update(restored["values"])
+            self.inputs_known_finite = False
             self.time = restored["time"]
             self.start_time = restored["start_time"]
             self.outputs_stale = restored["outputs_stale"]

@@ -13,6 +13,7 @@ skew-symmetric (Property 3).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -102,10 +103,9 @@ class ActuatorLimits:
                 raise ValueError(f"{name} must be >= 0 (0 = unlimited), got {value!r}")
 
 
-def _saturate(value: float, limit: float) -> float:
-    if limit <= 0.0 or math.isinf(limit):
-        return value
-    return max(-limit, min(limit, value))
+def _active_limit(limit: float) -> float | None:
+    """``limit`` if it limits (clip to [−limit, limit]), None if it means unlimited (0 or inf)."""
+    return None if limit <= 0.0 or math.isinf(limit) else limit
 
 
 def feature_point(xb: float, yb: float, theta: float, d: float) -> tuple[float, float]:
@@ -162,6 +162,76 @@ class SinusoidalDisturbance:
         return sinusoidal_disturbance(t, self.amplitude, self.rate, self.phase)
 
 
+def dynamics_constants(robot: RobotParameters) -> tuple[float, float, float, float, float]:
+    """(m, m a, I_c + m a², f_v, f_ω): the constants of the reduced dynamics (19), computed as
+    :meth:`PlantModel.derivative` computes them."""
+    return (robot.mass, robot.mass * robot.com_offset, robot.rotational_inertia,
+            robot.friction_linear, robot.friction_angular)
+
+
+def rk4_dynamic(
+    state: Sequence[float], t0: float, h: float, substeps: int, u1: float, u2: float,
+    f1: float, f2: float, constants: tuple[float, float, float, float, float],
+    disturbance: SinusoidalDisturbance | None,
+) -> list[float]:
+    """``substeps`` classical RK4 steps over h of the reduced dynamics (19) with the disturbance
+    (58): the state [x_b, y_b, θ, v, ω] after them, from t0 with τ_D = (u1, u2) (saturated by
+    the caller) and f = (f1, f2) held, plus ``disturbance`` f(t) at every stage time.
+
+    Exactly :meth:`PlantModel.derivative` in :meth:`PlantModel.step`'s RK4 loop, written out for
+    speed (the plant of ``tcc`` steps at 10 kHz): the same floating-point operations in the same
+    order, with the stage states' x_b, y_b (which no derivative reads) not formed, the
+    disturbance evaluated as :func:`sinusoidal_disturbance` does and the robot's constants
+    (:func:`dynamics_constants`) computed once. ``tests/test_model_fast_paths.py`` checks it
+    bit for bit.
+    """
+    m, ma, inertia, fv, fw = constants
+    sin, cos = math.sin, math.cos
+    xb, yb, th, v, w = state
+    dt = h / substeps
+    half = 0.5 * dt
+    sixth = dt / 6.0
+    fa1 = fb1 = fc1 = f1
+    fa2 = fb2 = fc2 = f2
+    for k in range(substeps):
+        if disturbance is not None:
+            amp, rate, phase = disturbance.amplitude, disturbance.rate, disturbance.phase
+            ts = t0 + k * dt
+            a, b, e = rate * ts + phase, rate * (ts + half) + phase, rate * (ts + dt) + phase
+            fa1, fa2 = f1 + amp * sin(a), f2 + amp * cos(a)
+            fb1, fb2 = f1 + amp * sin(b), f2 + amp * cos(b)
+            fc1, fc2 = f1 + amp * sin(e), f2 + amp * cos(e)
+        # k1 at (θ, v, ω)
+        c, s = cos(th), sin(th)
+        k1x, k1y = v * c, v * s
+        k1v = (u1 + fa1 + ma * w * w - fv * v) / m
+        k1w = (u2 + fa2 - ma * w * v - fw * w) / inertia
+        # k2 at x + h/2 k1
+        th2, v2, w2 = th + half * w, v + half * k1v, w + half * k1w
+        c, s = cos(th2), sin(th2)
+        k2x, k2y = v2 * c, v2 * s
+        k2v = (u1 + fb1 + ma * w2 * w2 - fv * v2) / m
+        k2w = (u2 + fb2 - ma * w2 * v2 - fw * w2) / inertia
+        # k3 at x + h/2 k2
+        th3, v3, w3 = th + half * w2, v + half * k2v, w + half * k2w
+        c, s = cos(th3), sin(th3)
+        k3x, k3y = v3 * c, v3 * s
+        k3v = (u1 + fb1 + ma * w3 * w3 - fv * v3) / m
+        k3w = (u2 + fb2 - ma * w3 * v3 - fw * w3) / inertia
+        # k4 at x + h k3
+        th4, v4, w4 = th + dt * w3, v + dt * k3v, w + dt * k3w
+        c, s = cos(th4), sin(th4)
+        k4x, k4y = v4 * c, v4 * s
+        k4v = (u1 + fc1 + ma * w4 * w4 - fv * v4) / m
+        k4w = (u2 + fc2 - ma * w4 * v4 - fw * w4) / inertia
+        xb = xb + sixth * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+        yb = yb + sixth * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
+        th, v, w = (th + sixth * (w + 2.0 * w2 + 2.0 * w3 + w4),
+                    v + sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v),
+                    w + sixth * (k1w + 2.0 * k2w + 2.0 * k3w + k4w))
+    return [xb, yb, th, v, w]
+
+
 class PlantModel:
     """The robot as a fixed-step RK4 system, in kinematic or dynamic mode.
 
@@ -177,8 +247,8 @@ class PlantModel:
     Inputs are held constant over a call to :meth:`step`, which integrates ``substeps`` RK4 steps.
     """
 
-    __slots__ = ("_lag", "disturbance", "limits", "mode", "robot", "state", "time",
-                 "time_constant")
+    __slots__ = ("_constants", "_input_limits", "_lag", "disturbance", "limits", "mode", "robot",
+                 "state", "time", "time_constant")
 
     def __init__(
         self,
@@ -206,12 +276,25 @@ class PlantModel:
         self._lag = mode == "kinematic" and self.time_constant > 0.0
         self.state = [float(x0), float(y0), float(theta0), float(v0), float(omega0)]
         self.time = 0.0
+        # fixed at construction (robot, mode and limits are): per step only the arithmetic
+        self._constants = dynamics_constants(robot)
+        lim = self.limits
+        self._input_limits = (
+            (_active_limit(lim.max_linear_velocity), _active_limit(lim.max_angular_velocity))
+            if mode == "kinematic" else
+            (_active_limit(lim.max_force), _active_limit(lim.max_torque)))
 
     def saturated_inputs(self, u1: float, u2: float) -> tuple[float, float]:
-        lim = self.limits
-        if self.mode == "kinematic":
-            return _saturate(u1, lim.max_linear_velocity), _saturate(u2, lim.max_angular_velocity)
-        return _saturate(u1, lim.max_force), _saturate(u2, lim.max_torque)
+        """The inputs clipped to the velocity (kinematic) or force/torque (dynamic) limits."""
+        l1, l2 = self._input_limits
+        # max(−l, min(l, u)) by comparisons: what min and max return, NaN (→ l) included
+        if l1 is not None:
+            u1 = u1 if u1 < l1 else l1
+            u1 = u1 if u1 > -l1 else -l1
+        if l2 is not None:
+            u2 = u2 if u2 < l2 else l2
+            u2 = u2 if u2 > -l2 else -l2
+        return u1, u2
 
     def derivative(
         self, state: list[float], u1: float, u2: float, f1: float, f2: float
@@ -239,6 +322,12 @@ class PlantModel:
         ``substeps`` classical RK4 steps. Returns the state."""
         u1, u2 = self.saturated_inputs(u1, u2)
         x = self.state
+        if self.mode == "dynamic":  # the same RK4, written out (rk4_dynamic)
+            t0 = self.time if t is None else t
+            self.state = x = rk4_dynamic(x, t0, h, substeps, u1, u2, f1, f2, self._constants,
+                                         self.disturbance)
+            self.time = t0 + h
+            return x
         if self.mode == "kinematic" and not self._lag:
             x[3], x[4] = u1, u2
         t0 = self.time if t is None else t
