@@ -5,9 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fmpy import read_model_description
-from fmpy.validation import validate_fmu
-
 from .. import fmubuild
 from ..archive_safety import read_model_description as checked_model_description
 from ..errors import WmrFmuError
@@ -30,6 +27,8 @@ def resolve_fmu(text: str, build_dir: Path | None = None) -> Path:
 
 def metadata_problems(path: Path) -> list[str]:
     """Project rules beyond the FMI schema: descriptions everywhere, units on every Real."""
+    from fmpy import read_model_description  # (FMPy on first use: the CLI imports every command)
+
     md = read_model_description(str(path))
     problems = []
     for var in md.modelVariables:
@@ -46,6 +45,8 @@ def metadata_problems(path: Path) -> list[str]:
 
 def validate_one(path: Path) -> list[str]:
     checked_model_description(path)  # hostile archives refused before fmpy opens it (bounded)
+    from fmpy.validation import validate_fmu
+
     problems = list(validate_fmu(str(path)))
     if not problems:  # the metadata checks need a readable model description
         problems += metadata_problems(path)

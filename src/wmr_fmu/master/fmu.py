@@ -1,4 +1,5 @@
-"""Loading FMUs and driving one instance through :class:`fmpy.fmi2.FMU2Slave`.
+"""Loading FMUs and driving one instance through :class:`fmpy.fmi2.FMU2Slave` (our own FMUs:
+through :class:`.native.NativeSlave`, without FMPy; extracted once into :mod:`.fmu_cache`).
 
 * :class:`LoadedFmu` — one ``.fmu`` file: model description read and checked once, extracted
   once into a temporary directory whose path is safe for pythonfmu's stock binary (ASCII
@@ -24,18 +25,10 @@ import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-from fmpy import calloc, free
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-)
+from typing import TYPE_CHECKING, Any
 
 from ..archive_safety import (
+    _C_IDENTIFIER,
     extraction_dir,
     open_archive,
     read_model_description,
@@ -43,6 +36,10 @@ from ..archive_safety import (
     safe_temp_dir,  # noqa: F401 - re-exported (sweep bundles)
 )
 from ..errors import WmrFmuError, indented_lines
+from . import fmu_cache, native
+
+if TYPE_CHECKING:
+    from fmpy.fmi2 import FMU2Slave
 
 STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
@@ -81,10 +78,8 @@ class BatchCall(ctypes.Structure):
 
 def _other_platform(member: str) -> bool:
     """Whether an archive member is a binary for another platform than this one's (FMPy's)."""
-    from fmpy import platform
-
     parts = member.replace("\\", "/").split("/")
-    return len(parts) > 2 and parts[0] == "binaries" and parts[1] != platform
+    return len(parts) > 2 and parts[0] == "binaries" and parts[1] != native.PLATFORM
 
 
 def status_name(status: int) -> str:
@@ -112,9 +107,13 @@ class LoadedFmu:
         self.where = where
         if not path.is_file():
             raise WmrFmuError(f"{where}: FMU file not found: {path}")
-        # names, declared and actual sizes, ratio and CRC of every member (bounded memory and
-        # time whatever the archive), then the model description (modelIdentifier checked)
-        md = read_model_description(path, where, verify=True)
+        #: the extraction in the cache of extracted FMUs (:mod:`.fmu_cache`), shared with other
+        #: processes (never removed by :meth:`cleanup`), or None
+        self.cache_entry: Path | None = None
+        #: whether this platform's binary is our C runtime (loaded without FMPy)
+        self.own_runtime = False
+        self._digest = ""
+        md = self._read(path, where)
         if md.fmiVersion != "2.0":
             raise WmrFmuError(f"{where}: {path} is FMI {md.fmiVersion}, only FMI 2.0 is supported")
         if md.coSimulation is None:
@@ -151,8 +150,57 @@ class LoadedFmu:
             self.feedthrough[unknown.variable.name] = deps
         self._unzip_dir: Path | None = None
 
+    def _read(self, path: Path, where: str) -> Any:
+        """The model description; our own FMUs' read without FMPy (:mod:`.native`), from the cache
+        of extracted FMUs when it holds this file's bytes."""
+        root = fmu_cache.cache_root() if native.own_runtime_platform() else None
+        if root is not None:
+            try:
+                digest = fmu_cache.file_digest(path)
+            except OSError as exc:
+                raise WmrFmuError(f"{where}: cannot read FMU {path} ({exc})") from None
+            entry = fmu_cache.lookup(root, digest)
+            if entry is not None and (entry / native.RUNTIME_MANIFEST).is_file():
+                try:
+                    md = native.read_description((entry / "modelDescription.xml").read_bytes())
+                except OSError:
+                    md = None
+                if md is not None and self._plain_identifier(md):
+                    self.cache_entry, self.own_runtime, self._digest = entry, True, digest
+                    return md
+            self._digest = digest
+        # names, declared and actual sizes, ratio and CRC of every member (bounded memory and
+        # time whatever the archive), then the model description (modelIdentifier checked)
+        with open_archive(path, kind="FMU", where=where) as archive:
+            data = archive.read("modelDescription.xml") if "modelDescription.xml" in archive else b""
+            md = native.read_description(data) if b"wmr-fmu" in data else None
+            if md is not None and self._plain_identifier(md):
+                archive.verify_all()
+                self.own_runtime = (native.RUNTIME_MANIFEST in archive
+                                    and native.own_runtime_platform())
+                return md
+        return read_model_description(path, where, verify=True)
+
+    @staticmethod
+    def _plain_identifier(md: Any) -> bool:
+        """(else FMPy's reader is used, which refuses the FMU naming the identifier)"""
+        cs = md.coSimulation
+        return cs is None or bool(_C_IDENTIFIER.fullmatch(cs.modelIdentifier))
+
     @property
     def unzip_dir(self) -> Path:
+        if self._unzip_dir is None and self.cache_entry is not None:
+            self._unzip_dir = self.cache_entry
+        if self._unzip_dir is None and self.own_runtime:
+            root = fmu_cache.cache_root()
+            if root is not None and getattr(self, "_digest", None):
+                try:
+                    with open_archive(self.path, kind="FMU", where=self.where) as archive:
+                        self.cache_entry = fmu_cache.store(root, self._digest, archive,
+                                                           _other_platform)
+                except OSError as exc:
+                    raise WmrFmuError(f"{self.where}: cannot extract FMU {self.path} ({exc})") from None
+                self._unzip_dir = self.cache_entry
         if self._unzip_dir is None:
             d = extraction_dir("fmu")
             try:
@@ -171,7 +219,8 @@ class LoadedFmu:
 
     def cleanup(self) -> None:
         if self._unzip_dir is not None:
-            remove_extraction(self._unzip_dir)
+            if self._unzip_dir != self.cache_entry:
+                remove_extraction(self._unzip_dir)
             self._unzip_dir = None
 
     def outputs(self) -> list[Variable]:
@@ -204,8 +253,8 @@ class FmuInstance:
         self.dead = False  # an Error/Fatal was returned: never call again (except free)
         self.failed_status: int | None = None
         self.last_error_message: str | None = None
-        self.slave: FMU2Slave | None = None
-        self._callbacks: fmi2CallbackFunctions | None = None
+        self.slave: FMU2Slave | Any = None
+        self._callbacks: Any = None
         self._logger_ref: Any = None
         self.component: Any = None
         self._wrapper = wrap
@@ -232,9 +281,30 @@ class FmuInstance:
 
     def instantiate(self, batching: bool = True) -> None:
         """``batching``: use the runtime's ``wmrFmi2Batch`` when the binary has it."""
-        from fmpy.logging import addLoggerProxy
-
         unzip = self.fmu.unzip_dir
+        if self.fmu.own_runtime:  # our C runtime: no FMPy (see .native)
+            from .native import NativeSlave as FMU2Slave
+            from .native import (
+                add_logger_proxy as addLoggerProxy,  # noqa: N812 - FMPy's name
+            )
+            from .native import (
+                calloc,
+                fmi2CallbackAllocateMemoryTYPE,
+                fmi2CallbackFreeMemoryTYPE,
+                fmi2CallbackFunctions,
+                fmi2CallbackLoggerTYPE,
+                free,
+            )
+        else:
+            from fmpy import calloc, free
+            from fmpy.fmi2 import (
+                FMU2Slave,
+                fmi2CallbackAllocateMemoryTYPE,
+                fmi2CallbackFreeMemoryTYPE,
+                fmi2CallbackFunctions,
+                fmi2CallbackLoggerTYPE,
+            )
+            from fmpy.logging import addLoggerProxy
         try:
             self.slave = FMU2Slave(
                 guid=self.fmu.guid,

@@ -58,10 +58,8 @@ def _version_of(package: str, version_file: str) -> str:
 
 
 def tool_versions() -> dict[str, str]:
-    import fmpy
-
     versions = {"python": platform.python_version(), "wmr_fmu": __version__,
-                "fmpy": getattr(fmpy, "__version__", "?"), "numpy": _version_of("numpy", "version.py"),
+                "fmpy": _version_of("fmpy", "__init__.py"), "numpy": _version_of("numpy", "version.py"),
                 "pythonfmu": _version_of("pythonfmu", "_version.py")}
     return versions
 

@@ -1,0 +1,171 @@
+"""Extracted FMUs cached per content: a run extracts one of our FMUs once, not every time.
+
+An FMU whose binary is our C runtime (:data:`.native.RUNTIME_MANIFEST`; it never writes into its
+extraction folder, and takes any path) is extracted into ``<cache>/<SHA-256 of the .fmu>/`` and
+used from there by every later process that loads a file with the same bytes. The folder is:
+
+* **validated**: it is built in a private temporary folder next to it (every member inflated and
+  checked by :mod:`wmr_fmu.archive_safety`, as for a temporary extraction), then gets a manifest
+  (every file with its size) written last, then is renamed into place in one step. A folder is
+  used only when its manifest is there and every file listed has its size (a damaged or
+  half-deleted entry is removed and extracted again); the ``.fmu`` is identified by the SHA-256
+  of all its bytes, so an FMU rebuilt or edited in place is a new entry;
+* **safe with concurrent runs**: two processes extracting the same FMU each build their own
+  temporary folder; the first rename wins, the other drops its copy and uses the winner's;
+* **cleaned**: entries not used for :data:`MAX_AGE_DAYS` days go, and beyond
+  :data:`MAX_ENTRIES` the least recently used (using an entry touches its manifest), whenever a
+  new entry is added; temporary folders of crashed processes after an hour.
+
+The cache lives in ``$WMR_FMU_CACHE`` if set (``off``: no cache, every run extracts into a
+temporary folder as before), else ``$XDG_CACHE_HOME/wmr-fmu/fmus``, else ``~/.cache/wmr-fmu/fmus``;
+a cache folder whose path is not plain ASCII, or that cannot be written, is not used.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import logging
+import os
+import re
+import shutil
+import time
+from pathlib import Path
+
+from ..archive_safety import CheckedArchive
+
+ENV = "WMR_FMU_CACHE"
+MANIFEST = ".wmr_fmu_cache"
+MAX_AGE_DAYS = 30
+MAX_ENTRIES = 64
+_TMP_PREFIX = ".tmp-"
+_STALE_TMP_S = 3600.0
+_DIGEST = re.compile(r"^[0-9a-f]{64}$")
+_SAFE = re.compile(r"^[A-Za-z0-9_./-]+$")
+
+log = logging.getLogger("wmr_fmu.fmu_cache")
+
+
+def cache_root() -> Path | None:
+    """The cache folder (not created here), or ``None`` when caching is off."""
+    value = os.environ.get(ENV)
+    if value is not None:
+        if value.strip().lower() in ("", "off", "0", "no", "false"):
+            return None
+        root = Path(value).expanduser()
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        root = Path(base) / "wmr-fmu" / "fmus"
+    root = root.absolute()
+    return root if _SAFE.match(str(root)) else None
+
+
+def file_digest(path: Path) -> str:
+    """SHA-256 of the file's bytes."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def _manifest_ok(entry: Path) -> bool:
+    try:
+        lines = (entry / MANIFEST).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError):
+        return False
+    if not lines or lines[0] != "wmr-fmu fmu cache 1":
+        return False
+    for line in lines[1:]:
+        size, _, name = line.partition(" ")
+        try:
+            if os.stat(entry / name).st_size != int(size):
+                return False
+        except (OSError, ValueError):
+            return False
+    return True
+
+
+def lookup(root: Path, digest: str) -> Path | None:
+    """The valid entry of ``digest`` (touched: used now), or ``None``; a damaged one is removed."""
+    entry = root / digest
+    if not entry.is_dir():
+        return None
+    if not _manifest_ok(entry):
+        _remove(entry)
+        return None
+    with contextlib.suppress(OSError):
+        os.utime(entry / MANIFEST)
+    return entry
+
+
+def _remove(entry: Path) -> None:
+    """Rename away first (no process can take a half-removed folder for an entry), then delete."""
+    trash = entry.with_name(f"{_TMP_PREFIX}rm-{entry.name[:16]}-{os.getpid()}-{time.monotonic_ns()}")
+    try:
+        os.rename(entry, trash)
+    except OSError:
+        return
+    shutil.rmtree(trash, ignore_errors=True)
+
+
+def store(root: Path, digest: str, archive: CheckedArchive, skip: object) -> Path | None:
+    """Extract ``archive`` (already verified) into the entry of ``digest``; the entry (this
+    process's or a concurrent one's), or ``None`` when the cache cannot be written."""
+    if not _DIGEST.match(digest):
+        return None
+    entry = root / digest
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        tmp = root / f"{_TMP_PREFIX}{digest[:16]}-{os.getpid()}-{time.monotonic_ns()}"
+        tmp.mkdir()
+    except OSError as exc:
+        log.debug("FMU cache %s not used: %s", root, exc)
+        return None
+    try:
+        archive.extract_all(tmp, skip=skip)  # type: ignore[arg-type]
+        lines = ["wmr-fmu fmu cache 1"]
+        for dirpath, _, files in os.walk(tmp):
+            for name in sorted(files):
+                p = Path(dirpath, name)
+                lines.append(f"{p.stat().st_size} {p.relative_to(tmp).as_posix()}")
+        (tmp / MANIFEST).write_text("\n".join(lines) + "\n", encoding="utf-8")
+        try:
+            os.rename(tmp, entry)
+        except OSError:  # a concurrent process was first (or a damaged entry is in the way)
+            shutil.rmtree(tmp, ignore_errors=True)
+            return lookup(root, digest)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        log.debug("FMU cache %s not used: %s", root, exc)
+        return None
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    clean(root, keep=digest)
+    return entry
+
+
+def clean(root: Path, keep: str = "") -> int:
+    """Remove entries unused for :data:`MAX_AGE_DAYS`, the least recently used beyond
+    :data:`MAX_ENTRIES`, and stale temporary folders; the number removed."""
+    now = time.time()
+    entries: list[tuple[float, Path]] = []
+    removed = 0
+    try:
+        children = list(root.iterdir())
+    except OSError:
+        return 0
+    for child in children:
+        try:
+            if child.name.startswith(_TMP_PREFIX):
+                if now - child.stat().st_mtime > _STALE_TMP_S:
+                    shutil.rmtree(child, ignore_errors=True)
+                    removed += 1
+            elif _DIGEST.match(child.name) and child.name != keep:
+                entries.append(((child / MANIFEST).stat().st_mtime, child))
+        except OSError:
+            continue
+    entries.sort(reverse=True)
+    for k, (used, entry) in enumerate(entries):
+        if now - used > MAX_AGE_DAYS * 86400.0 or k + 1 >= MAX_ENTRIES:
+            _remove(entry)
+            removed += 1
+    return removed
