@@ -10,7 +10,9 @@ that exits while holding a numpy-importing pythonfmu instance can abort).
 from __future__ import annotations
 
 import itertools
+import os
 import shutil
+import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from ctypes import byref, c_void_p
 from pathlib import Path
@@ -31,6 +33,11 @@ from fmpy.logging import addLoggerProxy
 from wmr_fmu import fmubuild
 
 FMI_OK, FMI_WARNING, FMI_DISCARD, FMI_ERROR, FMI_FATAL = range(5)
+
+#: the tests' cache of extracted FMUs (wmr_fmu.master.fmu_cache): a temporary folder of the
+#: session (inherited by the processes the tests start), not the user's ~/.cache
+_FMU_CACHE = tempfile.TemporaryDirectory(prefix="wmr_fmu_test_cache_")
+os.environ.setdefault("WMR_FMU_CACHE", _FMU_CACHE.name)
 
 _counter = itertools.count()
 

@@ -1,12 +1,16 @@
 """``wmr-fmu run --no-plots`` imports nothing the run does not use: no scipy (the reference's
 solver), no matplotlib (plots), no Dask (sweeps) — they cost ≈ 0.4 s, 0.3 s and 0.5 s of start-up
 — nor tqdm while the run is shorter than the progress bar's delay, the SSP code for a TOML
-scenario, or importlib.metadata. (numpy is imported: FMPy's ``__init__`` imports it; the master
-itself works on ctypes arrays and tuples.)"""
+scenario, or importlib.metadata; and for a system of our own FMUs no FMPy and no numpy (≈ 0.1 s:
+their model descriptions and binaries are read and loaded by :mod:`wmr_fmu.master.native`, the
+master works on ctypes arrays and tuples, the FMUs' models import numpy only where they use it),
+no lxml, attrs or ``ctypes.util``. The run is done twice: cold (the FMUs extracted into a fresh
+cache of extracted FMUs) and warm (taken from it)."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -14,7 +18,7 @@ from pathlib import Path
 from interop_support import SCENARIOS
 
 UNUSED_BY_A_RUN = ("scipy", "matplotlib", "dask", "distributed", "pandas", "tqdm",
-                   "wmr_fmu.ssp", "importlib.metadata")
+                   "wmr_fmu.ssp", "importlib.metadata", "fmpy", "numpy", "lxml", "attrs", "ctypes.util")
 
 PROBE = f"""
 import json, sys
@@ -30,10 +34,14 @@ def test_run_imports_only_what_it_uses(built_fmus: dict[str, Path], tmp_path: Pa
     for name in ("WmrPlant", "CameraSensor", "ImageTrajectory", "AvskcController"):
         text = text.replace(f'fmu = "{name}"', f'fmu = "{built_fmus[name]}"')
     scenario.write_text(text, encoding="utf-8")
-    done = subprocess.run(
-        [sys.executable, "-c", PROBE, "run", str(scenario), "--out", str(tmp_path / "out"),
-         "--no-plots", "--stop-time", "0.2"],
-        capture_output=True, text=True, timeout=300, check=False)
-    assert done.returncode == 0, done.stderr
-    report = json.loads(done.stdout.strip().splitlines()[-1])
-    assert report == {"code": 0, "loaded": []}, report
+    env = {**os.environ, "WMR_FMU_CACHE": str(tmp_path / "cache")}
+    for run in ("cold", "warm"):
+        done = subprocess.run(
+            [sys.executable, "-c", PROBE, "run", str(scenario), "--out", str(tmp_path / run),
+             "--no-plots", "--stop-time", "0.2"],
+            capture_output=True, text=True, timeout=300, check=False, env=env)
+        assert done.returncode == 0, done.stderr
+        report = json.loads(done.stdout.strip().splitlines()[-1])
+        assert report == {"code": 0, "loaded": []}, (run, report)
+    assert len(list((tmp_path / "cache").iterdir())) == 4  # one entry per FMU
+    assert (tmp_path / "cold" / "result.csv").read_bytes() == (tmp_path / "warm" / "result.csv").read_bytes()
