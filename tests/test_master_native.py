@@ -24,6 +24,7 @@ import pytest
 from master_support import build_all_test_fmus
 
 from wmr_fmu.archive_safety import open_archive, read_model_description
+from wmr_fmu.errors import WmrFmuError
 from wmr_fmu.master import fmu_cache, native
 from wmr_fmu.master.fmu import LoadedFmu, _other_platform
 
@@ -149,6 +150,19 @@ def test_damaged_entry_is_extracted_again(built_fmus: dict[str, Path], fmu_cache
     assert again.unzip_dir == entry and fmu_cache.lookup(fmu_cache_dir, entry.name) == entry
     (entry / fmu_cache.MANIFEST).unlink()  # a folder without its manifest is no entry
     assert fmu_cache.lookup(fmu_cache_dir, entry.name) is None and not entry.exists()
+
+
+def test_entry_not_used_beyond_the_archive_limits(built_fmus: dict[str, Path], fmu_cache_dir: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    entry = LoadedFmu(built_fmus["WmrPlant"], "test").unzip_dir
+    monkeypatch.setenv("WMR_FMU_MAX_ARCHIVE", "200K")  # the archive holds ≈ 0.8 MB
+    with pytest.raises(WmrFmuError, match="WMR_FMU_MAX_ARCHIVE"):
+        LoadedFmu(built_fmus["WmrPlant"], "test")
+    monkeypatch.setenv("WMR_FMU_MAX_ARCHIVE", "lots")
+    with pytest.raises(WmrFmuError, match="WMR_FMU_MAX_ARCHIVE='lots'"):
+        LoadedFmu(built_fmus["WmrPlant"], "test")
+    monkeypatch.delenv("WMR_FMU_MAX_ARCHIVE")
+    assert LoadedFmu(built_fmus["WmrPlant"], "test").cache_entry == entry  # kept
 
 
 def test_concurrent_stores_end_with_one_valid_entry(built_fmus: dict[str, Path],

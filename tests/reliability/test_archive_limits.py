@@ -242,8 +242,11 @@ def test_model_identifier_must_be_a_c_identifier(built_fmus: dict[str, Path],
 def test_no_extraction_folder_is_left_in_the_temp_directory(fault_fmus: dict[str, Path],
                                                             tmp_path: Path) -> None:
     """Failed, timed-out and killed runs, of .toml and .ssp: the private TMPDIR ends empty.
-    Before: the step-timeout exit (os._exit) left every FMU's folder and the SSP's."""
+    Before: the step-timeout exit (os._exit) left every FMU's folder and the SSP's. (Without
+    the cache of extracted FMUs, which would hold our FMUs outside TMPDIR: every FMU here is
+    extracted into a temporary folder, as foreign FMUs always are.)"""
     private, env = _tmpdir(tmp_path)
+    env["WMR_FMU_CACHE"] = "off"
     scenario = scenario_on("upcc", fault_fmus, tmp_path / "sc")
     ssp = tmp_path / "faults.ssp"
     assert run_cli("export-ssp", str(scenario), "-o", str(ssp)).returncode == 0

@@ -32,7 +32,7 @@ import shutil
 import time
 from pathlib import Path
 
-from ..archive_safety import CheckedArchive
+from ..archive_safety import RATIO_FLOOR, ArchiveLimits, CheckedArchive
 
 ENV = "WMR_FMU_CACHE"
 MANIFEST = ".wmr_fmu_cache"
@@ -66,29 +66,58 @@ def file_digest(path: Path) -> str:
         return hashlib.file_digest(f, "sha256").hexdigest()
 
 
-def _manifest_ok(entry: Path) -> bool:
+def _figures(archive: CheckedArchive) -> str:
+    """What the archive limits bound, of the archive an entry came from (its declared sizes)."""
+    infos = archive.infolist()
+    ratio = max((i.file_size / max(i.compress_size, 1) for i in infos if i.file_size > RATIO_FLOOR),
+                default=0.0)
+    xml = max((i.file_size for i in infos if i.filename == "modelDescription.xml"), default=0)
+    return (f"archive {len(infos)} {sum(i.file_size for i in infos)} "
+            f"{max((i.file_size for i in infos), default=0)} {ratio!r} {xml}")
+
+
+def _within(figures: str, limits: ArchiveLimits) -> bool:
+    """Whether the entry's archive passes the limits in force now (else it is read and refused
+    as any archive, with the archive reader's message)."""
+    try:
+        _, members, total, largest, ratio, xml = figures.split()
+        return (int(members) <= limits.max_members and int(total) <= limits.max_archive
+                and int(largest) <= limits.max_archive and float(ratio) <= limits.max_ratio
+                and int(xml) <= limits.max_xml)
+    except ValueError:
+        return False
+
+
+def _manifest_ok(entry: Path, limits: ArchiveLimits) -> bool | None:
+    """True: valid; False: damaged; None: valid, but its archive exceeds today's limits."""
     try:
         lines = (entry / MANIFEST).read_text(encoding="utf-8").splitlines()
     except (OSError, UnicodeDecodeError):
         return False
-    if not lines or lines[0] != "wmr-fmu fmu cache 1":
+    if len(lines) < 2 or lines[0] != "wmr-fmu fmu cache 1" or not lines[1].startswith("archive "):
         return False
-    for line in lines[1:]:
+    for line in lines[2:]:
         size, _, name = line.partition(" ")
         try:
             if os.stat(entry / name).st_size != int(size):
                 return False
         except (OSError, ValueError):
             return False
-    return True
+    return True if _within(lines[1], limits) else None
 
 
 def lookup(root: Path, digest: str) -> Path | None:
-    """The valid entry of ``digest`` (touched: used now), or ``None``; a damaged one is removed."""
+    """The valid entry of ``digest`` (touched: used now), or ``None``; a damaged one is removed.
+    The archive limits (``WMR_FMU_MAX_*``) are read, as when an archive is opened: an entry
+    whose archive exceeds them is not used (the archive is then read, and refused, as any)."""
+    limits = ArchiveLimits.from_env()  # (a bad value is refused here too, naming the variable)
     entry = root / digest
     if not entry.is_dir():
         return None
-    if not _manifest_ok(entry):
+    ok = _manifest_ok(entry, limits)
+    if ok is None:
+        return None
+    if not ok:
         _remove(entry)
         return None
     with contextlib.suppress(OSError):
@@ -121,7 +150,7 @@ def store(root: Path, digest: str, archive: CheckedArchive, skip: object) -> Pat
         return None
     try:
         archive.extract_all(tmp, skip=skip)  # type: ignore[arg-type]
-        lines = ["wmr-fmu fmu cache 1"]
+        lines = ["wmr-fmu fmu cache 1", _figures(archive)]
         for dirpath, _, files in os.walk(tmp):
             for name in sorted(files):
                 p = Path(dirpath, name)

@@ -238,8 +238,9 @@ class FmuBundle(WorkerPlugin):
             if cached.path not in self._extracted:
                 extracted = cached.unzip_dir  # extract now, and note where
                 assert self.directory is not None
-                with open(self.directory / _EXTRACTIONS, "a", encoding="utf-8") as f:
-                    f.write(f"{extracted}\n")
+                if cached.cache_entry is None:  # (an entry of the FMU cache is shared: kept)
+                    with open(self.directory / _EXTRACTIONS, "a", encoding="utf-8") as f:
+                        f.write(f"{extracted}\n")
                 self._extracted.add(cached.path)
             system.instance_fmu[name] = cached
         system.fmus = {}  # the master's cleanup must not delete the shared extractions
