@@ -4,7 +4,8 @@ solver), no matplotlib (plots), no Dask (sweeps) — they cost ≈ 0.4 s, 0.3 s 
 scenario, or importlib.metadata; and for a system of our own FMUs no FMPy and no numpy (≈ 0.1 s:
 their model descriptions and binaries are read and loaded by :mod:`wmr_fmu.master.native`, the
 master works on ctypes arrays and tuples, the FMUs' models import numpy only where they use it),
-no lxml, attrs or ``ctypes.util``. The run is done twice: cold (the FMUs extracted into a fresh
+no lxml, attrs or ``ctypes.util``; nor the other commands' modules (the reference cases import the
+whole model). The run is done twice: cold (the FMUs extracted into a fresh
 cache of extracted FMUs) and warm (taken from it)."""
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from pathlib import Path
 from interop_support import SCENARIOS
 
 UNUSED_BY_A_RUN = ("scipy", "matplotlib", "dask", "distributed", "pandas", "tqdm",
-                   "wmr_fmu.ssp", "importlib.metadata", "fmpy", "numpy", "lxml", "attrs", "ctypes.util")
+                   "wmr_fmu.ssp", "importlib.metadata", "fmpy", "numpy", "lxml", "attrs", "ctypes.util",
+                   "wmr_fmu.reference_cases", "wmr_fmu.commands.sweep")
 
 PROBE = f"""
 import json, sys

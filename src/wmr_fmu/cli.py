@@ -39,14 +39,29 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _command_module(argv: Sequence[str]) -> str | None:
+    """The module of the sub-command ``argv`` names (its first argument that is not an option),
+    or ``None`` (no or an unknown command, or the top-level help asked for: every command)."""
+    for arg in argv:
+        if arg in ("-h", "--help"):
+            return None
+        if not arg.startswith("-"):
+            module = "wmr_fmu.commands." + arg.replace("-", "_")
+            return module if module in COMMAND_MODULES else None
+    return None
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every sub-command, or (``only``: a module of :data:`COMMAND_MODULES`) of
+    that one alone: a run does not import the other commands' modules (≈ 30 ms of start-up:
+    listing the reference cases imports the whole model)."""
     parser = argparse.ArgumentParser(
         prog="wmr-fmu",
         description="Visually servoed wheeled mobile robot as FMI 2.0 co-simulation FMUs.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in COMMAND_MODULES:
+    for name in COMMAND_MODULES if only is None else (only,):
         importlib.import_module(name).register(sub)
     return parser
 
@@ -84,7 +99,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    parser = build_parser()
+    parser = build_parser(_command_module(sys.argv[1:] if argv is None else argv))
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, or a usage error: flush here, where a pipe error is caught
