@@ -27,13 +27,20 @@ Configurations (the couplings are the same for every tool in a row):
   libcosim and in our Jacobi alike — docs/interop.md), ``--tcc-stop`` s
   (default 1): equal step counts, Jacobi.
 
-Run: ``.venv/bin/python benchmarks/compare_masters.py [--repeat 5] [--tcc-stop 1]``
+``--before SRC`` adds our master of another checkout (``PYTHONPATH=SRC``, e.g. a ``git archive``
+of an older commit: its ``src``) as the tools ``before-jacobi`` / ``before-gs``, interleaved with
+the others: a child process per repetition that runs the same archive once to warm up and once
+timed (the times are measured inside it, as ours in this process; the FMUs are the archive's).
+
+Run: ``.venv/bin/python benchmarks/compare_masters.py [--repeat 5] [--tcc-stop 1]
+[--before /tmp/old/src]``
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -72,6 +79,41 @@ def run_ours(archive: Path, coupling: str | None) -> tuple[float, float, float]:
         last = _last_value(result.csv_path, "camera.u")
     whole = time.perf_counter() - t0
     return result.meta["stepping_wall_time_s"], whole, last
+
+
+BEFORE_CHILD = """
+import json, sys, tempfile, time
+from pathlib import Path
+sys.path.insert(0, sys.argv[3])
+from _systems import with_coupling
+from wmr_fmu.master import Master, load_system
+from wmr_fmu.ssp import load_ssp
+for k in range(2):  # warm-up, then the timed run
+    t0 = time.perf_counter()
+    scenario = with_coupling(load_ssp(Path(sys.argv[1])), sys.argv[2])
+    with tempfile.TemporaryDirectory(prefix="wmr_bench_") as out:
+        result = Master(load_system(scenario), Path(out), progress=False).run()
+        with open(result.csv_path, encoding="utf-8") as f:
+            header = [h.strip('"') for h in f.readline().strip().split(",")]
+            for line in f:
+                last = line
+    whole = time.perf_counter() - t0
+print(json.dumps([result.meta["stepping_wall_time_s"], whole,
+                  float(last.split(",")[header.index("camera.u")])]))
+"""
+
+
+def run_before(archive: Path, coupling: str, src: Path) -> tuple[float, float, float]:
+    """(stepping s, whole run s, final camera.u) of the master of ``src`` (a child process)."""
+    env = {**{k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"},
+           "PYTHONPATH": str(src)}
+    done = subprocess.run([sys.executable, "-c", BEFORE_CHILD, str(archive), coupling,
+                           str(Path(__file__).resolve().parent)], env=env, capture_output=True,
+                          text=True, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"before failed: {done.stderr.strip()[-500:]}")
+    stepping, whole, last = json.loads(done.stdout.strip().splitlines()[-1])
+    return stepping, whole, last
 
 
 def run_libcosim(archive: Path) -> tuple[float, float, float]:
@@ -149,9 +191,12 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--upcc-stop", default="20")
     ap.add_argument("--tcc-stop", default="1")
+    ap.add_argument("--before", type=Path, default=None,
+                    help="src folder of another checkout: its master as before-jacobi/before-gs")
     args = ap.parse_args()
     fmubuild.build_all()
     upcc = load("upcc", args.upcc_stop)
+    before: tuple[str, ...] = ()
     configs = [
         Config("upcc, own multi-rate steps (plant 5 ms, others 10 ms)", upcc,
                ("ours-jacobi", "ours-gs", "libcosim")),
@@ -161,6 +206,10 @@ def main() -> None:
                with_coupling(equal_rates(load("tcc", args.tcc_stop), "0.0001"), "jacobi"),
                ("ours-jacobi", "libcosim", "simulate_ssp")),
     ]
+    if args.before is not None:
+        for c in configs:
+            before = tuple(t.replace("ours", "before") for t in c.tools if t.startswith("ours"))
+            c.tools = c.tools + before
     with tempfile.TemporaryDirectory(prefix="wmr_bench_ssp_") as tmp:
         for k, c in enumerate(configs):
             c.archive = export_ssp(c.scenario, Path(tmp) / f"system{k}.ssp")
@@ -172,6 +221,11 @@ def main() -> None:
                 "libcosim": lambda c=c: run_libcosim(c.archive),
                 "simulate_ssp": lambda c=c: run_simulate_ssp(c.archive, c.scenario),
             }
+            if args.before is not None:
+                src = args.before.resolve()
+                runners["before-jacobi"] = lambda c=c, src=src: run_before(c.archive, "jacobi", src)
+                runners["before-gs"] = lambda c=c, src=src: run_before(c.archive, "gauss-seidel",
+                                                                       src)
             for tool in c.tools:  # warm-up (imports, extraction caches)
                 if tool.startswith("ours"):
                     runners[tool]()

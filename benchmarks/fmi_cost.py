@@ -19,14 +19,25 @@ Both compute the same numbers (the final image point is printed for both; it agr
 digit or nearly so). Printed: median stepping time of each over ``--repeat`` interleaved runs
 and the ratio (ii)/(i), the price of FMI; per communication step of the loop.
 
-Run: ``.venv/bin/python benchmarks/fmi_cost.py [--repeat 5] [--upcc-stop 20] [--tcc-stop 2]``
+``--before SRC`` measures (i) and (ii) also with ``PYTHONPATH=SRC`` (another checkout's ``src``,
+its own FMU builds in its checkout), in child processes alternating with children of this tree,
+so the before and after figures come from one invocation; printed per tree: medians, the price
+of FMI and the foreign calls per FMU step. (Without it, "before" is ``Master(lean=False)``, the
+master's call pattern before issue 14, in this process.)
+
+Run: ``.venv/bin/python benchmarks/fmi_cost.py [--repeat 5] [--upcc-stop 20] [--tcc-stop 2]
+[--before /tmp/old/src]``
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -199,12 +210,72 @@ def empty_call_us(number: int = 20000, repeat: int = 7, fmu_path: Path | None = 
     return best / number * 1e6
 
 
+def measure_tree(repeat: int, stops: dict[str, str]) -> dict[str, dict[str, float]]:
+    """(i) and (ii) of this process's ``wmr_fmu`` (medians), its calls per FMU step and the
+    final image point of each (the ``--before`` children print it)."""
+    fmubuild.build_all()
+    out: dict[str, dict[str, float]] = {}
+    for name, stop in stops.items():
+        sc = load(name, stop)
+        with tempfile.TemporaryDirectory(prefix="wmr_bench_") as tmp:
+            through_fmi(load(name, "0.1"), Path(tmp) / "warm")
+            walls: dict[str, list[float]] = {"mono": [], "fmi": []}
+            finals: dict[str, float] = {}
+            for r in range(repeat):
+                for kind in (("mono", "fmi") if r % 2 == 0 else ("fmi", "mono")):
+                    dest = Path(tmp) / f"{kind}{r}"
+                    wall, last = monolithic(sc, dest) if kind == "mono" else through_fmi(sc, dest)
+                    walls[kind].append(wall)
+                    finals[kind] = last
+            counter = CallCounter()
+            through_fmi(sc, Path(tmp) / "count", counter=counter)
+        out[name] = {"mono": statistics.median(walls["mono"]), "fmi": statistics.median(walls["fmi"]),
+                     "calls": counter.calls, "steps": fmu_steps(sc), "final": finals["fmi"]}
+    return out
+
+
+def compare_trees(args: argparse.Namespace) -> None:
+    """This tree against ``--before`` in alternating child processes (2 each)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    runs: dict[str, list[dict[str, dict[str, float]]]] = {"now": [], "before": []}
+    for r in range(2):
+        for label in (("now", "before") if r % 2 == 0 else ("before", "now")):
+            child_env = dict(env)
+            if label == "before":
+                child_env["PYTHONPATH"] = str(args.before.resolve())
+            done = subprocess.run([sys.executable, __file__, "--child", "--repeat", str(args.repeat),
+                                   "--upcc-stop", args.upcc_stop, "--tcc-stop", args.tcc_stop],
+                                  env=child_env, capture_output=True, text=True, check=False)
+            if done.returncode != 0:
+                raise SystemExit(f"{label} child failed:\n{done.stderr[-2000:]}")
+            runs[label].append(json.loads(done.stdout.strip().splitlines()[-1]))
+    print(f"price of FMI, this tree vs --before {args.before}: 2 alternating processes each, "
+          f"median of {args.repeat} runs in each")
+    for name in ("upcc", "tcc"):
+        for label, ms in runs.items():
+            mono = statistics.median(m[name]["mono"] for m in ms)
+            fmi = statistics.median(m[name]["fmi"] for m in ms)
+            m0 = ms[0][name]
+            print(f"  {name:4s} {label:6s} (i) {mono:7.3f} s  (ii) {fmi:7.3f} s  (ii)/(i) "
+                  f"{fmi / mono:5.2f}x  {m0['calls'] / m0['steps']:.2f} foreign calls per FMU step "
+                  f"({int(m0['steps'])} FMU steps)  final camera.u {m0['final']:.12g}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--upcc-stop", default="20")
     ap.add_argument("--tcc-stop", default="2")
+    ap.add_argument("--before", type=Path, default=None,
+                    help="src folder of another checkout to measure the same way")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.child:
+        print(json.dumps(measure_tree(args.repeat, {"upcc": args.upcc_stop, "tcc": args.tcc_stop})))
+        return
+    if args.before is not None:
+        compare_trees(args)
+        return
     fmubuild.build_all()
     floor_us = empty_call_us()
     print(f"cheapest FMI call (fmi2GetReal of no variable, ctypes + shim + pythonfmu): "
