@@ -18,7 +18,8 @@ used from there by every later process that loads a file with the same bytes. Th
 
 The cache lives in ``$WMR_FMU_CACHE`` if set (``off``: no cache, every run extracts into a
 temporary folder as before), else ``$XDG_CACHE_HOME/wmr-fmu/fmus``, else ``~/.cache/wmr-fmu/fmus``;
-a cache folder whose path is not plain ASCII, or that cannot be written, is not used.
+a cache folder whose path is not absolute or not plain ASCII, or that cannot be written, is not
+used.
 """
 
 from __future__ import annotations
@@ -56,7 +57,8 @@ def cache_root() -> Path | None:
     else:
         base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
         root = Path(base) / "wmr-fmu" / "fmus"
-    root = root.absolute()
+    if not root.is_absolute():  # no home folder (or a relative setting): no cache, not one in cwd
+        return None
     return root if _SAFE.match(str(root)) else None
 
 
