@@ -28,9 +28,7 @@ from __future__ import annotations
 import ctypes
 import importlib.util
 import os
-import platform as _platform
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 from xml.parsers import expat
@@ -42,10 +40,7 @@ def _platform_name() -> str:
     """FMI 2.0's platform folder of this interpreter (FMPy's ``fmpy.platform``)."""
     system = ("win" if sys.platform.startswith("win") else "linux" if sys.platform.startswith("linux")
               else "darwin" if sys.platform.startswith("darwin") else sys.platform)
-    machine = _platform.machine().lower()
-    if machine in {"aarch64", "arm64"}:
-        return system + "64"
-    return system + ("64" if sys.maxsize > 2 ** 32 else "32")
+    return system + ("64" if sys.maxsize > 2 ** 32 else "32")  # (x86_64 and aarch64: "64")
 
 
 PLATFORM = _platform_name()
@@ -73,72 +68,97 @@ def _libc_function(name: str, restype: Any, argtypes: list[Any]) -> Any:
 # -------------------------------------------------------------------------- model description
 
 
-@dataclass
 class BaseUnit:
-    kg: int = 0
-    m: int = 0
-    s: int = 0
-    A: int = 0
-    K: int = 0
-    mol: int = 0
-    cd: int = 0
-    rad: int = 0
-    factor: float = 1.0
-    offset: float = 0.0
+    """FMI's ``BaseUnit``: SI exponents, factor and offset."""
+
+    __slots__ = ("A", "K", "cd", "factor", "kg", "m", "mol", "offset", "rad", "s")
+
+    def __init__(self) -> None:
+        self.kg = self.m = self.s = self.A = self.K = self.mol = self.cd = self.rad = 0
+        self.factor, self.offset = 1.0, 0.0
 
 
-@dataclass
 class Unit:
-    name: str
-    baseUnit: BaseUnit | None = None
+    __slots__ = ("baseUnit", "name")
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.baseUnit: BaseUnit | None = None
 
 
-@dataclass
 class SimpleType:
-    name: str
-    type: str
-    unit: str | None = None
+    __slots__ = ("name", "type", "unit")
+
+    def __init__(self, name: str) -> None:
+        self.name, self.type = name, ""
+        self.unit: str | None = None
 
 
-@dataclass
 class ScalarVariable:
-    name: str
-    valueReference: int
-    type: str = ""
-    causality: str = "local"
-    variability: str = "continuous"
-    initial: str | None = None
-    unit: str | None = None
-    start: str | None = None
-    declaredType: SimpleType | None = None
-    description: str | None = None
+    """(plain classes rather than dataclasses here: a run creates these classes at start-up)"""
+
+    __slots__ = (
+        "causality",
+        "declaredType",
+        "description",
+        "initial",
+        "name",
+        "start",
+        "type",
+        "unit",
+        "valueReference",
+        "variability",
+    )
+
+    def __init__(self, name: str, valueReference: int, causality: str, variability: str,
+                 initial: str | None, description: str | None) -> None:
+        self.name, self.valueReference, self.type = name, valueReference, ""
+        self.causality, self.variability, self.initial = causality, variability, initial
+        self.description = description
+        self.unit: str | None = None
+        self.start: str | None = None
+        self.declaredType: SimpleType | None = None
 
 
-@dataclass
 class Unknown:
-    variable: ScalarVariable
-    dependencies: list[ScalarVariable] | None = None
+    __slots__ = ("dependencies", "variable")
+
+    def __init__(self, variable: ScalarVariable, dependencies: list[ScalarVariable] | None) -> None:
+        self.variable, self.dependencies = variable, dependencies
 
 
-@dataclass
 class CoSimulation:
-    modelIdentifier: str
+    __slots__ = ("modelIdentifier",)
+
+    def __init__(self, modelIdentifier: str) -> None:
+        self.modelIdentifier = modelIdentifier
 
 
-@dataclass
 class Description:
     """The fields of a model description the master uses (FMPy's ``ModelDescription`` names)."""
 
-    fmiVersion: str
-    guid: str
-    modelName: str
-    generationTool: str | None
-    coSimulation: CoSimulation | None
-    modelExchange: None = None
-    unitDefinitions: list[Unit] = field(default_factory=list)
-    typeDefinitions: list[SimpleType] = field(default_factory=list)
-    modelVariables: list[ScalarVariable] = field(default_factory=list)
-    outputs: list[Unknown] = field(default_factory=list)
+    __slots__ = (
+        "coSimulation",
+        "fmiVersion",
+        "generationTool",
+        "guid",
+        "modelExchange",
+        "modelName",
+        "modelVariables",
+        "outputs",
+        "typeDefinitions",
+        "unitDefinitions",
+    )
+
+    def __init__(self, guid: str, modelName: str, generationTool: str) -> None:
+        self.fmiVersion, self.guid, self.modelName = "2.0", guid, modelName
+        self.generationTool = generationTool
+        self.coSimulation: CoSimulation | None = None
+        self.modelExchange = None
+        self.unitDefinitions: list[Unit] = []
+        self.typeDefinitions: list[SimpleType] = []
+        self.modelVariables: list[ScalarVariable] = []
+        self.outputs: list[Unknown] = []
 
 
 class _NotOursError(Exception):
@@ -189,15 +209,14 @@ def _parse(xml: bytes) -> Description:
             tool = attrs.get("generationTool")
             if tool is None or "wmr-fmu" not in tool:
                 raise _NotOursError("generationTool")
-            state["md"] = Description(fmiVersion="2.0", guid=attrs["guid"], modelName=attrs["modelName"],
-                                      generationTool=tool, coSimulation=None)
+            state["md"] = Description(attrs["guid"], attrs["modelName"], tool)
         elif depth == 1:
             if tag == "CoSimulation":
-                state["md"].coSimulation = CoSimulation(modelIdentifier=attrs["modelIdentifier"])
+                state["md"].coSimulation = CoSimulation(attrs["modelIdentifier"])
             elif tag == "ModelExchange":
                 raise _NotOursError(tag)
         elif parent == "UnitDefinitions" and tag == "Unit":
-            state["unit"] = Unit(name=attrs["name"])
+            state["unit"] = Unit(attrs["name"])
             units.append(state["unit"])
         elif parent == "Unit" and tag == "BaseUnit" and depth == 3:
             base = BaseUnit()
@@ -209,16 +228,15 @@ def _parse(xml: bytes) -> Description:
                     setattr(base, key, float(attrs[key]))
             state["unit"].baseUnit = base
         elif parent == "TypeDefinitions" and tag == "SimpleType":
-            state["type"] = SimpleType(name=attrs["name"], type="")
+            state["type"] = SimpleType(attrs["name"])
             types[attrs["name"]] = state["type"]
         elif parent == "SimpleType" and tag in _VALUE_TAGS:
             state["type"].type = tag
             state["type"].unit = attrs.get("unit")
         elif parent == "ModelVariables" and tag == "ScalarVariable":
-            var = ScalarVariable(name=attrs["name"], valueReference=int(attrs["valueReference"]),
-                                 causality=attrs.get("causality", "local"),
-                                 variability=attrs.get("variability", "continuous"),
-                                 initial=attrs.get("initial"), description=attrs.get("description"))
+            var = ScalarVariable(attrs["name"], int(attrs["valueReference"]),
+                                 attrs.get("causality", "local"), attrs.get("variability", "continuous"),
+                                 attrs.get("initial"), attrs.get("description"))
             if var.causality not in _LEGAL.get(var.variability, ()):
                 raise _NotOursError("causality/variability")
             variables.append(var)
@@ -257,10 +275,10 @@ def _parse(xml: bytes) -> Description:
             raise _NotOursError("index")
         deps = None
         if dependencies is not None:
-            deps = [variables[int(k) - 1] for k in dependencies.split()]
             if any(int(k) < 1 for k in dependencies.split()):
                 raise _NotOursError("index")
-        md.outputs.append(Unknown(variable=variables[index - 1], dependencies=deps))
+            deps = [variables[int(k) - 1] for k in dependencies.split()]
+        md.outputs.append(Unknown(variables[index - 1], deps))
     return md
 
 
