@@ -3,9 +3,11 @@
 (``Master(system, None)``: no recorder, no files), interleaved; recording = the difference.
 
 Printed: median run wall (load + instantiate + initialise + step + write) of each, recording's
-share of the run, and µs per row. ``--before SRC`` runs the same measurement with
-``PYTHONPATH=SRC`` (another checkout's ``src``) in alternating child processes, so the before
-and after figures come from one invocation.
+share of the run, and µs per row; the same from the minima (steadier on a loaded machine); and
+the recorder's own time (its ``append`` per row and ``finish``: formatting, writing, the move
+into place, timed around the calls inside the runs with ``result.csv``) as a share of those runs.
+``--before SRC`` runs the same measurement with ``PYTHONPATH=SRC`` (another checkout's ``src``)
+in alternating child processes, so the before and after figures come from one invocation.
 
 Run: ``.venv/bin/python benchmarks/recording_cost.py [--repeat 9] [--before /tmp/old/src]``
 """
@@ -35,19 +37,42 @@ def measure(repeat: int) -> dict[str, float]:
     scenario_file = HERE.parent / "scenarios" / "upcc.toml"
     walls: dict[str, list[float]] = {"csv": [], "none": []}
     rows = 0
+    # the recorder's own time in the runs with result.csv (its append per row, and finish:
+    # formatting, writing, the move into place), timed around its calls
+    from wmr_fmu.master import recorder as rec_module
+
+    inside = [0.0]
+    own: list[float] = []
+    timer = time.perf_counter
+
+    def timed(fn):
+        def call(*a, **k):
+            t = timer()
+            try:
+                return fn(*a, **k)
+            finally:
+                inside[0] += timer() - t
+        return call
+
+    for name in ("append", "finish"):
+        setattr(rec_module.CsvRecorder, name, timed(getattr(rec_module.CsvRecorder, name)))
     with tempfile.TemporaryDirectory(prefix="wmr_bench_rec_") as tmp:
         for r in range(repeat + 1):  # the first round warms up
             for kind in (("csv", "none") if r % 2 == 0 else ("none", "csv")):
                 out = Path(tmp) / f"{kind}{r}" if kind == "csv" else None
+                inside[0] = 0.0
                 t0 = time.perf_counter()
                 result = Master(load_system(load_scenario(scenario_file)), out,
                                 progress=False).run()
                 wall = time.perf_counter() - t0
                 if r:
                     walls[kind].append(wall)
+                    if kind == "csv":
+                        own.append(inside[0] / wall)
                 rows = result.meta.get("rows", rows) if kind == "csv" else rows
     csv, none = statistics.median(walls["csv"]), statistics.median(walls["none"])
-    return {"csv": csv, "none": none, "rows": rows}
+    return {"csv": csv, "none": none, "rows": rows, "csv_min": min(walls["csv"]),
+            "none_min": min(walls["none"]), "own": statistics.median(own)}
 
 
 def report(label: str, m: dict[str, float]) -> None:
@@ -55,6 +80,11 @@ def report(label: str, m: dict[str, float]) -> None:
     print(f"  {label:8s} run with result.csv {m['csv']:.3f} s, without output {m['none']:.3f} s: "
           f"recording {rec * 1e3:.1f} ms = {rec / m['csv'] * 100:.1f} % of the run, "
           f"{rec / max(m['rows'], 1) * 1e6:.1f} µs per row ({int(m['rows'])} rows)")
+    if "own" in m:
+        low = m["csv_min"] - m["none_min"]
+        print(f"  {'':8s} minima: {m['csv_min']:.3f} s and {m['none_min']:.3f} s: recording "
+              f"{low * 1e3:.1f} ms = {low / m['csv_min'] * 100:.1f} %;  the recorder's own time "
+              f"(append + finish, timed inside the run): {m['own'] * 100:.1f} % of the run")
 
 
 def main() -> None:
@@ -83,7 +113,8 @@ def main() -> None:
             runs[label].append(json.loads(done.stdout.strip().splitlines()[-1]))
     print(f"upcc 20 s, median over 3 alternating processes x {args.repeat} runs each")
     for label, ms in runs.items():
-        report(label, {k: statistics.median(m[k] for m in ms) for k in ("csv", "none", "rows")})
+        report(label, {k: statistics.median(m[k] for m in ms) for k in ("csv", "none", "rows", "own")}
+               | {k: min(m[k] for m in ms) for k in ("csv_min", "none_min")})
 
 
 if __name__ == "__main__":
