@@ -165,6 +165,20 @@ def test_entry_not_used_beyond_the_archive_limits(built_fmus: dict[str, Path], f
     assert LoadedFmu(built_fmus["WmrPlant"], "test").cache_entry == entry  # kept
 
 
+def test_entry_others_may_write_into_is_not_used(built_fmus: dict[str, Path],
+                                                 fmu_cache_dir: Path) -> None:
+    entry = LoadedFmu(built_fmus["WmrPlant"], "test").unzip_dir
+    assert entry.stat().st_mode & 0o077 == 0  # created 0700
+    entry.chmod(0o777)
+    again = LoadedFmu(built_fmus["WmrPlant"], "test")
+    d = again.unzip_dir  # not the entry (kept as it is), a temporary extraction
+    assert again.cache_entry is None and d != entry and d.name.startswith("wmr_fmu_fmu_")
+    again.cleanup()
+    assert entry.is_dir() and not d.exists()
+    entry.chmod(0o700)
+    assert LoadedFmu(built_fmus["WmrPlant"], "test").cache_entry == entry
+
+
 def test_concurrent_stores_end_with_one_valid_entry(built_fmus: dict[str, Path],
                                                     fmu_cache_dir: Path) -> None:
     path = built_fmus["AvskcController"]

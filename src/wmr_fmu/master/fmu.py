@@ -154,11 +154,13 @@ class LoadedFmu:
         """The model description; our own FMUs' read without FMPy (:mod:`.native`), from the cache
         of extracted FMUs when it holds this file's bytes."""
         root = fmu_cache.cache_root() if native.own_runtime_platform() else None
+        digest = ""
         if root is not None:
             try:
                 digest = fmu_cache.file_digest(path)
-            except OSError as exc:
-                raise WmrFmuError(f"{where}: cannot read FMU {path} ({exc})") from None
+            except OSError:  # (reported by the archive reader below, as without the cache)
+                root = None
+        if root is not None:
             entry = fmu_cache.lookup(root, digest)
             if entry is not None and (entry / native.RUNTIME_MANIFEST).is_file():
                 try:

@@ -4,12 +4,15 @@ An FMU whose binary is our C runtime (:data:`.native.RUNTIME_MANIFEST`; it never
 extraction folder, and takes any path) is extracted into ``<cache>/<SHA-256 of the .fmu>/`` and
 used from there by every later process that loads a file with the same bytes. The folder is:
 
-* **validated**: it is built in a private temporary folder next to it (every member inflated and
-  checked by :mod:`wmr_fmu.archive_safety`, as for a temporary extraction), then gets a manifest
-  (every file with its size) written last, then is renamed into place in one step. A folder is
-  used only when its manifest is there and every file listed has its size (a damaged or
-  half-deleted entry is removed and extracted again); the ``.fmu`` is identified by the SHA-256
-  of all its bytes, so an FMU rebuilt or edited in place is a new entry;
+* **validated**: it is built in a private temporary folder next to it (every member inflated
+  and checked by :mod:`wmr_fmu.archive_safety`, as for a temporary extraction), then gets a
+  manifest (every file with its size) written last, then is renamed into place in one step. A
+  folder is used only when its manifest is there and every file listed has its size (a damaged
+  or half-deleted entry is removed and extracted again), when the archive it came from passes
+  the archive limits in force, and when it and the cache folder belong to this user and nobody
+  else may write into them (an entry is created ``0700``: it holds a binary this process loads);
+  the ``.fmu`` is identified by the SHA-256 of all its bytes, so an FMU rebuilt or edited in
+  place is a new entry;
 * **safe with concurrent runs**: two processes extracting the same FMU each build their own
   temporary folder; the first rename wins, the other drops its copy and uses the winner's;
 * **cleaned**: entries not used for :data:`MAX_AGE_DAYS` days go, and beyond
@@ -114,7 +117,7 @@ def lookup(root: Path, digest: str) -> Path | None:
     whose archive exceeds them is not used (the archive is then read, and refused, as any)."""
     limits = ArchiveLimits.from_env()  # (a bad value is refused here too, naming the variable)
     entry = root / digest
-    if not entry.is_dir():
+    if not entry.is_dir() or not _own(root, 0o002) or not _own(entry, 0o022):
         return None
     ok = _manifest_ok(entry, limits)
     if ok is None:
@@ -125,6 +128,18 @@ def lookup(root: Path, digest: str) -> Path | None:
     with contextlib.suppress(OSError):
         os.utime(entry / MANIFEST)
     return entry
+
+
+def _own(path: Path, others: int) -> bool:
+    """Whether ``path`` belongs to this user and has none of the write bits ``others`` (an entry
+    holds a binary this process loads: one another user could have planted is never used)."""
+    if not hasattr(os, "getuid"):
+        return True
+    try:
+        st = os.stat(path)
+    except OSError:
+        return False
+    return st.st_uid == os.getuid() and not st.st_mode & others
 
 
 def _remove(entry: Path) -> None:
@@ -146,7 +161,7 @@ def store(root: Path, digest: str, archive: CheckedArchive, skip: object) -> Pat
     try:
         root.mkdir(parents=True, exist_ok=True)
         tmp = root / f"{_TMP_PREFIX}{digest[:16]}-{os.getpid()}-{time.monotonic_ns()}"
-        tmp.mkdir()
+        tmp.mkdir(mode=0o700)  # (the entry: this user's alone)
     except OSError as exc:
         log.debug("FMU cache %s not used: %s", root, exc)
         return None
