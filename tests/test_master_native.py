@@ -6,7 +6,9 @@
   else it leaves to FMPy (``None``);
 * our FMUs are loaded through :class:`~wmr_fmu.master.native.NativeSlave`, others through FMPy,
   with the same results;
-* the cache: an entry per file content, reused, validated (a damaged entry is extracted again),
+* the cache: an entry per file content, reused, validated (a damaged entry is extracted again;
+  not used beyond the archive limits or when others may write into it), concurrent runs on an
+  empty cache end with one entry per FMU,
   concurrent stores of one FMU end with one valid entry, old and surplus entries and stale
   temporary folders cleaned, never removed by a run's clean-up; ``WMR_FMU_CACHE=off`` extracts
   into a temporary folder as before.
@@ -16,6 +18,8 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -188,6 +192,30 @@ def test_concurrent_stores_end_with_one_valid_entry(built_fmus: dict[str, Path],
         two = fmu_cache.store(fmu_cache_dir, digest, b, _other_platform)  # the rename loses
     assert one == two == fmu_cache_dir / digest
     assert [p.name for p in fmu_cache_dir.iterdir()] == [digest]  # no temporary folder left
+
+
+def test_concurrent_runs_share_one_fresh_cache(built_fmus: dict[str, Path], tmp_path: Path) -> None:
+    """Three processes started together on an empty cache: all run, the same bytes, one entry
+    per FMU, no temporary folder left."""
+    from interop_support import SCENARIOS
+
+    scenario = tmp_path / "upcc.toml"
+    text = (SCENARIOS / "upcc.toml").read_text(encoding="utf-8")
+    for name in ("WmrPlant", "CameraSensor", "ImageTrajectory", "AvskcController"):
+        text = text.replace(f'fmu = "{name}"', f'fmu = "{built_fmus[name]}"')
+    scenario.write_text(text, encoding="utf-8")
+    env = {**os.environ, fmu_cache.ENV: str(tmp_path / "cache")}
+    procs = [subprocess.Popen([sys.executable, "-m", "wmr_fmu.cli", "run", str(scenario), "--out",
+                               str(tmp_path / f"out{k}"), "--no-plots", "--stop-time", "0.05"],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for k in range(3)]
+    for proc in procs:
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
+    results = {(tmp_path / f"out{k}" / "result.csv").read_bytes() for k in range(3)}
+    assert len(results) == 1
+    entries = sorted(p.name for p in (tmp_path / "cache").iterdir())
+    assert len(entries) == 4 and all(not e.startswith(".") for e in entries), entries
 
 
 def test_cleaning_old_surplus_and_stale(built_fmus: dict[str, Path], fmu_cache_dir: Path,
