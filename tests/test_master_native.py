@@ -4,12 +4,13 @@
 * :func:`~wmr_fmu.master.native.read_description` gives, for every FMU the tests build (ours, and
   the pythonfmu test FMUs post-processed by wmr-fmu), the same fields as FMPy's reader; anything
   else it leaves to FMPy (``None``);
-* our FMUs are loaded through :class:`~wmr_fmu.master.native.NativeSlave`, others through FMPy,
-  with the same results;
+* our FMUs are loaded through :class:`~wmr_fmu.master.native.NativeSlave` (their log messages
+  formatted by FMPy's proxy), others through FMPy; both initialise and step (the results of
+  every shipped scenario: ``tests/test_shipped_results.py``);
 * the cache: an entry per file content, reused, validated (a damaged entry is extracted again;
   not used beyond the archive limits or when others may write into it), concurrent runs on an
-  empty cache end with one entry per FMU,
-  concurrent stores of one FMU end with one valid entry, old and surplus entries and stale
+  empty cache end with one entry per FMU, concurrent stores of one FMU end with one valid
+  entry, old and surplus entries and stale
   temporary folders cleaned, never removed by a run's clean-up; ``WMR_FMU_CACHE=off`` extracts
   into a temporary folder as before.
 """
