@@ -22,7 +22,11 @@ formatted once: constant = linear. Every run is a
 fresh subprocess (so its peak RSS, ``ru_maxrss``, is its own); the runs of one
 table are interleaved over ``--repeat`` repetitions; medians.
 
-Run: ``.venv/bin/python benchmarks/scale.py [--repeat 3] [--durations 10,100,1000]``
+``--before SRC`` runs every configuration also with ``PYTHONPATH=SRC`` (the ``src`` of another
+checkout, e.g. ``git archive <commit> | tar -x -C /tmp/old``; its FMUs built in its own
+``fmus/build``), interleaved with the current tree's runs, and prints its table after ours.
+
+Run: ``.venv/bin/python benchmarks/scale.py [--repeat 3] [--durations 10,100,1000] [--before SRC]``
 """
 
 from __future__ import annotations
@@ -131,19 +135,31 @@ def child(spec: dict) -> dict:
     }
 
 
-def spawn(spec: dict) -> dict:
+def spawn(spec: dict, src: Path | None = None) -> dict:
+    env = None if src is None else {**os.environ, "PYTHONPATH": str(src)}
     done = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)],
-                          capture_output=True, text=True, check=False)
+                          capture_output=True, text=True, check=False, env=env)
     if done.returncode != 0:
         raise RuntimeError(f"run {spec} failed: {done.stderr.strip()[-800:]}")
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def table(title: str, specs: list[dict], label: str, repeat: int) -> None:
-    results: list[list[dict]] = [[] for _ in specs]
+def table(title: str, specs: list[dict], label: str, repeat: int,
+          before: Path | None = None) -> None:
+    trees: list[tuple[str, Path | None]] = [("", None)]
+    if before is not None:
+        trees.append((f" — before: PYTHONPATH={before}", before))
+    results: dict[int, list[list[dict]]] = {t: [[] for _ in specs] for t in range(len(trees))}
     for _ in range(repeat):
         for k, spec in enumerate(specs):
-            results[k].append(spawn(spec))
+            for t, (_, src) in enumerate(trees):  # interleaved: now, before, now, before, ...
+                results[t][k].append(spawn(spec, src))
+    for t, (name, _) in enumerate(trees):
+        print_table(title + name, specs, label, repeat, results[t])
+
+
+def print_table(title: str, specs: list[dict], label: str, repeat: int,
+                results: list[list[dict]]) -> None:
     print(f"\n{title} (median of {repeat}; every run a fresh process)")
     print(f"  {label:>10s} {'FMU steps':>10s} {'stepping s':>11s} {'µs/FMU step':>12s} "
           f"{'whole run s':>12s} {'peak RSS MB':>12s} {'RSS before MB':>14s} {'rows':>8s} "
@@ -191,26 +207,33 @@ def main() -> None:
     ap.add_argument("--tcc-stop", type=float, default=1.0)
     ap.add_argument("--tables", default="duration,upcc-robots,tcc-robots",
                     help="which tables to run (comma-separated)")
+    ap.add_argument("--before", type=Path, default=None,
+                    help="the src folder of another checkout, run interleaved with this one")
     args = ap.parse_args()
     if args.child is not None:
         print(json.dumps(child(json.loads(args.child))))
         return
     fmubuild.build_all()
+    before = args.before.resolve() if args.before is not None else None
+    if before is not None:  # its own FMU builds, before anything is timed
+        subprocess.run([sys.executable, "-c", "from wmr_fmu.fmubuild import build_all; build_all()"],
+                       check=True, env={**os.environ, "PYTHONPATH": str(before)},
+                       stdout=subprocess.DEVNULL)
     durations = [float(x) for x in args.durations.split(",")]
     robots = [int(x) for x in args.robots.split(",")]
     tables = set(args.tables.split(","))
     if "duration" in tables:
         table("upcc at its own rates vs simulated duration [s]",
               [{"scenario": "upcc", "stop": d, "robots": 0} for d in durations], "duration",
-              args.repeat)
+              args.repeat, before)
     if "upcc-robots" in tables:
         table(f"upcc ({args.upcc_stop:g} s) vs number of robots N in one system",
               [{"scenario": "upcc", "stop": args.upcc_stop, "robots": n} for n in robots], "N",
-              args.repeat)
+              args.repeat, before)
     if "tcc-robots" in tables:
         table(f"tcc ({args.tcc_stop:g} s) vs number of robots N in one system",
               [{"scenario": "tcc", "stop": args.tcc_stop, "robots": n} for n in robots], "N",
-              args.repeat)
+              args.repeat, before)
 
 
 if __name__ == "__main__":

@@ -121,3 +121,48 @@ def test_state_of_another_fmu_is_refused(built_fmus, fmu_instance) -> None:
     assert "belongs to 'WmrPlant'" in camera.errors()[-1]
     plant.fmu.freeFMUstate(state)
     assert camera.status("Reset") == FMI_OK and camera.initialize() == FMI_OK
+
+
+def _state_blob(inst: FmuInstance) -> bytes:
+    """The whole serialised FMU state: every port value, time, FMI state and every state
+    attribute (integrator state, estimates, noise generator, latency buffer, held values)."""
+    state = inst.fmu.getFMUstate()
+    blob = inst.fmu.serializeFMUstate(state)
+    inst.fmu.freeFMUstate(state)
+    return bytes(blob)
+
+
+def _replay(inst: FmuInstance, parameters: dict, inputs) -> tuple[list[dict], list[bytes]]:
+    assert inst.initialize(**parameters, **inputs(0)) == FMI_OK
+    states = [_state_blob(inst)]
+    rows = []
+    for start in (0, 4, 8):
+        rows += _run(inst, inputs, start, 4)
+        states.append(_state_blob(inst))
+    return rows, states
+
+
+@pytest.mark.parametrize("name", list(SETUPS))
+def test_reset_instance_replays_a_fresh_one_bit_for_bit(built_fmus, fmu_instance,
+                                                        name: str) -> None:
+    """What the sweep's instance reuse relies on (wmr_fmu.master.pool): after a run with other
+    parameters, terminate + fmi2Reset + the same calls as on a fresh instance give the same
+    outputs and the same whole FMU state (pickled, byte for byte) at every point."""
+    parameters, inputs = SETUPS[name]
+    fresh = fmu_instance(built_fmus[name], name="same")
+    expected = _replay(fresh, parameters, inputs)
+    fresh.free()
+
+    inst = fmu_instance(built_fmus[name], name="same")
+    # a first run with every parameter left at its default, and one that stops half-way
+    assert inst.initialize(**inputs(0)) == FMI_OK
+    _run(inst, lambda k: inputs(k + 3), 0, 6)
+    assert inst.status("Terminate") == FMI_OK and inst.status("Reset") == FMI_OK
+    assert inst.initialize(**parameters, **inputs(0)) == FMI_OK
+    _run(inst, inputs, 0, 2)
+    assert inst.status("Terminate") == FMI_OK and inst.status("Reset") == FMI_OK
+    assert _replay(inst, parameters, inputs) == expected
+    # and once more after a failed call (Error: the instance is reset, not reused as it was)
+    assert inst.status("DoStep", 0.0, -1.0, 1) == FMI_ERROR
+    assert inst.status("Reset") == FMI_OK
+    assert _replay(inst, parameters, inputs) == expected

@@ -11,18 +11,21 @@ The parts, each in its own module:
 * :mod:`.observers` — what watches a run (recorders, watchdog, sweep guard, timers) and may ask
   it to stop;
 * :mod:`.record` — ``meta.json``;
+* :mod:`.pool` — warm instances reset between the runs of one process (sweep workers);
 * :mod:`.fmu`, :mod:`.graph`, :mod:`.timebase`, :mod:`.recorder` — FMU instances, the connection
   graph, the integer time base, ``result.csv``.
 """
 
 from .checks import LoadedSystem, check_scenario, default_fmu_resolver, load_system
 from .observers import Observer
+from .pool import InstancePool
 from .record import RunResult
 from .recorder import MemoryRecorder
 from .runner import Master, SimulationFailedError, run_scenario
 from .timebase import TimeBase, build_time_base, exact_seconds
 
 __all__ = [
+    "InstancePool",
     "LoadedSystem",
     "Master",
     "MemoryRecorder",

@@ -42,6 +42,7 @@ from .coupling import KEEP, READ, STEP, WRITE, PointActions
 from .fmu import WARNING, FmuInstance, status_name
 from .graph import Edge
 from .observers import Observer, ProgressBar, overrides, wrapper_for
+from .pool import InstancePool
 from .record import RunResult, kept_text, message_line, run_meta
 from .recorder import CsvRecorder, write_json_atomic
 from .signals import Call, InstanceCalls, SignalTable
@@ -73,11 +74,14 @@ class Master:
 
     def __init__(self, system: LoadedSystem, out_dir: Path | None, progress: bool = True,
                  observers: Iterable[Observer] = (), chunk_rows: int | None = None,
-                 stop: StopRequest | None = None, lean: bool = True) -> None:
+                 stop: StopRequest | None = None, lean: bool = True,
+                 instance_pool: InstancePool | None = None) -> None:
         """``lean=False`` reads every output, sets every input at every point and makes one
         foreign call per FMI function, as before issue 14 (the benchmarks' "before"; the
-        results are the same)."""
+        results are the same). ``instance_pool``: instances taken from it and given back at
+        the end, reset for the next run (:mod:`.pool`; a sweep worker's)."""
         assert system.scheme is not None
+        self.instance_pool = instance_pool
         self.lean = lean
         self.system = system
         self.scenario = system.scenario
@@ -125,7 +129,12 @@ class Master:
     def _instantiate(self) -> None:
         self.phase = "instantiate"
         wrap = wrapper_for(self.observers)
+        pool = self.instance_pool
         for name in self.scenario.instances:
+            if pool is not None:
+                inst = pool.acquire(name, self.system.instance_fmu[name], wrap, self.batching)
+                self.instances[name] = inst
+                continue
             inst = FmuInstance(name, self.system.instance_fmu[name], wrap=wrap)
             self.instances[name] = inst
             inst.instantiate(batching=self.batching)
@@ -443,7 +452,11 @@ class Master:
             with stop.shielded():  # nothing interrupts the clean-up
                 polling.__exit__(None, None, None)
                 self.phase = "terminate" if ok else self.phase
+                pool = self.instance_pool
                 for inst in self.instances.values():
+                    if pool is not None:  # reset and kept, or released (never raises)
+                        pool.give_back(inst, self.batching)
+                        continue
                     with contextlib.suppress(Exception):  # release never raises; best effort
                         inst.release()
                 wall = time.perf_counter() - wall0

@@ -3,6 +3,13 @@
 The client ships the bytes of every FMU the sweep uses in a :class:`FmuBundle` worker plugin
 (so a worker on another machine needs no shared file system); each worker process writes and
 extracts every FMU once and reuses the extraction for all its runs. FMUs are never pickled.
+Each worker process also keeps its FMU instances warm between runs (an
+:class:`~wmr_fmu.master.InstancePool`): a healthy instance of our runtime is terminated and
+``fmi2Reset`` at the end of a run and taken by the next one instead of being freed, unloaded,
+loaded and instantiated again; foreign FMUs, and any instance after a Discard/Error/Fatal, are
+instantiated afresh (:mod:`wmr_fmu.master.pool`). A run gets exactly a fresh run's result either
+way (``tests/test_sweep_reuse.py``: rows and metrics bit for bit, after failed and diverged runs
+too).
 
 A run (:func:`run_one`) is the master's full co-simulation (:class:`wmr_fmu.master.Master`)
 without files, watched by two observers (:mod:`wmr_fmu.master.observers`): a :class:`RunGuard`
@@ -39,7 +46,14 @@ from typing import Any
 from distributed import WorkerPlugin
 
 from ..errors import WmrFmuError
-from ..master import Master, MemoryRecorder, Observer, SimulationFailedError, load_system
+from ..master import (
+    InstancePool,
+    Master,
+    MemoryRecorder,
+    Observer,
+    SimulationFailedError,
+    load_system,
+)
 from ..master.fmu import LoadedFmu, safe_temp_dir
 from ..scenario import PortRef, Scenario
 from ..stop import Interrupted, RunStoppedError
@@ -123,8 +137,11 @@ class FmuBundle(WorkerPlugin):
 
     name = PLUGIN_NAME
 
-    def __init__(self, fmus: dict[str, bytes]) -> None:
+    def __init__(self, fmus: dict[str, bytes], reuse_instances: bool = True) -> None:
         self.fmus = fmus
+        #: keep instances warm between runs (``False``: every run instantiates its own)
+        self.reuse_instances = reuse_instances
+        self.pool = InstancePool()
         self.directory: Path | None = None
         self.paths: dict[str, Path] = {}
         self.loaded: dict[Path, LoadedFmu] = {}
@@ -136,10 +153,10 @@ class FmuBundle(WorkerPlugin):
         self._removed = False
 
     def __getstate__(self) -> dict[str, Any]:
-        return {"fmus": self.fmus}
+        return {"fmus": self.fmus, "reuse_instances": self.reuse_instances}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["fmus"])  # type: ignore[misc]
+        self.__init__(state["fmus"], state.get("reuse_instances", True))  # type: ignore[misc]
 
     def setup(self, worker: Any = None) -> None:
         remove_stale_bundles()
@@ -193,6 +210,7 @@ class FmuBundle(WorkerPlugin):
             if self._removed:
                 return
             self._removed = True
+        self.pool.close()  # idle instances freed (and their libraries unloaded) first
         for fmu in self.loaded.values():
             fmu.cleanup()
         self.loaded.clear()
@@ -394,7 +412,9 @@ def execute_run(run: RunSpec, limits: RunLimits, bundle: FmuBundle, keep_series:
         scenario = run.scenario if keep_series else _metrics_only(run.scenario, limits, bundle)
         system = load_system(scenario, bundle.resolve, bundle.loaded)
         bundle.share_extractions(system)
-        meta = Master(system, None, progress=False, observers=[guard, memory]).run().meta
+        pool = bundle.pool if bundle.reuse_instances else None
+        meta = Master(system, None, progress=False, observers=[guard, memory],
+                      instance_pool=pool).run().meta
     except RunStoppedError as exc:  # the guard's verdict, with its reason
         meta = exc.meta
         status = "timeout" if exc.by == RunGuard.TIMEOUT else "diverged"
