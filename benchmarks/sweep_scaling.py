@@ -10,6 +10,8 @@ run of every worker (imports, FMU extraction, first instantiation) is included. 
 medians over ``--repeat`` repetitions interleaved (1 worker, 2 workers; with ``--before`` the
 other tree's measurement next to each, in alternating order):
 
+* in one process, the runs one after another as a worker runs them (no Dask): the time a run
+  spends outside its stepping loop (median over the runs after the first);
 * runs/s for 1 and 2 workers and their ratio (target ≥ 1.8× on this 2-core machine), the
   median of the per-repetition ratios;
 * the per-run overhead: (sweep wall time × workers / runs) − mean stepping time of a run, as a
@@ -117,11 +119,40 @@ def plain_processes(sweep_path: Path, workers: int) -> dict:
     return {"rate": len(tasks) / wall, "stepping": statistics.mean(stepping)}
 
 
+def in_process(sweep_path: Path) -> dict:
+    """The runs one after another in this process (``execute_run``, as a worker runs them), after
+    one warm-up run: the per-run cost outside stepping without Dask or other processes."""
+    from dataclasses import replace
+
+    from wmr_fmu.sweep import load_sweep
+    from wmr_fmu.sweep.driver import _collect_fmus, _with_bundle_names
+    from wmr_fmu.sweep.worker import FmuBundle, execute_run
+
+    sweep = load_sweep(sweep_path)
+    runs = [sweep.run(i) for i in range(sweep.size)]
+    bundle_bytes, by_text = _collect_fmus(sweep, runs)
+    bundle = FmuBundle(bundle_bytes)
+    bundle.setup()
+    outside, share = [], []
+    try:
+        for k, run in enumerate(runs):
+            out = execute_run(replace(run, scenario=_with_bundle_names(run.scenario, by_text)),
+                              sweep.limits, bundle, False)
+            if k:  # the first run imports and extracts
+                outside.append(out.wall_time_s - out.stepping_wall_time_s)
+                share.append(outside[-1] / out.wall_time_s)
+    finally:
+        bundle.teardown()
+    return {"outside": statistics.median(outside), "share": statistics.median(share)}
+
+
 def child(spec: dict) -> dict:
     with tempfile.TemporaryDirectory(prefix="wmr_bench_sweep_") as tmp:
         sweep_path = Path(tmp) / "scaling.toml"
         sweep_path.write_text(SWEEP.format(base=spec["base"], stop=spec["stop"],
                                            runs=spec["runs"]), encoding="utf-8")
+        if spec["kind"] == "inproc":
+            return in_process(sweep_path)
         if spec["kind"] == "plain":
             return plain_processes(sweep_path, spec["workers"])
         return measure(sweep_path, spec["workers"], Path(tmp) / "out")
@@ -165,11 +196,11 @@ def main() -> None:
         return {"kind": kind, "workers": workers, "runs": args.runs, "stop": args.stop_time,
                 "base": str(root / "scenarios" / "upcc.toml")}
 
-    kinds = ["dask"] + ([] if args.no_ceiling else ["plain"])
+    kinds = ["inproc", "dask"] + ([] if args.no_ceiling else ["plain"])
     res: dict[tuple[str, str, int], list[dict]] = {}
     for rep in range(args.repeat):
         for kind in kinds:
-            for workers in (1, 2):
+            for workers in ((1,) if kind == "inproc" else (1, 2)):
                 order = trees if rep % 2 == 0 else trees[::-1]  # alternate which goes first
                 for name, src in order:
                     r = spawn(spec(kind, workers, src), src)
@@ -181,6 +212,11 @@ def main() -> None:
     summary: dict[str, dict[str, float]] = {}
     for name, _ in trees:
         print(f"\n{name}:")
+        ip = res[(name, "inproc", 1)]
+        each = ", ".join(f"{r['outside'] * 1e3:.1f}" for r in ip)
+        print(f"  in one process, runs one after another: "
+              f"{med(r['outside'] for r in ip) * 1e3:.1f} ms per run outside stepping = "
+              f"{med(r['share'] for r in ip):.1%} of a run (per repetition {each} ms)")
         rates = {}
         for workers in (1, 2):
             rs = res[(name, "dask", workers)]
