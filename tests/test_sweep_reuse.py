@@ -73,8 +73,16 @@ def test_reused_instances_give_a_fresh_run_bit_for_bit(sweep_and_bundles) -> Non
         got = execute_run(run(index), sweep.limits, warm, True)
         assert want.status == "ok", want.message
         same(got, want)
-    # really reused: 4 instances instantiated once, then taken from the pool 3 × 4 times
-    assert (warm.pool.instantiated, warm.pool.reused, len(warm.pool)) == (4, 12, 4)
+    # a run's instances count as released in its meta (freed, or reset and kept)
+    from wmr_fmu.master import Master, load_system
+
+    spec = run(1).scenario
+    system = load_system(spec, warm.resolve, warm.loaded)
+    warm.share_extractions(system)
+    meta = Master(system, None, progress=False, instance_pool=warm.pool).run().meta
+    assert all(i["freed"] for i in meta["instances"].values())
+    # really reused: 4 instances instantiated once, then taken from the pool 4 × 4 times
+    assert (warm.pool.instantiated, warm.pool.reused, len(warm.pool)) == (4, 16, 4)
     assert (fresh.pool.instantiated, fresh.pool.reused, len(fresh.pool)) == (0, 0, 0)
     assert all(has_our_runtime(inst) for inst in warm.pool._idle.values())
 

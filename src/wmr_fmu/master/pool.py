@@ -94,6 +94,10 @@ class InstancePool:
             with contextlib.suppress(Exception):  # release never raises; best effort
                 inst.release()
 
+    def holds(self, inst: FmuInstance) -> bool:
+        """Whether ``inst`` was given back and kept (released by its run, reset)."""
+        return any(idle is inst for idle in self._idle.values())
+
     def close(self) -> None:
         """Free every idle instance (and unload its library) while the interpreter is alive."""
         idle, self._idle = list(self._idle.values()), {}

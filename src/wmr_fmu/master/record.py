@@ -107,8 +107,12 @@ def run_meta(run: Master, ok: bool, wall: float, recorder: CsvRecorder | None,
                 "steps_planned": tb.steps_of(name),
                 "parameters": dict(spec.parameters),
                 # False while the run is still going (or the instance reported Fatal:
-                # pythonfmu destroyed it and it must not be freed again)
-                "freed": name in run.instances and not run.instances[name].instantiated
+                # pythonfmu destroyed it and it must not be freed again); True also when the
+                # run gave it back to its instance pool, reset (sweep workers, .pool)
+                "freed": name in run.instances and (
+                    not run.instances[name].instantiated
+                    or (run.instance_pool is not None
+                        and run.instance_pool.holds(run.instances[name])))
                 and run.instances[name].failed_status != FATAL,
             }
             for name, spec in sc.instances.items()
