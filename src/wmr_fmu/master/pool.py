@@ -33,12 +33,14 @@ What is reused, and what never is:
 * **Never when an observer wraps FMI calls** (:meth:`~.observers.Observer.wrap_call`): the
   wrapped functions are bound at instantiation; such runs get fresh instances.
 
-Not thread-safe: one pool per process (a sweep worker runs one run at a time).
+Runs of several threads may share a pool (a Dask worker with more than one thread): taking and
+keeping an instance are atomic, and an instance is only ever held by one run.
 """
 
 from __future__ import annotations
 
 import contextlib
+import threading
 from pathlib import Path
 
 from .fmu import _LIVE_INSTANCES, BATCH_FUNCTION, WARNING, CallWrapper, FmuInstance, LoadedFmu
@@ -55,6 +57,7 @@ class InstancePool:
 
     def __init__(self) -> None:
         self._idle: dict[tuple[str, Path, bool], FmuInstance] = {}
+        self._lock = threading.Lock()
         #: instances handed out again after a reset, and instantiated anew (for tests, benchmarks)
         self.reused = 0
         self.instantiated = 0
@@ -67,7 +70,8 @@ class InstancePool:
         """An instantiated instance ``name`` of ``fmu``: a reset one if the pool holds one, else
         a new one (raises :class:`~wmr_fmu.errors.WmrFmuError` as
         :meth:`~.fmu.FmuInstance.instantiate` does)."""
-        inst = self._idle.pop((name, fmu.path, batching), None)
+        with self._lock:
+            inst = self._idle.pop((name, fmu.path, batching), None)
         if inst is not None and inst.fmu is fmu and wrap is None:
             _LIVE_INSTANCES[name] = inst  # routing of its log messages
             self.reused += 1
@@ -86,21 +90,25 @@ class InstancePool:
         key = (inst.name, inst.fmu.path, batching)
         keep = False
         with contextlib.suppress(Exception):
-            keep = (inst._wrapper is None and has_our_runtime(inst) and key not in self._idle
-                    and reset(inst))
+            keep = inst._wrapper is None and has_our_runtime(inst) and reset(inst)
         if keep:
-            self._idle[key] = inst
-        else:
+            with self._lock:
+                keep = key not in self._idle  # another run's instance of that name is kept
+                if keep:
+                    self._idle[key] = inst
+        if not keep:
             with contextlib.suppress(Exception):  # release never raises; best effort
                 inst.release()
 
     def holds(self, inst: FmuInstance) -> bool:
         """Whether ``inst`` was given back and kept (released by its run, reset)."""
-        return any(idle is inst for idle in self._idle.values())
+        with self._lock:
+            return any(idle is inst for idle in self._idle.values())
 
     def close(self) -> None:
         """Free every idle instance (and unload its library) while the interpreter is alive."""
-        idle, self._idle = list(self._idle.values()), {}
+        with self._lock:
+            idle, self._idle = list(self._idle.values()), {}
         for inst in idle:
             with contextlib.suppress(Exception):
                 inst.release()
