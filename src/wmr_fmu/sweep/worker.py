@@ -15,13 +15,15 @@ A run (:func:`run_one`) is the master's full co-simulation (:class:`wmr_fmu.mast
 without files, watched by two observers (:mod:`wmr_fmu.master.observers`): a :class:`RunGuard`
 that asks the run to stop past the per-run wall-clock timeout (``timeout``) or when the
 controller's ``image_error_norm`` passes the divergence bound or is NaN (``diverged``) — the run
-then ends cleanly, every instance terminated and freed, with that reason — and a
+then ends cleanly, every instance terminated and reset (or freed), with that reason — and a
 :class:`~wmr_fmu.master.MemoryRecorder` whose rows the metrics are computed from. The series is
 formatted as ``result.csv`` only when the sweep keeps it (``--series``).
 
 A run stuck inside one FMU call cannot be stopped from inside its process: the client restarts
 that worker after the timeout plus a grace period (see :mod:`.driver`). Every run's instances are
-freed by the master before the task returns, so a worker never exits holding an FMU instance.
+reset and kept, or freed, by the master before the task returns; the kept ones are freed (and
+their libraries unloaded) when the plugin is torn down (:meth:`FmuBundle.teardown`: the end of
+the sweep, the worker's shutdown), so a worker never exits holding an FMU instance.
 """
 
 from __future__ import annotations
