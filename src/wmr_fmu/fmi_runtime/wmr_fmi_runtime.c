@@ -24,7 +24,8 @@
  *    when the host enabled logging (with its category filter).
  *  - One more entry point beside FMI's: wmrFmi2Batch, several fmi2SetX, fmi2GetX and fmi2DoStep
  *    calls of one instance in one foreign call (one GIL acquisition), each exactly as its fmi2
- *    function; our master uses it when it finds it (see its definition below).
+ *    function; our master uses it when it finds it (see its definition below), called as a
+ *    Python builtin (wmrFmi2PyBatch) when the host is the Python the runtime runs in.
  *
  * The parts shared with the FMI 3.0 runtime (wmr_fmi3_runtime.c) live in wmr_fmi_common.c:
  * Python discovery and start (order there), the resource URI parser, the runtime manifest
@@ -635,6 +636,79 @@ fmi2Status wmrFmi2Batch(fmi2Component c, const WmrFmi2Call ops[], size_t n, fmi2
     if (failed != NULL) *failed = k;
     status = worst;
     END();
+}
+
+/* wmrFmi2PyBatch (not part of FMI either): for a host that is itself the Python this runtime
+ * runs in (our master), a Python callable ``batch(t, h) -> status`` bound to one list of calls:
+ * wmrFmi2Batch(c, ops, n, t, h, failed) with those arguments, called as a builtin function
+ * (METH_FASTCALL) instead of a foreign call through ctypes (argument conversion, the GIL
+ * released and taken again: ≈ 1 µs a call). ``ops`` and ``failed`` must stay valid while the
+ * callable lives; ``c`` while it is called. Returns a new reference, or NULL when this Python
+ * lacks the C API it needs (the host then calls wmrFmi2Batch). Takes the GIL itself. */
+typedef struct {
+    Instance *s;
+    const WmrFmi2Call *ops;
+    size_t n;
+    size_t *failed;
+} PyBatch;
+
+static const char PY_BATCH_NAME[] = "wmr_fmu.wmrFmi2PyBatch";
+
+static PyObject *py_batch_call(PyObject *self, PyObject *const *args, Py_ssize_t_ nargs) {
+    PyBatch *b = (PyBatch *)py.CapsuleGetPointer(self, PY_BATCH_NAME);
+    if (b == NULL) return NULL; /* (an exception is set) */
+    double t = 0.0, h = 0.0;
+    if (nargs == 2) {
+        t = py.FloatAsDouble(args[0]);
+        h = py.FloatAsDouble(args[1]);
+    }
+    if (nargs != 2 || py.ErrOccurred()) { /* a misuse by the host: fmi2Error, named */
+        py.ErrClear();
+        report(b->s, fmi2Error, "wmrFmi2PyBatch: the call takes two floats, t and h");
+        drain_log(b->s);
+        if (b->failed != NULL) *b->failed = 0;
+        return py.LongFromLong((long)fmi2Error);
+    }
+    return py.LongFromLong((long)wmrFmi2Batch(b->s, b->ops, b->n, t, h, b->failed));
+}
+
+static void py_batch_free(PyObject *capsule) {
+    free(py.CapsuleGetPointer(capsule, PY_BATCH_NAME));
+}
+
+/* PyMethodDef's layout (name, function, flags, doc); METH_FASTCALL = 0x0080 */
+static struct {
+    const char *name;
+    void *function;
+    int flags;
+    const char *doc;
+} py_batch_def = {"wmrFmi2Batch", (void *)py_batch_call, 0x0080,
+                  "batch(t, h) -> status: wmrFmi2Batch of the bound calls"};
+
+PyObject *wmrFmi2PyBatch(fmi2Component c, const WmrFmi2Call ops[], size_t n, size_t *failed) {
+    Instance *s = (Instance *)c;
+    if (s == NULL || !py.ready || py.CFunctionNewEx == NULL || py.CapsuleNew == NULL ||
+        py.CapsuleGetPointer == NULL)
+        return NULL;
+    GILState gil = py.GILStateEnsure();
+    PyObject *function = NULL;
+    PyBatch *b = (PyBatch *)malloc(sizeof *b);
+    if (b != NULL) {
+        b->s = s;
+        b->ops = ops;
+        b->n = n;
+        b->failed = failed;
+        PyObject *capsule = py.CapsuleNew(b, PY_BATCH_NAME, py_batch_free);
+        if (capsule == NULL) {
+            free(b);
+        } else {
+            function = py.CFunctionNewEx(&py_batch_def, capsule, NULL);
+            py.DecRef(capsule); /* the function holds it (and frees b with it) */
+        }
+    }
+    if (function == NULL) py.ErrClear();
+    py.GILStateRelease(gil);
+    return function;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {

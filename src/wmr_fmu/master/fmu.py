@@ -63,6 +63,8 @@ _LOG_LEVELS = (logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, l
 #: Our C runtime's batched entry point (``fmi_runtime/wmr_fmi_runtime.c``): the listed
 #: fmi2Set*/fmi2Get*/fmi2DoStep calls of one instance in one foreign call.
 BATCH_FUNCTION = "wmrFmi2Batch"
+#: the same as a Python builtin bound to one list of calls (a foreign call costs ≈ 1 µs more)
+PY_BATCH_FUNCTION = "wmrFmi2PyBatch"
 #: its call codes
 BATCH_SET = {"Real": 0, "Integer": 1, "Boolean": 2}
 BATCH_GET = {"Real": 3, "Integer": 4, "Boolean": 5}
@@ -408,16 +410,42 @@ class FmuInstance:
         self.raw_set_string = f["fmi2SetString"]
         #: our runtime's ``wmrFmi2Batch`` (several calls in one; see :mod:`.signals`), or None
         self.raw_batch: Callable[..., int] | None = None
+        #: ``bind_batch(ops, n, failed)``: ``raw_batch`` of those calls as a Python builtin
+        #: ``(t, h) -> status`` (our runtime's ``wmrFmi2PyBatch``), or None
+        self.bind_batch: Callable[[Any, int, Any], Callable[[float, float], int]] | None = None
         batch = getattr(self.slave.dll, BATCH_FUNCTION, None) if batching else None
         if batch is not None:
             batch.argtypes = [ctypes.c_void_p, ctypes.POINTER(BatchCall), ctypes.c_size_t,
                               ctypes.c_double, ctypes.c_double, ctypes.POINTER(ctypes.c_size_t)]
             batch.restype = ctypes.c_int
             self.raw_batch = self._wrap({BATCH_FUNCTION: batch}, BATCH_FUNCTION)
+            bind = getattr(self.slave.dll, PY_BATCH_FUNCTION, None)
+            if bind is not None and self._wrapper is None:  # (a wrapped batch stays a ctypes call)
+                bind.argtypes = [ctypes.c_void_p, ctypes.POINTER(BatchCall), ctypes.c_size_t,
+                                 ctypes.POINTER(ctypes.c_size_t)]
+                bind.restype = ctypes.py_object
+                self.bind_batch = self._bind_batch(bind)
         self.raw_setup = f["fmi2SetupExperiment"]
         self.raw_enter_init = f["fmi2EnterInitializationMode"]
         self.raw_exit_init = f["fmi2ExitInitializationMode"]
         self.raw_terminate = f["fmi2Terminate"]
+
+    def _bind_batch(self, bind: Any) -> Callable[[Any, int, Any], Callable[[float, float], int]]:
+        comp, raw = self.component, self.raw_batch
+
+        def bound(ops: Any, n: int, failed: Any) -> Callable[[float, float], int]:
+            """``raw_batch(comp, ops, n, t, h, failed)`` as ``call(t, h)`` (``ops``, ``failed``:
+            ctypes objects the caller keeps alive)."""
+            try:
+                call = bind(comp, ops, n, failed)
+            except ValueError:  # NULL: this Python lacks the C API for it
+                call = None
+            if call is None:
+                ref = ctypes.byref(failed)
+                return lambda t, h: raw(comp, ops, n, t, h, ref)
+            return call
+
+        return bound
 
     def _wrap(self, functions: dict[str, Callable[..., int]], name: str) -> Callable[..., int]:
         fn = functions[name]

@@ -58,6 +58,11 @@ class Observer:
     #: sets this: then an instance's calls between two points may come as one ``wmrFmi2Batch``
     #: (``function`` names it; see :mod:`.signals`)
     wraps_batches = False
+    #: whether :meth:`step_finished` or :meth:`run_finished` reads recorded outputs from
+    #: :attr:`~.runner.Master.table` (beyond :meth:`watched_outputs`). While no observer does,
+    #: the master gets an instance's recorded-only outputs only where they are recorded (its
+    #: reads before a keep), the connected and watched ones at every read
+    reads_table = True
 
     def wrap_call(self, instance: str, function: str, call: RawCall) -> RawCall:
         return call
@@ -106,6 +111,7 @@ class ProgressBar(Observer):
     """A tqdm bar on stderr over simulated time (shown after 1 s of wall clock)."""
 
     name = "progress bar"
+    reads_table = False
 
     def __init__(self) -> None:
         self._bar: Any = None

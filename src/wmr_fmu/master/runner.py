@@ -31,6 +31,7 @@ import contextlib
 import time
 from collections.abc import Iterable
 from contextlib import ExitStack
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +64,18 @@ def recorded_columns(system: LoadedSystem) -> tuple[list[str], list[int]]:
 
 BoundActions = tuple[tuple[Call, int], ...]
 
+#: a read of the connected and watched outputs alone (the recorded-only ones are not used before
+#: the instance's next read), and a step whose instance's next read is one (see
+#: :meth:`Master._partial_reads`); to every analysis of the plan they are a READ and a STEP
+READ_PART, STEP_PART = "read_part", "step_part"
+_BASE = {READ_PART: READ, STEP_PART: STEP}
+_VERBS = {READ: "read", READ_PART: "read_part", WRITE: "write", STEP: "step", STEP_PART: "step",
+          KEEP: "keep"}
+
+
+def _base(actions: Iterable[tuple[str, int]]) -> list[tuple[str, int]]:
+    return [(_BASE.get(v, v), i) for v, i in actions]
+
 
 class Master:
     """Runs a :class:`~.checks.LoadedSystem`. Use :func:`run_scenario` unless you need the parts.
@@ -90,6 +103,9 @@ class Master:
         #: has it (ours) and no observer wraps the separate functions
         #: instances whose outputs are got with their step (:meth:`_stageable`)
         self._staged: set[int] = set()
+        #: staged instances whose stage gets their outputs straight into the table
+        #: (:meth:`_direct_stages`)
+        self._direct: set[int] = set()
         self.batching = lean and all(o.wraps_batches for o in self.observers
                                      if overrides(o, "wrap_call"))
         self.chunk_rows = chunk_rows
@@ -193,24 +209,137 @@ class Master:
         """The prepared calls of ``actions``, leaving out those with nothing to do, with an
         instance's calls batched where the runtime allows it (:meth:`_batched`)."""
         calls = [self.calls[n] for n in self.scheme.names]
-        verbs = {READ: "read", WRITE: "write", STEP: "step", KEEP: "keep"}
-        kept = [(verb, i) for verb, i in actions if getattr(calls[i], verbs[verb]) is not None]
+        verbs = _VERBS
         bound: list[tuple[Call, int]] = []
-        staged = self._staged
-        for group in self._batched(kept):
+        staged, direct = self._staged, self._direct
+        for group in self._batched(self._kept(actions)):
             verb, i = group[0]
             names = [verbs[v] for v, _ in group]
-            if i in staged and STEP in (v for v, _ in group):
-                names.append("stage")  # its outputs right after the step (see _stageable)
-            if i in staged and verb == READ:
-                bound.append((calls[i].commit, i))
+            for v, _ in group:
+                if i in staged and v in (STEP, STEP_PART):  # its outputs right after the step
+                    names.append("stage" if v == STEP else "stage_part")  # (see _stageable)
+            if i in staged and _BASE.get(verb, verb) == READ:
+                bound.append((calls[i].commit_direct if i in direct else calls[i].commit, i))
             elif len(names) == 1:
                 bound.append((getattr(calls[i], names[0]), i))
             else:
                 batch = calls[i].batch
                 assert batch is not None
-                bound.append((batch(names), i))
+                bound.append((batch(names, i in direct), i))
         return tuple(bound)
+
+    def _kept(self, actions: Iterable[tuple[str, int]]) -> list[tuple[str, int]]:
+        """``actions`` without those that have nothing to do."""
+        calls = [self.calls[n] for n in self.scheme.names]
+        return [(verb, i) for verb, i in actions
+                if getattr(calls[i], _VERBS[verb], None) is not None]
+
+    def _executed(self, actions: Iterable[tuple[str, int]]) -> list[tuple[str, int]]:
+        """``actions`` in the order they run once bound (batched groups moved, :meth:`_bind`),
+        as READ, WRITE, STEP, KEEP."""
+        return _base(a for group in self._batched(self._kept(actions)) for a in group)
+
+    def _partial_reads(self, plan: list[Any]) -> list[Any]:
+        """``plan`` with every read whose recorded-only outputs nobody uses made a
+        :data:`READ_PART` (and the step before it, if any, a :data:`STEP_PART`): only a keep
+        (a copy into the recorded values) uses them, so a read needs them when a keep of its
+        instance comes before the instance's next read, over the period taken cyclically and
+        at the stop time. Not while an observer reads the table (``Observer.reads_table``)."""
+        if not self.lean or any(o.reads_table for o in self.observers
+                                if overrides(o, "step_finished") or overrides(o, "run_finished")):
+            return plan
+        flat = [(k, part, pos, v, i) for k, p in enumerate(plan)
+                for part, acts in (("g", p.actions.gather), ("a", p.actions.advance))
+                for pos, (v, i) in enumerate(acts)]
+        n = len(flat)
+        full: set[int] = set()  # indices into flat of the reads that must stay full
+        for x, (_, _, _, v, i) in enumerate(flat):
+            if v != READ:
+                continue
+            for y in range(x + 1, x + n + 1):
+                w, j = flat[y % n][3], flat[y % n][4]
+                if j == i and w == KEEP:
+                    full.add(x)
+                    break
+                if j == i and w == READ:
+                    break
+        for k, p in enumerate(plan):  # the stop time: a keep there before a read of its own
+            seen: set[int] = set()
+            for v, i in (*p.at_stop.gather, *p.at_stop.advance):
+                if v == READ:
+                    seen.add(i)
+                elif v == KEEP and i not in seen:
+                    before = [x for x, f in enumerate(flat) if f[4] == i and f[3] == READ]
+                    earlier = [x for x in before if flat[x][0] < k] or before
+                    if earlier:
+                        full.add(earlier[-1])
+        calls = [self.calls[name] for name in self.scheme.names]
+        verbs = {x: READ_PART for x, f in enumerate(flat) if f[3] == READ and x not in full
+                 and getattr(calls[f[4]], "read_part", None) not in (None, calls[f[4]].read)}
+        for x, f in enumerate(flat):  # a step: as the next read of its instance
+            if f[3] != STEP:
+                continue
+            for y in range(x + 1, x + n + 1):
+                if flat[y % n][4] == f[4] and flat[y % n][3] == READ:
+                    if y % n in verbs:
+                        verbs[x] = STEP_PART
+                    break
+        out = []
+        for k, p in enumerate(plan):
+            acts = {"g": list(p.actions.gather), "a": list(p.actions.advance)}
+            for x, f in enumerate(flat):
+                if f[0] == k and x in verbs:
+                    acts[f[1]][f[2]] = (verbs[x], f[4])
+            out.append(replace(p, actions=PointActions(tuple(acts["g"]), tuple(acts["a"]))))
+        return out
+
+    def _direct_stages(self, plan: list[Any]) -> set[int]:
+        """The staged instances whose stage may write straight into the table: between each
+        of their steps and the read after it, in the order the bound actions run (cyclically,
+        and at the stop time), no keep of theirs and no write of an instance they feed, and no
+        observer that reads the table (the values would be there before their time)."""
+        if any(o.reads_table for o in self.observers
+               if overrides(o, "step_finished") or overrides(o, "run_finished")):
+            return set()
+        index = {name: k for k, name in enumerate(self.scheme.names)}
+        feeds: dict[int, set[int]] = {k: set() for k in range(len(self.scheme.names))}
+        for e in self.system.edges:
+            feeds[index[e.source_instance]].add(index[e.target_instance])
+
+        def conflict(w: str, m: int, i: int) -> bool:
+            return (m == i and w == KEEP) or (w == WRITE and m in feeds[i])
+
+        run = self._executed  # the order in which the actions run (batches moved)
+        flat = [(k, v, i) for k, p in enumerate(plan)
+                for v, i in (*run(p.actions.gather), *run(p.actions.advance))]
+        n = len(flat)
+        firsts = {next(x for x, f in enumerate(flat) if f[0] == k)
+                  for k in {f[0] for f in flat}}  # where a point's actions begin
+        direct = set()
+        for i in self._staged:
+            ok = True
+            for x, (_, v, j) in enumerate(flat):
+                if j != i or v != STEP:
+                    continue
+                for y in range(x + 1, x + n + 1):
+                    k, w, m = flat[y % n]
+                    if y % n in firsts:
+                        # the first action of point k: the stop time may fall there
+                        for w2, m2 in (*run(plan[k].at_stop.gather),
+                                       *run(plan[k].at_stop.advance)):
+                            if m2 == i and w2 == READ:
+                                break
+                            ok = ok and not conflict(w2, m2, i)
+                    if m == i and w == READ:
+                        break
+                    ok = ok and not conflict(w, m, i)
+                    if not ok:
+                        break
+                if not ok:
+                    break
+            if ok:
+                direct.add(i)
+        return direct
 
     def _stageable(self, plan: list[Any]) -> set[int]:
         """Instances whose every step is followed by a read of them and nothing else on them
@@ -220,13 +349,13 @@ class Master:
         the same calls (nothing happens to it in between); the table changes where it did."""
         if not self.batching or any(self.calls[n].batch is None for n in self.scheme.names):
             return set()
-        verbs = {READ: "read", WRITE: "write", STEP: "step", KEEP: "keep"}
+        verbs = _VERBS
         calls = [self.calls[n] for n in self.scheme.names]
         staged = set()
         for i, c in enumerate(calls):
             if c.read is None:
                 continue
-            seq = [v for p in plan for v, j in (*p.actions.gather, *p.actions.advance)
+            seq = [_BASE.get(v, v) for p in plan for v, j in (*p.actions.gather, *p.actions.advance)
                    if j == i and v != KEEP and getattr(c, verbs[v]) is not None]
             n = len(seq)
             if STEP not in seq or any(
@@ -250,12 +379,13 @@ class Master:
         touches only its FMU. A group keeps its members' order and runs at its last member's
         place or, failing that, at its first; the result is checked: any two actions whose
         order changed commute, or this list is not batched at all."""
+        given, actions = actions, _base(actions)  # (READ_PART is a READ here, STEP_PART a STEP)
         sources: dict[int, set[int]] = {k: set() for k in range(len(self.scheme.names))}
         index = {n: k for k, n in enumerate(self.scheme.names)}
         for e in self.system.edges:
             sources[index[e.target_instance]].add(index[e.source_instance])
         if not self.batching or any(self.calls[n].batch is None for n in self.scheme.names):
-            return [[a] for a in actions]
+            return [[a] for a in given]
 
         def conflicts(member: tuple[str, int], other: tuple[str, int]) -> bool:
             """Whether the two actions' order matters."""
@@ -306,8 +436,8 @@ class Master:
             for q in range(p + 1, len(actions)):
                 if rank[p] > rank[q] and (conflicts(actions[p], actions[q])
                                           or conflicts(actions[q], actions[p])):
-                    return [[a] for a in actions]
-        return [[actions[pos] for pos in group] for group in order]
+                    return [[a] for a in given]
+        return [[given[pos] for pos in group] for group in order]
 
     def _step_loop(self) -> bool:
         """Every communication point from the start to the stop time; ``False`` if it stopped
@@ -316,11 +446,13 @@ class Master:
         assert table is not None
         length, plan = self.scheme.plan([tb.step_ticks[n] for n in self.scheme.names],
                                         tb.output_ticks)
+        plan = self._partial_reads(plan)
         self._staged = self._stageable(plan)
+        self._direct = self._direct_stages(plan)
         points = [(p.offset, p.record, self._bind(p.actions.gather),
                    self._bind(p.actions.advance), p.at_stop) for p in plan]
         # at the start the outputs were read while initialising: gather only keeps them
-        first_gather = self._bind(a for a in plan[0].actions.gather if a[0] != READ)
+        first_gather = self._bind(a for a in plan[0].actions.gather if a[0] not in (READ, READ_PART))
         calls = [self.calls[n] for n in self.scheme.names]
         start, stop = tb.start_ticks, tb.stop_ticks
         num, den = tb.tick_num, tb.tick_den

@@ -75,20 +75,30 @@ class SignalTable:
                  recorded: Sequence[Port],
                  used: Collection[tuple[str, str]] | None = None) -> None:
         self.names = list(names)
+        always = set(used) if used is not None else None
         if used is not None:  # only these outputs (and the recorded ones) are kept and read
             used = set(used) | {(p.instance, p.var.name) for p in recorded}
-            outputs = {n: [v for v in outputs[n] if (n, v.name) in used] for n in self.names}
+            # each instance's used outputs first: a read of those alone gets a prefix of its
+            # table block (:attr:`prefix`); the recorded-only ones after them
+            outputs = {n: ([v for v in outputs[n] if (n, v.name) in always]
+                           + [v for v in outputs[n] if (n, v.name) in used - always])
+                       for n in self.names}
         #: per instance (in :attr:`names` order), the count of its last ``read`` (see the module)
         self.stamps = [0] * (len(self.names) + 1)  # the last entry: the running count
         real_pos: dict[tuple[str, str], int] = {}
         int_pos: dict[tuple[str, str], int] = {}
         #: instance → (its Real outputs, Integer/Enumeration outputs, Boolean outputs)
         self.outputs: dict[str, tuple[list[Variable], list[Variable], list[Variable]]] = {}
+        #: instance → how many of its Real, Integer, Boolean outputs (first in their block) are
+        #: connected or watched: all of them without ``used``
+        self.prefix: dict[str, tuple[int, int, int]] = {}
         for name in self.names:
             r = [v for v in outputs[name] if v.type == "Real"]
             i = [v for v in outputs[name] if v.type in _INT_TYPES]
             b = [v for v in outputs[name] if v.type == "Boolean"]
             self.outputs[name] = (r, i, b)
+            self.prefix[name] = tuple(len(vs) if always is None else
+                                      sum((name, v.name) in always for v in vs) for vs in (r, i, b))
             for v in r:
                 real_pos[(name, v.name)] = len(real_pos)
             for v in i + b:
@@ -177,65 +187,87 @@ class InstanceCalls:
         getters = []
         raw_get = {"Real": inst.raw_get_real, "Integer": inst.raw_get_integer,
                    "Boolean": inst.raw_get_boolean}
-        for kind, variables, view in table.output_views(inst.name):
+        for (kind, variables, view), used in zip(table.output_views(inst.name),
+                                                 table.prefix[inst.name], strict=True):
             if variables:
                 vrs = (ctypes.c_uint * len(variables))(*[v.value_reference for v in variables])
-                getters.append((raw_get[kind], vrs, len(variables), view, f"fmi2Get{kind}"))
+                getters.append((raw_get[kind], vrs, len(variables), view, f"fmi2Get{kind}", used))
 
-        groups: dict[str, tuple[list[int], list[int]]] = {k: ([], []) for k in
-                                                          ("Real", "Integer", "Boolean")}
+        groups: dict[str, tuple[list[int], list[int], set[int]]] = {
+            k: ([], [], set()) for k in ("Real", "Integer", "Boolean")}
         for e in incoming:
             var = inst.fmu.variables[e.target_var]
             src = (e.source_instance, e.source_var)
             kind = "Integer" if var.type in _INT_TYPES else var.type
             groups[kind][0].append(var.value_reference)
             groups[kind][1].append(table.real_pos[src] if kind == "Real" else table.int_pos[src])
+            groups[kind][2].add(table.names.index(e.source_instance))
+        stamps = table.stamps
+        me, count = table.names.index(inst.name), len(table.names)
         setters = []
         for kind, raw_set, source, ctype in (
                 ("Real", inst.raw_set_real, table.real_c, ctypes.c_double),
                 ("Integer", inst.raw_set_integer, table.int_c, ctypes.c_int),
                 ("Boolean", inst.raw_set_boolean, table.int_c, ctypes.c_int)):
-            g = _inputs(*groups[kind], ctype)
+            g = _inputs(*groups[kind][:2], ctype)
             if g.count:
+                index = sorted(groups[kind][2])
+                newest: Callable[[list[int]], Any] = (
+                    itemgetter(*index) if len(index) > 1 else (lambda st, k=index[0]: (st[k],)))
                 setters.append((g.gather, source, raw_set, g.vrs, g.count, g.values,
-                                f"fmi2Set{kind}"))
-        getters_t, setters_t = tuple(getters), tuple(setters)
+                                f"fmi2Set{kind}", newest))
+        getters_t, setters_t = tuple(g[:5] for g in getters), tuple(setters)
+        #: the reads of the connected and watched outputs alone (the first ``used`` of a block)
+        part_t = tuple((fn, vrs, used, view, name) for fn, vrs, n, view, name, used in getters
+                       if used)
         do_step = inst.raw_do_step
         h = step_seconds
         held = table.held
         real_c, int_c = table.real_c, table.int_c
         rs, ints, held_ints = table.held_slices(inst.name)
         has_ints = ints.stop > ints.start
-        stamps = table.stamps
-        me, count = table.names.index(inst.name), len(table.names)
-        source_index = sorted({table.names.index(e.source_instance) for e in incoming})
-        newest: Callable[[list[int]], Any] = (
-            itemgetter(*source_index) if len(source_index) > 1
-            else (lambda st, k=source_index[0] if source_index else count: (st[k],)))
-        written = -1  # the count at this instance's last write (-1: never written)
+        #: per setter (one per input type), the count at its last write (-1: never written).
+        #: FMI 2.0 keeps input values: a type's inputs are set only when one of *their* sources
+        #: was read since (``camera.visible`` waits for the 100 Hz camera; the Reals do not)
+        written = [-1] * len(setters_t)
+        bits = tuple(1 << g for g in range(len(setters_t)))
 
-        def read(t: float = 0.0) -> int:
-            for fn, vrs, n, vals, name in getters_t:
-                st = fn(comp, vrs, n, vals)
-                if st > 1:
-                    self.failed = name
-                    return st
-            stamps[count] += 1
-            stamps[me] = stamps[count]
-            return 0
+        def due() -> int:
+            """The setters to call now, as a bit mask (see :data:`written`)."""
+            if every_write:
+                return (1 << len(setters_t)) - 1
+            mask = 0
+            for g, setter in enumerate(setters_t):
+                if max(setter[7](stamps)) > written[g]:
+                    mask |= bits[g]
+            return mask
+
+        def reader(calls: tuple[Any, ...]) -> Call:
+            def read(t: float = 0.0) -> int:
+                for fn, vrs, n, vals, name in calls:
+                    st = fn(comp, vrs, n, vals)
+                    if st > 1:
+                        self.failed = name
+                        return st
+                stamps[count] += 1
+                stamps[me] = stamps[count]
+                return 0
+
+            return read
 
         def write(t: float = 0.0) -> int:
-            nonlocal written
-            if max(newest(stamps)) <= written and not every_write:
+            mask = due()
+            if not mask:
                 return 0  # no source read since the last write: the FMU holds these values
-            written = stamps[count]
-            for gather, src, fn, vrs, n, vals, name in setters_t:
-                vals[:] = gather(src)
-                st = fn(comp, vrs, n, vals)
-                if st > 1:
-                    self.failed = name
-                    written = -1
-                    return st
+            for g, (gather, src, fn, vrs, n, vals, name, _) in enumerate(setters_t):
+                if mask & bits[g]:
+                    written[g] = stamps[count]
+                    vals[:] = gather(src)
+                    st = fn(comp, vrs, n, vals)
+                    if st > 1:
+                        self.failed = name
+                        written[g] = -1
+                        return st
             return 0
 
         steps = 0
@@ -258,86 +290,103 @@ class InstanceCalls:
                 held[held_ints] = int_c[ints]
             return 0
 
-        def batch(verbs: Sequence[str]) -> Call:
-            """The actions ``verbs`` (``read``, ``write``, ``step``, in that order) as one
-            ``wmrFmi2Batch`` call (``inst.raw_batch``), with their effects exactly as one after
-            the other: the inputs set only if a source was read since the last write, the
-            table stamped after the read, the step counted."""
+        def batch(verbs: Sequence[str], direct: bool = False) -> Call:
+            """The actions ``verbs`` (``read``/``read_part``, ``write``, ``step`` and its
+            ``stage``/``stage_part``, in that order) as one ``wmrFmi2Batch`` call, with their
+            effects exactly as one after the other: each input type set only if one of its
+            sources was read since its last write, the table stamped after the read, the step
+            counted. ``direct``: a stage gets the outputs straight into the table (the runner
+            checked that nobody looks at them before the read, :meth:`commit_direct`)."""
             assert inst.raw_batch is not None
-            raw = inst.raw_batch
-            entries: list[tuple[int, Any, int, Any, str]] = []  # (op, vrs, n, values, name)
+            raw, bind = inst.raw_batch, inst.bind_batch
+            entries: list[tuple[int, Any, int, Any, str, int]] = []  # (op, vrs, n, values, name, group)
             for verb in verbs:
                 if verb == "write":
-                    entries += [(BATCH_SET[name[7:]], vrs, n, vals, name)
-                                for gather, src, fn, vrs, n, vals, name in setters_t]
-                elif verb == "read":
-                    entries += [(BATCH_GET[name[7:]], vrs, n, vals, name)
-                                for fn, vrs, n, vals, name in getters_t]
-                elif verb == "stage":
-                    entries += [(BATCH_GET[g[4][7:]], g[1], g[2], buf, "stage " + g[4])
-                                for g, buf in zip(getters_t, staging, strict=True)]
+                    entries += [(BATCH_SET[s[6][7:]], s[3], s[4], s[5], s[6], bits[g])
+                                for g, s in enumerate(setters_t)]
+                elif verb in ("read", "read_part"):
+                    entries += [(BATCH_GET[name[7:]], vrs, n, vals, name, 0)
+                                for fn, vrs, n, vals, name in (getters_t if verb == "read"
+                                                                else part_t)]
+                elif verb in ("stage", "stage_part"):
+                    entries += [(BATCH_GET[g[4][7:]], g[1], g[2] if verb == "stage" else g[5],
+                                 g[3] if direct else buf, "stage " + g[4], 0)
+                                for g, buf in zip(getters, staging, strict=True)
+                                if verb == "stage" or g[5]]
                 else:
-                    entries.append((BATCH_STEP, None, 0, None, "fmi2DoStep"))
-            with_sets = entries
-            plain = [e for e in entries if e[0] not in BATCH_SET.values()]  # inputs unchanged
+                    entries.append((BATCH_STEP, None, 0, None, "fmi2DoStep", 0))
+            failed_at = ctypes.c_size_t(0)
+            failed_ref = ctypes.byref(failed_at)
+            keep_alive: list[Any] = []
+            variants: dict[int, tuple[Callable[[float, float], int], int, tuple[str, ...]]] = {}
 
-            def ops(calls: list[tuple[int, Any, int, Any, str]]) -> tuple[Any, int, tuple[str, ...]]:
+            def variant(mask: int) -> tuple[Callable[[float, float], int], int, tuple[str, ...]]:
+                """The call with the setters of ``mask`` (built once, on first use)."""
+                calls = [e for e in entries if not e[5] or e[5] & mask]
                 arr = (BatchCall * max(len(calls), 1))()
-                for k, (op, vrs, n, vals, _) in enumerate(calls):
+                for k, (op, vrs, n, vals, _, _) in enumerate(calls):
                     arr[k].op, arr[k].nvr = op, n
                     if vrs is not None:
                         arr[k].vr = ctypes.cast(vrs, ctypes.POINTER(ctypes.c_uint))
                         arr[k].values = ctypes.cast(vals, ctypes.c_void_p)
-                return arr, len(calls), tuple(c[4] for c in calls)
+                keep_alive.append(arr)
+                n_calls = len(calls)
+                if bind is not None:
+                    call = bind(arr, n_calls, failed_at)
+                else:
+                    def call(t: float, h: float, arr: Any = arr, n: int = n_calls) -> int:
+                        return raw(comp, arr, n, t, h, failed_ref)
+                variants[mask] = found = (call, n_calls, tuple(c[4] for c in calls))
+                return found
 
-            full, n_full, full_names = ops(with_sets)
-            short, n_short, short_names = ops(plain)
-            reads, writes, steps_in = "read" in verbs, "write" in verbs, "step" in verbs
-            failed_at = ctypes.c_size_t(0)
-            gathers = tuple((setter[0], setter[1], setter[5]) for setter in setters_t)
-            failed_ref = ctypes.byref(failed_at)
-
-            stages = "stage" in verbs
+            reads = "read" in verbs or "read_part" in verbs
+            writes, steps_in = "write" in verbs, "step" in verbs
+            stages = "stage" in verbs or "stage_part" in verbs
+            gathers = tuple((bits[g], g, s[0], s[1], s[5]) for g, s in enumerate(setters_t))
+            get_variant = variants.get
 
             def batched(t: float = 0.0) -> int:
-                nonlocal written, steps, pending
-                arr, n, names = short, n_short, short_names
-                if writes and (every_write or max(newest(stamps)) > written):
-                    written = stamps[count]
-                    for gather, src, vals in gathers:
-                        vals[:] = gather(src)
-                    arr, n, names = full, n_full, full_names
-                st = raw(comp, arr, n, t, h, failed_ref)
-                if st > 1 and stages and failed_at.value < n and names[failed_at.value][:6] == "stage ":
-                    # the get after the step failed: reported where the read would have been
-                    pending = (st, names[failed_at.value][6:])
-                    steps += 1
-                    return 0
-                if st > 1:
-                    k = failed_at.value
-                    self.failed = names[k] if k < n else "wmrFmi2Batch"
-                    if any(x.startswith("fmi2Set") for x in names[:k + 1]):
-                        written = -1  # (as a failed write: set them again, should it go on)
-                    # the calls before the failing one took place
-                    done = names[:k]
-                    if reads and any(x.startswith("fmi2Get") for x in done):
+                nonlocal steps, pending
+                mask = due() if writes else 0
+                if mask:
+                    now = stamps[count]
+                    for bit, g, gather, src, vals in gathers:
+                        if mask & bit:
+                            written[g] = now
+                            vals[:] = gather(src)
+                call, n, names = get_variant(mask) or variant(mask)
+                st = call(t, h)
+                if st < 2:
+                    if reads:
                         stamps[count] += 1
                         stamps[me] = stamps[count]
-                    if steps_in and "fmi2DoStep" in done:
+                    if steps_in:
                         steps += 1
                     return st
-                if reads:
+                k = failed_at.value
+                if stages and k < n and names[k][:6] == "stage ":
+                    # the get after the step failed: reported where the read would have been
+                    pending = (st, names[k][6:])
+                    steps += 1
+                    return 0
+                self.failed = names[k] if k < n else "wmrFmi2Batch"
+                for g, s in enumerate(setters_t):
+                    if s[6] in names[:k + 1] and mask & bits[g]:
+                        written[g] = -1  # (as a failed write: set them again, should it go on)
+                # the calls before the failing one took place
+                done = names[:k]
+                if reads and any(x.startswith("fmi2Get") for x in done):
                     stamps[count] += 1
                     stamps[me] = stamps[count]
-                if steps_in:
+                if steps_in and "fmi2DoStep" in done:
                     steps += 1
                 return st
 
             return batched
 
         # the staged outputs of a step (batch verb "stage"), copied into the table by commit()
-        staging = [(type(g[3]))() for g in getters_t]
-        copies = tuple((g[3], buf, ctypes.sizeof(buf)) for g, buf in zip(getters_t, staging,
+        staging = [(type(g[3]))() for g in getters]
+        copies = tuple((g[3], buf, ctypes.sizeof(buf)) for g, buf in zip(getters, staging,
                                                                          strict=True))
         pending: tuple[int, str] | None = None  # a staged get that failed: (status, function)
         memmove = ctypes.memmove
@@ -356,13 +405,27 @@ class InstanceCalls:
             stamps[me] = stamps[count]
             return 0
 
+        def commit_direct(t: float = 0.0) -> int:
+            """:meth:`commit` of outputs staged straight into the table (``batch(direct=True)``)."""
+            nonlocal pending
+            if pending is not None:
+                st, self.failed = pending
+                pending = None
+                return st
+            stamps[count] += 1
+            stamps[me] = stamps[count]
+            return 0
+
         self.commit: Call = commit
-        #: ``batch(verbs)``: several actions as one foreign call (``None`` without the runtime's
-        #: ``wmrFmi2Batch``)
-        self.batch: Callable[[Sequence[str]], Call] | None = (
-            batch if inst.raw_batch is not None else None)
+        self.commit_direct: Call = commit_direct
+        #: ``batch(verbs, direct)``: several actions as one foreign call (``None`` without the
+        #: runtime's ``wmrFmi2Batch``)
+        self.batch: Callable[..., Call] | None = batch if inst.raw_batch is not None else None
         #: ``None``: nothing to do (see the module); initialisation calls :meth:`run` instead
-        self.read: Call | None = read if getters_t else None
+        self.read: Call | None = reader(getters_t) if getters_t else None
+        #: the read of the connected and watched outputs alone (:attr:`read` if that is all)
+        self.read_part: Call | None = (reader(part_t) if part_t != getters_t
+                                       else self.read) if getters_t else None
         self.write: Call | None = write if setters_t else None
         self.step: Call = step
         self.keep: Call | None = keep if table.recorded_from(inst.name) else None
