@@ -83,3 +83,46 @@ def test_batch_stops_at_the_first_failing_call(built_fmus: dict[str, Path]) -> N
         inst.release()
     finally:
         fmu.cleanup()
+
+
+def test_python_builtin_batch_equals_the_foreign_call(built_fmus: dict[str, Path]) -> None:
+    """``wmrFmi2PyBatch``: the same calls bound as a Python builtin ``(t, h) -> status`` give the
+    ctypes call's values bit for bit, store the same index, and a misuse is fmi2Error naming it."""
+    fmu = LoadedFmu(built_fmus["WmrPlant"], "test")
+    try:
+        inputs = [v.name for v in fmu.variables.values() if v.causality == "input"
+                  and v.type == "Real"]
+        outputs = [v.name for v in fmu.outputs() if v.type == "Real"]
+        in_vr, out_vr = _vrs(fmu, inputs), _vrs(fmu, outputs)
+        foreign, builtin = _instance(fmu, "a"), _instance(fmu, "b")
+        assert builtin.bind_batch is not None, "our runtime exports wmrFmi2PyBatch"
+        values = (ctypes.c_double * len(inputs))()
+        got = {name: (ctypes.c_double * len(outputs))() for name in "ab"}
+        ops = {}
+        for name in "ab":
+            o = (BatchCall * 3)()
+            o[0].op, o[0].vr, o[0].nvr = BATCH_SET["Real"], in_vr, len(inputs)
+            o[0].values = ctypes.cast(values, ctypes.c_void_p)
+            o[1].op = BATCH_STEP
+            o[2].op, o[2].vr, o[2].nvr = BATCH_GET["Real"], out_vr, len(outputs)
+            o[2].values = ctypes.cast(got[name], ctypes.c_void_p)
+            ops[name] = o
+        failed_a, failed_b = ctypes.c_size_t(99), ctypes.c_size_t(99)
+        call = builtin.bind_batch(ops["b"], 3, failed_b)
+        assert type(call).__name__ == "builtin_function_or_method"
+        h = 0.005
+        for k in range(50):
+            values[:] = [0.2 + 0.01 * k, 0.3 - 0.01 * k][: len(inputs)] + [0.0] * (len(inputs) - 2)
+            assert foreign.raw_batch(foreign.component, ops["a"], 3, k * h, h,
+                                     ctypes.byref(failed_a)) == 0
+            assert call(k * h, h) == 0
+            assert failed_a.value == failed_b.value == 3
+            assert list(got["a"]) == list(got["b"])  # bit for bit
+        assert any(v != 0.0 for v in got["b"])
+        assert call(50 * h, 0.0) > 1 and failed_b.value == 1  # step size 0: refused at the step
+        assert call("t", h) == 3 and "wmrFmi2PyBatch" in (builtin.last_error_message or "")
+        assert call(0.0) == 3  # one argument only: fmi2Error too, no exception
+        for inst in (foreign, builtin):
+            inst.release()
+    finally:
+        fmu.cleanup()

@@ -113,3 +113,48 @@ def test_an_observer_can_ask_for_an_unused_output(built_fmus: dict[str, Path]) -
     Master(load_system(scenario("derived", FEW), resolver(built_fmus)), None, progress=False,
            observers=[norm]).run()
     assert len(norm.seen) > 100 and len(set(norm.seen)) > 10  # read as the run goes
+
+
+class Gets(Observer):
+    """Wraps the separate functions (no batching) and keeps the sizes of the controller's
+    fmi2GetReal and the count of its fmi2SetBoolean/fmi2SetReal calls."""
+
+    def __init__(self, reads_table: bool = False) -> None:
+        self.reads_table = reads_table
+        self.sizes: list[int] = []
+        self.sets: dict[str, int] = {}
+
+    def wrap_call(self, instance: str, function: str, call: Any) -> Any:
+        if instance != "controller":
+            return call
+
+        def counted(*args: Any) -> int:
+            if function == "fmi2GetReal":
+                self.sizes.append(args[2])
+            elif function.startswith("fmi2Set"):
+                self.sets[function] = self.sets.get(function, 0) + 1
+            return call(*args)
+
+        return counted
+
+    def step_finished(self, t: float) -> None:  # (reads nothing; says so with reads_table)
+        pass
+
+
+def test_recorded_only_outputs_are_read_before_a_keep(built_fmus: dict[str, Path],
+                                                      tmp_path: Path) -> None:
+    """tcc's controller hands over 29 Reals, 2 of them connected; every output is recorded (at
+    every 50th controller step): the other reads get the connected ones alone, and the bytes
+    are those of the old call pattern; an observer that reads the table gets every read full."""
+    sc = load("tcc", "0.1")
+    lean, full = Gets(), Gets(reads_table=True)
+    old = run(sc, built_fmus, tmp_path / "old", lean=False)
+    assert run(sc, built_fmus, tmp_path / "lean", lean) == old
+    assert run(sc, built_fmus, tmp_path / "full", full) == old
+    n = len(load_system(sc, resolver(built_fmus)).instance_fmu["controller"].outputs())
+    everything = max(full.sizes)
+    assert set(full.sizes) == {everything} and everything > 20, (n, set(full.sizes))
+    assert set(lean.sizes) == {2, everything}
+    assert lean.sizes.count(everything) <= len(lean.sizes) // 40 + 3  # ≈ one in 50, at keeps
+    # camera.visible (100 Hz) is set when the camera was read, the Reals at every step
+    assert lean.sets["fmi2SetReal"] > 400 and lean.sets["fmi2SetBoolean"] <= 15, lean.sets

@@ -118,8 +118,6 @@ static int resolve_python(void *handle, char *missing, size_t missing_size) {
     *(void **)(&py.DontWriteBytecodeFlag) = dlsym(handle, "Py_DontWriteBytecodeFlag");
     /* for wmrFmi2PyBatch only (a host without them uses wmrFmi2Batch) */
     *(void **)(&py.CFunctionNewEx) = dlsym(handle, "PyCFunction_NewEx");
-    *(void **)(&py.CapsuleNew) = dlsym(handle, "PyCapsule_New");
-    *(void **)(&py.CapsuleGetPointer) = dlsym(handle, "PyCapsule_GetPointer");
     return 1;
 }
 

@@ -124,8 +124,6 @@ typedef struct {
     int *DontWriteBytecodeFlag;
     /* optional (wmrFmi2PyBatch): NULL if this Python lacks them */
     PyObject *(*CFunctionNewEx)(void *, PyObject *, PyObject *);
-    PyObject *(*CapsuleNew)(void *, const char *, void (*)(PyObject *));
-    void *(*CapsuleGetPointer)(PyObject *, const char *);
 } WmrPython;
 
 /* The C API, valid once wmr_ensure_python succeeded (py.ready). */

@@ -652,11 +652,14 @@ typedef struct {
     size_t *failed;
 } PyBatch;
 
-static const char PY_BATCH_NAME[] = "wmr_fmu.wmrFmi2PyBatch";
-
 static PyObject *py_batch_call(PyObject *self, PyObject *const *args, Py_ssize_t_ nargs) {
-    PyBatch *b = (PyBatch *)py.CapsuleGetPointer(self, PY_BATCH_NAME);
-    if (b == NULL) return NULL; /* (an exception is set) */
+    /* self: a bytes object holding the PyBatch (Python owns it: nothing of this library is
+       needed to free it, which may happen after the library was unloaded) */
+    char *data = NULL;
+    Py_ssize_t_ size = 0;
+    if (py.BytesAsStringAndSize(self, &data, &size) != 0) return NULL; /* (an exception is set) */
+    PyBatch b;
+    memcpy(&b, data, sizeof b);
     double t = 0.0, h = 0.0;
     if (nargs == 2) {
         t = py.FloatAsDouble(args[0]);
@@ -664,47 +667,50 @@ static PyObject *py_batch_call(PyObject *self, PyObject *const *args, Py_ssize_t
     }
     if (nargs != 2 || py.ErrOccurred()) { /* a misuse by the host: fmi2Error, named */
         py.ErrClear();
-        report(b->s, fmi2Error, "wmrFmi2PyBatch: the call takes two floats, t and h");
-        drain_log(b->s);
-        if (b->failed != NULL) *b->failed = 0;
+        report(b.s, fmi2Error, "wmrFmi2PyBatch: the call takes two floats, t and h");
+        drain_log(b.s);
+        if (b.failed != NULL) *b.failed = 0;
         return py.LongFromLong((long)fmi2Error);
     }
-    return py.LongFromLong((long)wmrFmi2Batch(b->s, b->ops, b->n, t, h, b->failed));
+    return py.LongFromLong((long)wmrFmi2Batch(b.s, b.ops, b.n, t, h, b.failed));
 }
 
-static void py_batch_free(PyObject *capsule) {
-    free(py.CapsuleGetPointer(capsule, PY_BATCH_NAME));
-}
-
-/* PyMethodDef's layout (name, function, flags, doc); METH_FASTCALL = 0x0080 */
-static struct {
+/* PyMethodDef's layout (name, function, flags, doc); METH_FASTCALL = 0x0080. On the heap, made
+   once per load of this library and never freed: a function object may outlive the library. */
+typedef struct {
     const char *name;
     void *function;
     int flags;
     const char *doc;
-} py_batch_def = {"wmrFmi2Batch", (void *)py_batch_call, 0x0080,
-                  "batch(t, h) -> status: wmrFmi2Batch of the bound calls"};
+} MethodDef;
+static MethodDef *py_batch_def;
 
 PyObject *wmrFmi2PyBatch(fmi2Component c, const WmrFmi2Call ops[], size_t n, size_t *failed) {
     Instance *s = (Instance *)c;
-    if (s == NULL || !py.ready || py.CFunctionNewEx == NULL || py.CapsuleNew == NULL ||
-        py.CapsuleGetPointer == NULL)
-        return NULL;
+    if (s == NULL || !py.ready || py.CFunctionNewEx == NULL) return NULL;
     GILState gil = py.GILStateEnsure();
-    PyObject *function = NULL;
-    PyBatch *b = (PyBatch *)malloc(sizeof *b);
-    if (b != NULL) {
-        b->s = s;
-        b->ops = ops;
-        b->n = n;
-        b->failed = failed;
-        PyObject *capsule = py.CapsuleNew(b, PY_BATCH_NAME, py_batch_free);
-        if (capsule == NULL) {
-            free(b);
+    if (py_batch_def == NULL) { /* (under the GIL) */
+        MethodDef *def = (MethodDef *)calloc(1, sizeof *def);
+        char *name = wmr_copy_string("wmrFmi2Batch");
+        char *doc = wmr_copy_string("batch(t, h) -> status: wmrFmi2Batch of the bound calls");
+        if (def && name && doc) {
+            def->name = name;
+            def->function = (void *)py_batch_call;
+            def->flags = 0x0080;
+            def->doc = doc;
+            py_batch_def = def;
         } else {
-            function = py.CFunctionNewEx(&py_batch_def, capsule, NULL);
-            py.DecRef(capsule); /* the function holds it (and frees b with it) */
+            free(def);
+            free(name);
+            free(doc);
         }
+    }
+    PyObject *function = NULL;
+    PyBatch b = {s, ops, n, failed};
+    PyObject *bound = py_batch_def ? py.BytesFromStringAndSize((const char *)&b, sizeof b) : NULL;
+    if (bound != NULL) {
+        function = py.CFunctionNewEx(py_batch_def, bound, NULL);
+        py.DecRef(bound); /* the function holds it */
     }
     if (function == NULL) py.ErrClear();
     py.GILStateRelease(gil);
