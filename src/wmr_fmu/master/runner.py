@@ -106,6 +106,7 @@ class Master:
         #: staged instances whose stage gets their outputs straight into the table
         #: (:meth:`_direct_stages`)
         self._direct: set[int] = set()
+        self._batch_cache: dict[Any, list[list[tuple[str, int]]]] = {}
         self.batching = lean and all(o.wraps_batches for o in self.observers
                                      if overrides(o, "wrap_call"))
         self.chunk_rows = chunk_rows
@@ -312,6 +313,7 @@ class Master:
         run = self._executed  # the order in which the actions run (batches moved)
         flat = [(k, v, i) for k, p in enumerate(plan)
                 for v, i in (*run(p.actions.gather), *run(p.actions.advance))]
+        at_stop = [(*run(p.at_stop.gather), *run(p.at_stop.advance)) for p in plan]
         n = len(flat)
         firsts = {next(x for x, f in enumerate(flat) if f[0] == k)
                   for k in {f[0] for f in flat}}  # where a point's actions begin
@@ -325,8 +327,7 @@ class Master:
                     k, w, m = flat[y % n]
                     if y % n in firsts:
                         # the first action of point k: the stop time may fall there
-                        for w2, m2 in (*run(plan[k].at_stop.gather),
-                                       *run(plan[k].at_stop.advance)):
+                        for w2, m2 in at_stop[k]:
                             if m2 == i and w2 == READ:
                                 break
                             ok = ok and not conflict(w2, m2, i)
@@ -379,6 +380,14 @@ class Master:
         touches only its FMU. A group keeps its members' order and runs at its last member's
         place or, failing that, at its first; the result is checked: any two actions whose
         order changed commute, or this list is not batched at all."""
+        key = (tuple(actions), frozenset(self._staged))
+        found = self._batch_cache.get(key)
+        if found is None:  # (a period's points repeat a few patterns)
+            found = self._batch_cache[key] = self._batch_groups(actions)
+        return [list(group) for group in found]
+
+    def _batch_groups(self, actions: list[tuple[str, int]]) -> list[list[tuple[str, int]]]:
+        """:meth:`_batched`, not cached."""
         given, actions = actions, _base(actions)  # (READ_PART is a READ here, STEP_PART a STEP)
         sources: dict[int, set[int]] = {k: set() for k in range(len(self.scheme.names))}
         index = {n: k for k, n in enumerate(self.scheme.names)}

@@ -212,8 +212,8 @@ class InstanceCalls:
             g = _inputs(*groups[kind][:2], ctype)
             if g.count:
                 index = sorted(groups[kind][2])
-                newest: Callable[[list[int]], Any] = (
-                    itemgetter(*index) if len(index) > 1 else (lambda st, k=index[0]: (st[k],)))
+                # the newest stamp of its sources (one C-level call; a tuple's max for several)
+                newest: Callable[[list[int]], Any] = itemgetter(*index)
                 setters.append((g.gather, source, raw_set, g.vrs, g.count, g.values,
                                 f"fmi2Set{kind}", newest))
         getters_t, setters_t = tuple(g[:5] for g in getters), tuple(setters)
@@ -231,15 +231,21 @@ class InstanceCalls:
         #: was read since (``camera.visible`` waits for the 100 Hz camera; the Reals do not)
         written = [-1] * len(setters_t)
         bits = tuple(1 << g for g in range(len(setters_t)))
+        #: per setter: (its bit, index, newest-stamp getter, one source?, gather, table, values)
+        gathers = tuple((bits[g], g, s[7], len(groups[s[6][7:]][2]) == 1, s[0], s[1], s[5])
+                        for g, s in enumerate(setters_t))
 
         def due() -> int:
-            """The setters to call now, as a bit mask (see :data:`written`)."""
-            if every_write:
-                return (1 << len(setters_t)) - 1
+            """The setters to call now, as a bit mask (see :data:`written`), their values
+            gathered and their stamps taken."""
             mask = 0
-            for g, setter in enumerate(setters_t):
-                if max(setter[7](stamps)) > written[g]:
-                    mask |= bits[g]
+            now = stamps[count]
+            for bit, g, newest, single, gather, src, vals in gathers:
+                last = newest(stamps)
+                if (last if single else max(last)) > written[g] or every_write:
+                    written[g] = now
+                    vals[:] = gather(src)
+                    mask |= bit
             return mask
 
         def reader(calls: tuple[Any, ...]) -> Call:
@@ -259,14 +265,14 @@ class InstanceCalls:
             mask = due()
             if not mask:
                 return 0  # no source read since the last write: the FMU holds these values
-            for g, (gather, src, fn, vrs, n, vals, name, _) in enumerate(setters_t):
+            for g, (_, _, fn, vrs, n, vals, name, _) in enumerate(setters_t):
                 if mask & bits[g]:
-                    written[g] = stamps[count]
-                    vals[:] = gather(src)
                     st = fn(comp, vrs, n, vals)
                     if st > 1:
                         self.failed = name
-                        written[g] = -1
+                        for x in range(len(written)):  # set them again, should it go on
+                            if mask & bits[x]:
+                                written[x] = -1
                         return st
             return 0
 
@@ -342,18 +348,19 @@ class InstanceCalls:
             reads = "read" in verbs or "read_part" in verbs
             writes, steps_in = "write" in verbs, "step" in verbs
             stages = "stage" in verbs or "stage_part" in verbs
-            gathers = tuple((bits[g], g, s[0], s[1], s[5]) for g, s in enumerate(setters_t))
             get_variant = variants.get
 
             def batched(t: float = 0.0) -> int:
                 nonlocal steps, pending
-                mask = due() if writes else 0
-                if mask:
+                mask = 0
+                if writes:  # (due(), inlined)
                     now = stamps[count]
-                    for bit, g, gather, src, vals in gathers:
-                        if mask & bit:
+                    for bit, g, newest, single, gather, src, vals in gathers:
+                        last = newest(stamps)
+                        if (last if single else max(last)) > written[g] or every_write:
                             written[g] = now
                             vals[:] = gather(src)
+                            mask |= bit
                 call, n, names = get_variant(mask) or variant(mask)
                 st = call(t, h)
                 if st < 2:
@@ -370,8 +377,8 @@ class InstanceCalls:
                     steps += 1
                     return 0
                 self.failed = names[k] if k < n else "wmrFmi2Batch"
-                for g, s in enumerate(setters_t):
-                    if s[6] in names[:k + 1] and mask & bits[g]:
+                for g in range(len(written)):
+                    if mask & bits[g]:
                         written[g] = -1  # (as a failed write: set them again, should it go on)
                 # the calls before the failing one took place
                 done = names[:k]
