@@ -407,6 +407,12 @@ class WmrSlaveCore(PortTable):
                 self.initial_outputs_stale = True
 
     def get_real(self, vrs: list[int]) -> list[float]:
+        # the hot path of :meth:`_get` (the references of the previous call, outputs current),
+        # without its frame; everything else goes there
+        if self.state is _STEP_COMPLETE and not self.outputs_stale:
+            last = self._last_get["Real"]
+            if last is not None and last[0] is vrs:
+                return list(last[1](self.values))
         return self._get("Real", vrs, 0.0)
 
     def get_integer(self, vrs: list[int]) -> list[int]:
@@ -419,6 +425,17 @@ class WmrSlaveCore(PortTable):
         return self._get("String", vrs, "")
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
+        # the hot path of :meth:`_set` (the inputs of the previous call), without its frame
+        if self.state is _STEP_COMPLETE:
+            last = self._last_set["Real"]
+            if last is not None and last[0] is vrs:
+                own = self.values
+                for name, value in zip(last[1], values, strict=False):
+                    own[name] = value
+                self.inputs_known_finite = False
+                if vrs and self._feedthrough_inputs:
+                    self.outputs_stale = True
+                return
         self._set("Real", vrs, values)
 
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
