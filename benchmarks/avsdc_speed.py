@@ -47,6 +47,7 @@ scenario = with_overrides(load_scenario(root / "scenarios" / f"{name}.toml"), st
 import time
 from wmr_fmu.master import Observer
 class CpuClock(Observer):  # CPU time of this process from initialised to finished
+    reads_table = False  # (it reads no outputs: the master may read recorded ones only where recorded)
     def initialized(self, run):
         self.t0 = time.process_time()
     def run_finished(self, run):
