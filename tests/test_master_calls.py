@@ -158,3 +158,16 @@ def test_recorded_only_outputs_are_read_before_a_keep(built_fmus: dict[str, Path
     assert lean.sizes.count(everything) <= len(lean.sizes) // 40 + 3  # ≈ one in 50, at keeps
     # camera.visible (100 Hz) is set when the camera was read, the Reals at every step
     assert lean.sets["fmi2SetReal"] > 400 and lean.sets["fmi2SetBoolean"] <= 15, lean.sets
+
+
+@pytest.mark.parametrize("coupling", ["jacobi", "ordered"])
+def test_multi_rate_reads_and_stages_under_every_scheme(coupling: str, built_fmus: dict[str, Path],
+                                                         tmp_path: Path) -> None:
+    """tcc (four rates; the controller's recorded-only outputs read before its keeps only,
+    stages straight into the table where nothing looks in between) under the other schemes:
+    the bytes of the old call pattern."""
+    sc = load("tcc", "0.05")
+    sc = (replace(sc, coupling="jacobi") if coupling == "jacobi"
+          else replace(sc, order=tuple(reversed(tuple(sc.instances)))))
+    assert run(sc, built_fmus, tmp_path / "lean") == run(sc, built_fmus, tmp_path / "old",
+                                                          lean=False)
