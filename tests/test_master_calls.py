@@ -143,7 +143,7 @@ class Gets(Observer):
 
 def test_recorded_only_outputs_are_read_before_a_keep(built_fmus: dict[str, Path],
                                                       tmp_path: Path) -> None:
-    """tcc's controller hands over 29 Reals, 2 of them connected; every output is recorded (at
+    """tcc's controller hands over 26 Reals, 2 of them connected; every output is recorded (at
     every 50th controller step): the other reads get the connected ones alone, and the bytes
     are those of the old call pattern; an observer that reads the table gets every read full."""
     sc = load("tcc", "0.1")
