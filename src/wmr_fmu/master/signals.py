@@ -21,9 +21,12 @@ inputs: no ``write``; nothing recorded: no ``keep``) and the runner leaves it ou
 
 ``write`` sets only what may have changed: FMI 2.0 keeps input values between calls, and the
 table entries of an instance's inputs change only when one of its sources is read. Every ``read``
-stamps its instance with a new count (:attr:`SignalTable.stamps`); a ``write`` whose sources
-carry no newer stamp than its own last ``write`` makes no FMI call. (Exact, not a comparison of
-values: a read that returns the same values still counts as a change.)
+stamps its instance with a new count (:attr:`SignalTable.stamps`); a ``write`` sets an input
+type (Real, Integer, Boolean) only when one of *that type's* sources carries a newer stamp than
+its last set. (Exact, not a comparison of values: a read that returns the same values still
+counts as a change.) ``read_part`` reads the connected and watched outputs alone (the first
+:attr:`SignalTable.prefix` of each block): the runner uses it where no keep needs the
+recorded-only ones before the instance's next read.
 """
 
 from __future__ import annotations
