@@ -24,7 +24,8 @@
  *    when the host enabled logging (with its category filter).
  *  - One more entry point beside FMI's: wmrFmi2Batch, several fmi2SetX, fmi2GetX and fmi2DoStep
  *    calls of one instance in one foreign call (one GIL acquisition), each exactly as its fmi2
- *    function; our master uses it when it finds it (see its definition below).
+ *    function; our master uses it when it finds it (see its definition below), called as a
+ *    Python builtin (wmrFmi2PyBatch) when the host is the Python the runtime runs in.
  *
  * The parts shared with the FMI 3.0 runtime (wmr_fmi3_runtime.c) live in wmr_fmi_common.c:
  * Python discovery and start (order there), the resource URI parser, the runtime manifest
@@ -635,6 +636,85 @@ fmi2Status wmrFmi2Batch(fmi2Component c, const WmrFmi2Call ops[], size_t n, fmi2
     if (failed != NULL) *failed = k;
     status = worst;
     END();
+}
+
+/* wmrFmi2PyBatch (not part of FMI either): for a host that is itself the Python this runtime
+ * runs in (our master), a Python callable ``batch(t, h) -> status`` bound to one list of calls:
+ * wmrFmi2Batch(c, ops, n, t, h, failed) with those arguments, called as a builtin function
+ * (METH_FASTCALL) instead of a foreign call through ctypes (argument conversion, the GIL
+ * released and taken again: ≈ 1 µs a call). ``ops`` and ``failed`` must stay valid while the
+ * callable lives; ``c`` while it is called. Returns a new reference, or NULL when this Python
+ * lacks the C API it needs (the host then calls wmrFmi2Batch). Takes the GIL itself. */
+typedef struct {
+    Instance *s;
+    const WmrFmi2Call *ops;
+    size_t n;
+    size_t *failed;
+} PyBatch;
+
+static PyObject *py_batch_call(PyObject *self, PyObject *const *args, Py_ssize_t_ nargs) {
+    /* self: a bytes object holding the PyBatch (Python owns it: nothing of this library is
+       needed to free it, which may happen after the library was unloaded) */
+    char *data = NULL;
+    Py_ssize_t_ size = 0;
+    if (py.BytesAsStringAndSize(self, &data, &size) != 0) return NULL; /* (an exception is set) */
+    PyBatch b;
+    memcpy(&b, data, sizeof b);
+    double t = 0.0, h = 0.0;
+    if (nargs == 2) {
+        t = py.FloatAsDouble(args[0]);
+        h = py.FloatAsDouble(args[1]);
+    }
+    if (nargs != 2 || py.ErrOccurred()) { /* a misuse by the host: fmi2Error, named */
+        py.ErrClear();
+        report(b.s, fmi2Error, "wmrFmi2PyBatch: the call takes two floats, t and h");
+        drain_log(b.s);
+        if (b.failed != NULL) *b.failed = 0;
+        return py.LongFromLong((long)fmi2Error);
+    }
+    return py.LongFromLong((long)wmrFmi2Batch(b.s, b.ops, b.n, t, h, b.failed));
+}
+
+/* PyMethodDef's layout (name, function, flags, doc); METH_FASTCALL = 0x0080. On the heap, made
+   once per load of this library and never freed: a function object may outlive the library. */
+typedef struct {
+    const char *name;
+    void *function;
+    int flags;
+    const char *doc;
+} MethodDef;
+static MethodDef *py_batch_def;
+
+PyObject *wmrFmi2PyBatch(fmi2Component c, const WmrFmi2Call ops[], size_t n, size_t *failed) {
+    Instance *s = (Instance *)c;
+    if (s == NULL || !py.ready || py.CFunctionNewEx == NULL) return NULL;
+    GILState gil = py.GILStateEnsure();
+    if (py_batch_def == NULL) { /* (under the GIL) */
+        MethodDef *def = (MethodDef *)calloc(1, sizeof *def);
+        char *name = wmr_copy_string("wmrFmi2Batch");
+        char *doc = wmr_copy_string("batch(t, h) -> status: wmrFmi2Batch of the bound calls");
+        if (def && name && doc) {
+            def->name = name;
+            def->function = (void *)py_batch_call;
+            def->flags = 0x0080;
+            def->doc = doc;
+            py_batch_def = def;
+        } else {
+            free(def);
+            free(name);
+            free(doc);
+        }
+    }
+    PyObject *function = NULL;
+    PyBatch b = {s, ops, n, failed};
+    PyObject *bound = py_batch_def ? py.BytesFromStringAndSize((const char *)&b, sizeof b) : NULL;
+    if (bound != NULL) {
+        function = py.CFunctionNewEx(py_batch_def, bound, NULL);
+        py.DecRef(bound); /* the function holds it */
+    }
+    if (function == NULL) py.ErrClear();
+    py.GILStateRelease(gil);
+    return function;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {
