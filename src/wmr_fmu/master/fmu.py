@@ -464,21 +464,27 @@ class FmuInstance:
             if self.initialized and not self.dead:
                 status = self.raw_terminate(self.component)
                 if status > WARNING:
-                    self.logger.warning("fmi2Terminate returned %s", status_name(status))
+                    self.logger.warning("%sTerminate returned %s", self.prefix,
+                                        status_name(status))
         finally:
             self.instantiated = False
             if _LIVE_INSTANCES.get(self.name) is self:
                 del _LIVE_INSTANCES[self.name]
             if self.failed_status is not None and self.failed_status >= FATAL:
-                # after fmi2Fatal the instance is gone (pythonfmu destroys it itself): freeing
-                # it again corrupts the heap and crashes the process later
+                # FMI 2.0: after fmi2Fatal the instance is gone (pythonfmu destroys it itself):
+                # freeing it again corrupts the heap and crashes the process later; FMI 3.0: after
+                # fmi3Fatal no function of the FMU may be called, not even free
                 self.logger.debug("not freed: the instance reported Fatal")
             else:
-                self.slave.fmi2FreeInstance(self.component)
+                self._free_instance()
                 if UNLOAD_LIBRARIES:
                     # unload while the interpreter is alive: a pythonfmu library left loaded
                     # runs its static clean-up at process exit, after Python is gone
                     self.slave.freeLibrary()
+
+    def _free_instance(self) -> None:
+        """``fmi2FreeInstance`` (``fmi3FreeInstance`` in :mod:`.fmu3`)."""
+        self.slave.fmi2FreeInstance(self.component)
 
     # -- set-up helpers (not on the hot path) ------------------------------------------------
 

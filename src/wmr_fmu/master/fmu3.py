@@ -47,9 +47,7 @@ from .fmu import (
     _CALLBACKS_KEEPALIVE,
     _LIVE_INSTANCES,
     _LOG_LEVELS,
-    FATAL,
     OK,
-    UNLOAD_LIBRARIES,
     WARNING,
     CallWrapper,
     FmuInstance,
@@ -172,28 +170,8 @@ class Fmu3Instance(FmuInstance):
         self.raw_exit_init = lambda component: int(exit_init(component))
         self.raw_terminate = f["fmi3Terminate"]
 
-    def release(self) -> None:
-        """Terminate (if the instance is healthy and initialised) and free it. Never raises."""
-        if not self.instantiated or self.slave is None:
-            return
-        try:
-            if self.initialized and not self.dead:
-                status = self.raw_terminate(self.component)
-                if status > WARNING:
-                    self.logger.warning("fmi3Terminate returned %s", status_name(status))
-        finally:
-            self.instantiated = False
-            if _LIVE_INSTANCES.get(self.name) is self:
-                del _LIVE_INSTANCES[self.name]
-            if self.failed_status is not None and self.failed_status >= FATAL:
-                # FMI 3.0: after fmi3Fatal no function of the FMU may be called, not even free
-                self.logger.debug("not freed: the instance reported Fatal")
-            else:
-                self.slave._functions["fmi3FreeInstance"](self.component)
-                if UNLOAD_LIBRARIES:
-                    self.slave.freeLibrary()
-
-    # -- set-up helpers ----------------------------------------------------------------------
+    def _free_instance(self) -> None:
+        self.slave._functions["fmi3FreeInstance"](self.component)
 
     def set_values(self, variables: Sequence[tuple[Variable, Any]]) -> tuple[int, str]:
         """Set parameter values by type; returns (worst status, name of the failing one)."""
