@@ -8,6 +8,9 @@ apply to the FMUs of those model names:
 - **error** — a ``CameraSensor`` pose or intrinsic parameter while ``preset`` is not ``custom``, an
   ``ImageTrajectory`` parameter that the chosen ``shape`` does not use: the FMU ignores the value,
   so the run would not be the one the file describes;
+- **error** — a choice given both ways in the scenario (``preset = "pcc"`` and ``preset_code = 2``)
+  whose two values disagree: the FMU takes the code, and cannot tell a String left at its default
+  from one set to it, so without this check ``preset = "pcc"`` would be silently ignored;
 - **warning** — a controller (``AvskcController``, ``BaselineController``, ``AvsdcController``)
   not given all its estimate parameters: the FMU does use its documented defaults (the paper's
   PCC settings), which may be what the user wants, but they do not depend on the scenario's camera.
@@ -43,7 +46,8 @@ CONTROLLERS: dict[str, bool] = {
 def _selector(parameters: Mapping[str, object], fmu: LoadedFmu, name: str) -> str | None:
     """The value of a String parameter such as ``preset``: the item its Integer companion
     ``preset_code`` ≥ 1 selects (:mod:`wmr_fmu.model.choices`), else given, else the FMU's start
-    value (a code out of range, or disagreeing with the String, is the FMU's error)."""
+    value (a code out of range is the FMU's error; one disagreeing with the String is refused by
+    :func:`check_choice_agreement` first)."""
     choice = CHOICES[name]
     code = parameters.get(choice.code_name)
     if isinstance(code, int) and 1 <= code <= len(choice.items):
@@ -59,10 +63,40 @@ def _also(names: tuple[str, ...]) -> str:
     return f" (so are {', '.join(names[1:])})" if len(names) > 1 else ""
 
 
+def check_choice_agreement(scenario: Scenario, fmus: Mapping[str, LoadedFmu]) -> None:
+    """Raise :class:`WmrFmuError` naming both parameters when an instance sets a choice
+    (``preset``) and its companion (``preset_code``, an Integer in FMI 2.0, an Enumeration in
+    FMI 3.0 given by value or item name) to different items (:mod:`wmr_fmu.model.choices`).
+    A code of 0 (``use_preset``) defers to the String and agrees with anything."""
+    for name, spec in scenario.instances.items():
+        fmu, params = fmus[name], spec.parameters
+        for choice in CHOICES.values():
+            if choice.name not in params or choice.code_name not in params:
+                continue
+            if choice.name not in fmu.variables or choice.code_name not in fmu.variables:
+                continue
+            code = params[choice.code_name]
+            if isinstance(code, str):  # an FMI 3.0 Enumeration item name
+                code = 0 if code == choice.zero_item else choice.codes().get(code)
+            value = params[choice.name]
+            if (not isinstance(code, int) or isinstance(code, bool)
+                    or not 1 <= code <= len(choice.items) or not isinstance(value, str | bool)):
+                continue  # no item, or the wrong type: check_parameters names it
+            chosen = choice.text(choice.value_of(code))
+            if choice.text(value) != chosen:
+                raise WmrFmuError(
+                    f"{scenario.where(f'instances.{name}.parameters.{choice.code_name}')}: "
+                    f"{choice.code_name} = {params[choice.code_name]!r} selects {chosen!r} but "
+                    f"instances.{name}.parameters.{choice.name} = {value!r}: they disagree; set "
+                    "one of them (or both to the same item)"
+                )
+
+
 def check_parameter_use(scenario: Scenario, fmus: Mapping[str, LoadedFmu]) -> list[str]:
     """Raise :class:`WmrFmuError` for a parameter the FMU would ignore; the warnings (one line
     each, naming file and instance) for controllers left on their default estimates, also logged
     (logger ``wmr_fmu.parameter_use``)."""
+    check_choice_agreement(scenario, fmus)
     warnings: list[str] = []
     for name, spec in scenario.instances.items():
         fmu = fmus[name]

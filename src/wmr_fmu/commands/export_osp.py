@@ -19,6 +19,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_scenario_arguments(p)
     p.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
                    help="the folder to write")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=None,
+                   help="FMI version of our FMUs by name (as for wmr-fmu run --fmi); libcosim "
+                   "reads FMI 2.0 only, so an FMI 3.0 FMU is refused naming it")
     p.set_defaults(func=run)
 
 

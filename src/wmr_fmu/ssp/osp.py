@@ -3,6 +3,7 @@
 A folder with ``OspSystemStructure.xml`` (a ``stepSize`` per simulator, the parameters as
 ``InitialValues``) next to copies of the FMUs; the same checked system as the SSP export
 (:func:`wmr_fmu.ssp.export.checked_export`). :func:`read_osp_experiment` reads its times back.
+libcosim reads FMI 2.0 only: a system with an FMI 3.0 FMU is refused before anything is written.
 """
 
 from __future__ import annotations
@@ -60,6 +61,14 @@ def export_osp(
     out_dir = Path(out_dir)
     system = checked_export(scenario, resolve_fmu)
     try:
+        for name in scenario.instances:
+            fmu = system.fmu(name)
+            if fmu.fmi_version != 2:
+                raise WmrFmuError(
+                    f"{scenario.where(f'instances.{name}.fmu')}: {fmu.path} is FMI "
+                    f"{fmu.fmi_version}.0; libcosim (OSP) reads FMI 2.0 FMUs only: export FMI 2.0 "
+                    "variants (fmi = 2), or an SSP archive (wmr-fmu export-ssp --fmi 3)"
+                )
         xml = osp_system_structure_xml(system)
         out_dir.mkdir(parents=True, exist_ok=True)
         for member, path in system.distinct_fmus().items():
