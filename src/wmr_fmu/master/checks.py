@@ -132,6 +132,7 @@ def resolve_fmus(scenario: Scenario, resolve_fmu: FmuResolver | None = None,
                 if loaded_fmus is not None:
                     loaded_fmus[path] = fmus[path]
         instance_fmu[name] = fmus[path]
+        check_scalar_ports(scenario, name, fmus[path])
         if scenario.instances[name].solver_steps is not None and fmus[path].interface != "me":
             raise WmrFmuError(f"{scenario.where(f'instances.{name}.solver_steps')}: only for a "
                               f"model exchange FMU; {path} is a co-simulation FMU (it steps "
@@ -145,6 +146,20 @@ def resolve_fmus(scenario: Scenario, resolve_fmu: FmuResolver | None = None,
 
 # ------------------------------------------------------------------------------------------
 # single checks
+
+
+def check_scalar_ports(scenario: Scenario, instance: str, fmu: LoadedFmu) -> None:
+    """Refuse an FMI 3.0 array input or output (a variable with ``<Dimension>``): the master
+    reads, writes and records scalars only, so it would take the first element for the whole
+    array. Array parameters and locals are refused only when set (:func:`check_parameters`)."""
+    for v in fmu.model_description.modelVariables:
+        dims = getattr(v, "dimensions", None)
+        if dims and v.causality in ("input", "output"):
+            raise WmrFmuError(
+                f"{scenario.where(f'instances.{instance}.fmu')}: {fmu.path}: {v.causality} "
+                f"'{v.name}' is an array ({v.type} with {len(dims)} dimension(s)); the master "
+                "connects and records scalar variables only"
+            )
 
 
 def variable_of(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu], instance: str,
@@ -247,6 +262,11 @@ def check_parameters(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu],
         if var.causality != "parameter":
             raise WmrFmuError(f"{where}: '{instance}.{pname}' is {_a(var.causality)}, "
                               "not a parameter")
+        if fmu.fmi_version == 3 and any(
+                getattr(v, "dimensions", None) for v in fmu.model_description.modelVariables
+                if v.name == pname):
+            raise WmrFmuError(f"{where}: '{instance}.{pname}' is an array parameter; a scenario "
+                              "sets scalar parameters only")
         values.append((var, check_parameter_value(where, var, value)))
     return values
 

@@ -240,6 +240,14 @@ class Fmu3ModelInstance(Fmu3Instance):
                               "integrator handles no state events")
         f["fmi3GetNumberOfContinuousStates"](comp, ctypes.byref(count))
         self.n_states = n = count.value
+        md = self.fmu.model_description
+        for what, declared, reported in (
+                ("event indicators", md.numberOfEventIndicators, 0),
+                ("continuous states", md.numberOfContinuousStates, n)):
+            if declared != reported:  # modelDescription.xml and binary from different builds
+                raise WmrFmuError(
+                    f"{self.fmu.where}: '{self.name}' ({self.fmu.model_name}): modelDescription.xml "
+                    f"of {self.fmu.path} declares {declared} {what}, its binary reports {reported}")
         exit_init = f["fmi3ExitInitializationMode"]
         update = f["fmi3UpdateDiscreteStates"]
         continuous = f["fmi3EnterContinuousTimeMode"]
