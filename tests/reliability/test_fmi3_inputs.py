@@ -1,0 +1,246 @@
+"""Hostile input to the FMI 3.0 surface, through the real command line (a subprocess each, or one
+batch process for many): scenario keys (``fmi``, ``solver_steps``), Enumeration parameters and
+choice companions, damaged FMI 3.0 archives, OSP export of FMI 3.0 systems and Ctrl-C during an
+FMI 3.0 run. Every case must end with one line naming the thing at fault and exit 2 (or 130 for
+Ctrl-C, with every row computed so far) — never a traceback, a signal or a silently ignored
+setting.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import zipfile
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from .support import SCENARIOS, count, run_batch, run_cli, scenario_on
+from .test_signals import _check_run_try, _interrupt_run
+
+RUN = ("--stop-time", "0.05", "--no-plots", "--no-progress")
+TOP = 'reference = "upcc"'
+_SUBSTEPS = "substeps = 5  # RK4 steps per communication step\n"
+
+
+def _rewrite(src: Path, dst: Path, edit_md: Callable[[str], str]) -> Path:
+    """A copy of FMU ``src`` whose modelDescription.xml is ``edit_md(text)``."""
+    with zipfile.ZipFile(src) as zi, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zo:
+        for info in zi.infolist():
+            data = zi.read(info)
+            if info.filename == "modelDescription.xml":
+                data = edit_md(data.decode("utf-8")).encode("utf-8")
+            zo.writestr(info.filename, data)
+    return dst
+
+
+def _with_plant(scenario: Path, plant: Path, out: Path) -> Path:
+    """``scenario`` with the plant instance on the FMU file ``plant`` (a model exchange one: no
+    ``substeps``)."""
+    text = re.sub(r'(\[instances\.plant\]\nfmu = )"[^"]*"', rf'\1"{plant}"',
+                  scenario.read_text(encoding="utf-8"))
+    if "ME" in plant.stem or "_me" in plant.stem:
+        text = text.replace(_SUBSTEPS, "")
+    out.write_text(text, encoding="utf-8")
+    return out
+
+
+def _one_error(run, command: str = "run") -> str:  # type: ignore[no-untyped-def]
+    assert run.returncode == 2, (run.returncode, run.stderr[-2000:])
+    assert "Traceback" not in run.stderr, run.stderr[-3000:]
+    lines = [line for line in run.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"wmr-fmu {command}: error: "), run.stderr
+    return lines[0]
+
+
+# ------------------------------------------------------------------- choices given both ways
+@pytest.mark.parametrize(("fmi", "sets"), [
+    ("3", ["camera.preset=pcc", "camera.preset_code=upcc"]),  # Enumeration by item name
+    ("3", ["camera.preset=pcc", "camera.preset_code=2"]),  # ... by value
+    ("2", ["camera.preset=pcc", "camera.preset_code=2"]),  # FMI 2.0 Integer
+    ("3", ["plant.mode=kinematic", "plant.mode_code=dynamic"]),
+])
+def test_a_choice_and_its_code_that_disagree_are_one_line_naming_both(
+        tmp_path: Path, fmi: str, sets: list[str]) -> None:
+    """``preset = "pcc"`` (the String's default) and ``preset_code = 2`` (upcc): the FMU takes
+    the code and cannot tell a String set to its default from one left there, so before the
+    scenario check this ran the UPCC camera with ``preset = "pcc"`` silently ignored."""
+    args = [a for s in sets for a in ("--set", s)]
+    run = run_cli("run", "upcc", "--fmi", fmi, "--out", str(tmp_path / "out"), *args, *RUN)
+    line = _one_error(run)
+    name, code = (s.split("=")[0].split(".")[1] for s in sets)
+    assert f"parameters.{code}" in line and f"parameters.{name}" in line, line
+    assert "disagree" in line, line
+    assert not (tmp_path / "out" / "result.csv").exists()
+    ssp = run_cli("export-ssp", "upcc", "--fmi", fmi, "-o", str(tmp_path / "u.ssp"), *args)
+    assert "disagree" in _one_error(ssp, "export-ssp")
+    assert not (tmp_path / "u.ssp").exists()
+
+
+def test_a_choice_and_its_code_that_agree_run(tmp_path: Path) -> None:
+    run = run_cli("run", "upcc", "--fmi", "3", "--out", str(tmp_path / "out"), "--set",
+                  "camera.preset=upcc", "--set", "camera.preset_code=upcc", *RUN)
+    assert run.returncode == 0, run.stderr
+
+
+# ------------------------------------------------------------------- OSP export of FMI 3.0
+def test_export_osp_refuses_fmi3_fmus_naming_them(tmp_path: Path,
+                                                  built_fmus3: dict[str, Path]) -> None:
+    """libcosim reads FMI 2.0 only: before, ``export-osp`` wrote an OspSystemStructure.xml over
+    FMI 3.0 FMUs (a top-level ``fmi = 3``, an FMU by path) that libcosim cannot load."""
+    scenario = scenario_on("upcc", built_fmus3, tmp_path / "sc")
+    top = tmp_path / "top3.toml"
+    top.write_text((tmp_path / "sc" / "upcc.toml").read_text(encoding="utf-8").replace(
+        'reference = "upcc"', 'reference = "upcc"\nfmi = 3'), encoding="utf-8")
+    me = _with_plant(scenario, built_fmus3["WmrPlantME"], tmp_path / "upcc_me.toml")
+    for k, args in enumerate((["--fmi", "3", "upcc"], [str(scenario)], [str(me)])):
+        out = tmp_path / f"osp{k}"
+        line = _one_error(run_cli("export-osp", "-o", str(out), *args), "export-osp")
+        assert "instances.plant.fmu" in line and "is FMI 3.0" in line and "libcosim" in line, line
+        assert not out.exists(), list(out.iterdir())
+    ok = run_cli("export-osp", "--fmi", "2", "-o", str(tmp_path / "osp2"), "upcc")
+    assert ok.returncode == 0 and (tmp_path / "osp2" / "OspSystemStructure.xml").is_file(), ok.stderr
+
+
+# ------------------------------------------------------------------- damaged FMI 3.0 FMUs
+def _array_output(text: str) -> str:
+    return re.sub(r'(<Float64 name="x_b"[^>]*?)\s*/>', r'\1><Dimension start="3"/></Float64>',
+                  text, count=1)
+
+
+def _array_parameter(text: str) -> str:
+    return re.sub(r'(<Float64 name="x0"[^>]*?)\s*/>', r'\1><Dimension start="2"/></Float64>',
+                  text, count=1)
+
+
+def _event_indicator(text: str) -> str:
+    vr = re.search(r'<Float64 name="x_b" valueReference="(\d+)"', text).group(1)  # type: ignore[union-attr]
+    return text.replace("</ModelStructure>", f'<EventIndicator valueReference="{vr}"/>\n'
+                        "</ModelStructure>")
+
+
+def _no_states(text: str) -> str:
+    return re.sub(r"\s*<ContinuousStateDerivative[^>]*/>", "", text)
+
+
+@pytest.mark.parametrize(("fmu", "edit", "message"), [
+    ("WmrPlant", _array_output, r"output 'x_b' is an array \(Float64 with 1 dimension"),
+    ("WmrPlant", _array_parameter, r"parameters\.x0: 'plant\.x0' is an array parameter"),
+    ("WmrPlantME", _event_indicator, r"declares 1 event indicators, its binary reports 0"),
+    ("WmrPlantME", _no_states, r"declares 0 continuous states, its binary reports 5"),
+])
+def test_damaged_fmi3_model_description_is_one_line(
+        tmp_path: Path, built_fmus3: dict[str, Path], fmu: str, edit: Callable[[str], str],
+        message: str) -> None:
+    """Before: an array output ran as its first element (connected and recorded as a scalar),
+    an array parameter was set as a scalar, and a model exchange FMU whose modelDescription.xml
+    and binary disagree on event indicators or states ran on the binary's word."""
+    scenario = scenario_on("upcc", built_fmus3, tmp_path / "sc")
+    damaged = _rewrite(built_fmus3[fmu], tmp_path / f"{fmu}_{edit.__name__.strip('_')}.fmu", edit)
+    case = _with_plant(scenario, damaged, tmp_path / "case.toml")
+    out = tmp_path / "out"
+    line = _one_error(run_cli("run", str(case), "--out", str(out), *RUN))
+    assert re.search(message, line) and "plant" in line, line
+    assert not (out / "result.csv").exists()
+
+
+# ------------------------------------------------------------------- what was already clean
+def test_fmi3_scenario_keys_and_damaged_archives_are_one_line_each(
+        tmp_path: Path, built_fmus: dict[str, Path], built_fmus3: dict[str, Path]) -> None:
+    """The probe's cases that were right on arrival, kept so that they stay right: one batch
+    process, each case one ``error:`` line naming the key / file at fault, exit 2."""
+    text = (SCENARIOS / "upcc.toml").read_text(encoding="utf-8")  # our FMUs by name
+    plant = built_fmus3["WmrPlant"]
+    me_text = text.replace('fmu = "WmrPlant"', 'fmu = "WmrPlantME"').replace(_SUBSTEPS, "")
+    cases: dict[str, tuple[str, str]] = {  # name → (scenario text, expected text in the line)
+        "fmi = 4": (text.replace(TOP, TOP + "\nfmi = 4"), "fmi: must be 2 or 3"),
+        'fmi = "3"': (text.replace(TOP, TOP + '\nfmi = "3"'),
+                      "fmi: expected integer, got string"),
+        "fmi = true": (text.replace(TOP, TOP + "\nfmi = true"),
+                       "fmi: expected integer, got boolean"),
+        "instance fmi = 4": (text.replace('fmu = "WmrPlant"', 'fmu = "WmrPlant"\nfmi = 4'),
+                             "instances.plant.fmi: must be 2 or 3"),
+        "fmi 3 on an FMI 2 file": (
+            text.replace('fmu = "WmrPlant"', f'fmu = "{built_fmus["WmrPlant"]}"\nfmi = 3'),
+            "asks for FMI 3.0 but"),
+        "fmi 2 on an FMI 3 file": (
+            text.replace('fmu = "WmrPlant"', f'fmu = "{plant}"\nfmi = 2'), "asks for FMI 2.0 but"),
+        "WmrPlantME with fmi = 2": (me_text.replace('fmu = "WmrPlantME"',
+                                                    'fmu = "WmrPlantME"\nfmi = 2'),
+                                    "exists only as FMI 3.0"),
+        "solver_steps = 0": (me_text.replace('fmu = "WmrPlantME"',
+                                             'fmu = "WmrPlantME"\nsolver_steps = 0'),
+                             "solver_steps: must be >= 1"),
+        "solver_steps = 1.5": (me_text.replace('fmu = "WmrPlantME"',
+                                               'fmu = "WmrPlantME"\nsolver_steps = 1.5'),
+                               "solver_steps: expected integer"),
+        'solver_steps = "x"': (me_text.replace('fmu = "WmrPlantME"',
+                                               'fmu = "WmrPlantME"\nsolver_steps = "x"'),
+                               "solver_steps: expected integer"),
+        "solver_steps on CS": (text.replace('fmu = "WmrPlant"', 'fmu = "WmrPlant"\nfmi = 3\n'
+                                            "solver_steps = 2"), "only for a model exchange FMU"),
+        "unknown item": (text.replace('preset = "upcc"', 'preset_code = "nosuch"')
+                         .replace(TOP, TOP + "\nfmi = 3"),
+                         "'nosuch' is not an item of the Enumeration"),
+        "float item": (text.replace('preset = "upcc"', "preset_code = 1.5")
+                       .replace(TOP, TOP + "\nfmi = 3"),
+                       "Enumeration parameter needs an integer or an item name"),
+        "negative item": (text.replace('preset = "upcc"', "preset_code = -1")
+                          .replace(TOP, TOP + "\nfmi = 3"),
+                          "-1 is not the value of an item"),
+        "bool item": (text.replace('preset = "upcc"', "preset_code = true")
+                      .replace(TOP, TOP + "\nfmi = 3"),
+                      "needs an integer or an item name, got True"),
+    }
+    truncated = tmp_path / "truncated.fmu"
+    truncated.write_bytes(plant.read_bytes()[: plant.stat().st_size // 2])
+    token = _rewrite(plant, tmp_path / "token.fmu", lambda t: re.sub(
+        r'instantiationToken="[^"]*"', 'instantiationToken="{00000000-0000-0000-0000-0000}"', t))
+    no_cs = _rewrite(plant, tmp_path / "nocs.fmu",
+                     lambda t: re.sub(r"<CoSimulation.*?(/>|</CoSimulation>)", "", t, flags=re.S))
+    cases["truncated FMI 3"] = (text.replace('fmu = "WmrPlant"', f'fmu = "{truncated}"'),
+                                "not a zip archive")
+    cases["wrong instantiationToken"] = (text.replace('fmu = "WmrPlant"', f'fmu = "{token}"'),
+                                         "wrong instantiationToken")
+    cases["no CoSimulation element"] = (text.replace('fmu = "WmrPlant"', f'fmu = "{no_cs}"'),
+                                        "is not a co-simulation FMU")
+    argvs, expected = [], []
+    for k, (name, (body, want)) in enumerate(cases.items()):
+        path = tmp_path / f"case{k}.toml"
+        path.write_text(body, encoding="utf-8")
+        argvs.append(["run", str(path), "--out", str(tmp_path / f"out{k}"), *RUN])
+        expected.append((name, want))
+    for fmu in (truncated, no_cs):
+        argvs.append(["info", str(fmu)])
+        expected.append((f"info {fmu.name}", fmu.name))
+    records, _, batch = run_batch(argvs, tmp_path / "cases.json")
+    assert len(records) == len(argvs), batch.stderr[-3000:]
+    problems = []
+    for (name, want), rec in zip(expected, records, strict=True):
+        lines = [line for line in rec["stderr"].splitlines() if line.strip()]
+        ok = (rec["traceback"] is None and rec["rc"] == 2 and len(lines) == 1
+              and want in lines[0] and ": error: " in lines[0])
+        if not ok:
+            problems.append(f"{name}: rc {rec['rc']}, {rec['stderr'][-500:]}{rec['traceback']}")
+    count("fmi3 inputs: clean cases", len(argvs))
+    assert not problems, "\n".join(problems)
+
+
+# ------------------------------------------------------------------- Ctrl-C on FMI 3.0
+def test_sigint_during_an_fmi3_and_model_exchange_run_keeps_every_row(
+        tmp_path: Path, built_fmus3: dict[str, Path]) -> None:
+    """Ctrl-C during an FMI 3.0 co-simulation run and a run with the model exchange plant: exit
+    130, meta.json interrupted with every instance freed, the rows a prefix of an uninterrupted
+    run's (byte for byte)."""
+    cs = scenario_on("upcc", built_fmus3, tmp_path / "sc")
+    me = _with_plant(cs, built_fmus3["WmrPlantME"], tmp_path / "upcc_me.toml")
+    for k, (scenario, delay) in enumerate(((cs, 0.2), (me, 0.3))):
+        t = _interrupt_run(scenario, tmp_path / f"try{k}", signal.SIGINT, delay)
+        until = json.loads((t.out / "meta.json").read_text(encoding="utf-8"))["simulated_until"]
+        ref = run_cli("run", str(scenario), "--out", str(tmp_path / f"ref{k}"), "--stop-time",
+                      f"{int(until) + 1}", "--no-plots", "--no-progress")
+        assert ref.returncode == 0, ref.stderr
+        rows = (tmp_path / f"ref{k}" / "result.csv").read_text(encoding="utf-8").splitlines()
+        _check_run_try(t, rows)
