@@ -8,6 +8,8 @@ apply to the FMUs of those model names:
 - **error** — a ``CameraSensor`` pose or intrinsic parameter while ``preset`` is not ``custom``, an
   ``ImageTrajectory`` parameter that the chosen ``shape`` does not use: the FMU ignores the value,
   so the run would not be the one the file describes;
+- **error** — ``substeps`` on the model exchange plant ``WmrPlantME``: it declares the CS plant's
+  parameter but never steps itself (the master's ``solver_steps`` is what sets its integration);
 - **error** — a choice given both ways in the scenario (``preset = "pcc"`` and ``preset_code = 2``)
   whose two values disagree: the FMU takes the code, and cannot tell a String left at its default
   from one set to it, so without this check ``preset = "pcc"`` would be silently ignored;
@@ -34,6 +36,10 @@ if TYPE_CHECKING:
 
 #: The warnings' logger (a sweep worker silences it: the same warning for every run).
 log = logging.getLogger(__name__)
+
+#: Parameters of our model exchange FMUs that only their co-simulation twin uses (the ME plant
+#: inherits the CS plant's ports; the host, not ``substeps``, sets how it is integrated).
+MODEL_EXCHANGE_IGNORED: dict[str, tuple[str, ...]] = {"WmrPlantME": ("substeps",)}
 
 #: Our controllers and whether they are the dynamic one (with φ̂_d).
 CONTROLLERS: dict[str, bool] = {
@@ -119,6 +125,15 @@ def check_parameter_use(scenario: Scenario, fmus: Mapping[str, LoadedFmu]) -> li
                     f"shape = {shape!r}{_also(ignored)}: {model} uses only "
                     f"{', '.join(TRAJECTORY_PARAMETERS[shape])} for it; remove it or choose the "
                     "shape it belongs to"
+                )
+        elif model in MODEL_EXCHANGE_IGNORED and fmu.interface == "me":
+            ignored = tuple(n for n in MODEL_EXCHANGE_IGNORED[model] if n in params)
+            if ignored:
+                raise WmrFmuError(
+                    f"{scenario.where(f'instances.{name}.parameters.{ignored[0]}')}: ignored by "
+                    f"{model}{_also(ignored)}: a model exchange FMU does not step itself, the "
+                    "master integrates it; remove it and set the instance's solver_steps instead "
+                    "(docs/master.md)"
                 )
         elif model in CONTROLLERS:
             names = [n for n in estimate_parameter_names(CONTROLLERS[model]) if n in fmu.variables]

@@ -244,3 +244,49 @@ def test_sigint_during_an_fmi3_and_model_exchange_run_keeps_every_row(
         assert ref.returncode == 0, ref.stderr
         rows = (tmp_path / f"ref{k}" / "result.csv").read_text(encoding="utf-8").splitlines()
         _check_run_try(t, rows)
+
+
+# ------------------------------------------------------------------- the model exchange plant
+def _me_scenario(tmp_path: Path) -> Path:
+    """upcc with the plant ``WmrPlantME`` by name (FMI 3.0 only), solver_steps for substeps."""
+    text = (SCENARIOS / "upcc.toml").read_text(encoding="utf-8").replace(
+        'fmu = "WmrPlant"', 'fmu = "WmrPlantME"\nsolver_steps = 5').replace(_SUBSTEPS, "")
+    path = tmp_path / "upcc_me.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_substeps_on_the_model_exchange_plant_is_refused(tmp_path: Path) -> None:
+    """WmrPlantME declares the CS plant's ``substeps`` but never steps itself: before, a
+    scenario setting it (as the CS plant's did) ran with it silently ignored."""
+    scenario = _me_scenario(tmp_path)
+    line = _one_error(run_cli("run", str(scenario), "--out", str(tmp_path / "out"), "--set",
+                              "plant.substeps=5", *RUN))
+    assert "instances.plant.parameters.substeps: ignored by WmrPlantME" in line, line
+    assert "solver_steps" in line, line
+    ok = run_cli("run", str(scenario), "--out", str(tmp_path / "ok"), *RUN)
+    assert ok.returncode == 0, ok.stderr
+
+
+def test_sweep_on_the_model_exchange_plant_by_name_keeps_its_failed_run(tmp_path: Path) -> None:
+    """A sweep whose base names ``WmrPlantME``: before, the sweep driver refused the whole sweep
+    ("unknown FMU name 'WmrPlantME'") although ``wmr-fmu run`` takes it; now each run runs,
+    and a run with a bad Enumeration value is recorded invalid naming it, the others kept."""
+    base = _me_scenario(tmp_path)
+    base.write_text(base.read_text(encoding="utf-8").replace(TOP, TOP + "\nfmi = 3"),
+                    encoding="utf-8")
+    (tmp_path / "sweep.toml").write_text(
+        'name = "me-sweep"\nbase = "upcc_me.toml"\nstop_time = 0.1\nseed = 1\n'
+        '[run]\ntimeout = 60.0\n[grid]\n"camera.preset_code" = ["upcc", "nosuch"]\n',
+        encoding="utf-8")
+    out = tmp_path / "sweep"
+    run = run_cli("sweep", str(tmp_path / "sweep.toml"), "--out", str(out), "--workers", "1",
+                  "--no-progress", timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    import csv
+
+    with (out / "runs.csv").open(encoding="utf-8", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["status"] for r in rows] == ["ok", "invalid"], rows
+    assert "'nosuch' is not an item of the Enumeration" in rows[1]["message"], rows[1]
+    assert rows[0]["final_error_px"] not in ("", "nan"), rows[0]

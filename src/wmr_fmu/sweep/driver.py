@@ -92,6 +92,7 @@ def _collect_fmus(sweep: Sweep, runs: list[RunSpec]) -> tuple[dict[str, bytes], 
     """FMU bytes by bundle key, and instance-fmu text -> key, for every FMU the runs use."""
     from .. import fmubuild
     from ..archive_safety import read_model_description
+    from ..master.checks import _fmi3_only, fmu_path_of
 
     by_text: dict[str, str] = {}
     bundle: dict[str, bytes] = {}
@@ -108,6 +109,8 @@ def _collect_fmus(sweep: Sweep, runs: list[RunSpec]) -> tuple[dict[str, bytes], 
                 path = run.scenario.resolve_fmu_path(spec)
             elif spec.fmu in fmubuild.FMU_NAMES:  # its FMI 3.0 variant if the run asks for it
                 path = Path(fmubuild.ensure_built(spec.fmu, **({"fmi": fmi} if fmi != 2 else {})))
+            elif _fmi3_only(spec.fmu):  # WmrPlantME: as the master resolves it (FMI 3.0 only)
+                path = fmu_path_of(run.scenario, name)
             else:
                 raise WmrFmuError(f"{where}: unknown FMU name '{spec.fmu}' (ours: "
                                   f"{', '.join(fmubuild.FMU_NAMES)}; or give a path ending in .fmu)")
