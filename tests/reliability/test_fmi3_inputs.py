@@ -290,3 +290,32 @@ def test_sweep_on_the_model_exchange_plant_by_name_keeps_its_failed_run(tmp_path
     assert [r["status"] for r in rows] == ["ok", "invalid"], rows
     assert "'nosuch' is not an item of the Enumeration" in rows[1]["message"], rows[1]
     assert rows[0]["final_error_px"] not in ("", "nan"), rows[0]
+
+
+def _extra_output(kind: str) -> Callable[[str], str]:
+    def edit(text: str) -> str:
+        start = "0.5" if kind == "Float32" else "3"
+        return text.replace("</ModelVariables>", (
+            f'<{kind} name="extra" valueReference="9100" causality="output" variability="discrete"'
+            f' initial="exact" start="{start}"/>\n</ModelVariables>')).replace(
+            "<ModelStructure>", '<ModelStructure>\n<Output valueReference="9100"/>')
+    return edit
+
+
+@pytest.mark.parametrize("kind", ["Float32", "Int64"])
+def test_an_output_the_default_record_leaves_out_is_a_warning(
+        tmp_path: Path, built_fmus3: dict[str, Path], kind: str) -> None:
+    """The default ``record`` is every output; one of an FMI 3.0 type the master does not record
+    (Float32, Int64, ...) was left out of result.csv without a word before."""
+    scenario = scenario_on("upcc", built_fmus3, tmp_path / "sc")
+    fmu = _rewrite(built_fmus3["WmrPlant"], tmp_path / f"plant_{kind}.fmu", _extra_output(kind))
+    case = _with_plant(scenario, fmu, tmp_path / "case.toml")
+    out = tmp_path / "out"
+    run = run_cli("run", str(case), "--out", str(out), *RUN)
+    assert run.returncode == 0, run.stderr
+    warnings = [line for line in run.stderr.splitlines() if "not recorded" in line]
+    assert len(warnings) == 1 and f"plant.extra ({kind})" in warnings[0], run.stderr
+    meta = json.loads((out / "meta.json").read_text(encoding="utf-8"))
+    assert any(f"plant.extra ({kind})" in w for w in meta["warnings"]), meta["warnings"]
+    header = (out / "result.csv").read_text(encoding="utf-8").splitlines()[0]
+    assert "plant.extra" not in header and "plant.x_b" in header

@@ -299,6 +299,25 @@ def check_recorded(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu]) ->
     return recorded
 
 
+def unrecorded_outputs(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu]) -> list[str]:
+    """A warning (also logged) when the default ``record`` (every output) leaves out outputs of
+    a type the master does not record (an FMI 3.0 Float32, Int64, UInt8, Binary, Clock ...; a
+    String), so that a column missing from ``result.csv`` is never a silent surprise."""
+    if scenario.record is not None:
+        return []
+    left = [f"{name}.{v.name} ({type_label(v)})" for name in scenario.instances
+            for v in instance_fmu[name].outputs() if v.type not in NUMERIC_TYPES]
+    if not left:
+        return []
+    from ..parameter_use import log
+
+    warning = (f"{scenario.where('record')}: not recorded (default: every output): "
+               f"{', '.join(left[:4])}{', ...' if len(left) > 4 else ''}: the master records "
+               "Float64/Real, Int32/Integer, Boolean and Enumeration outputs only")
+    log.warning("%s", warning)
+    return [warning]
+
+
 def check_no_algebraic_loop(scenario: Scenario, edges: list[Edge],
                             feedthrough: Mapping[str, Mapping[str, tuple[str, ...]]]) -> None:
     loop = find_algebraic_loop(edges, feedthrough)
@@ -334,6 +353,7 @@ def check_scenario(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu]) ->
                   for name in scenario.instances}
     warnings = check_parameter_use(scenario, dict(instance_fmu))
     recorded = check_recorded(scenario, instance_fmu)
+    warnings += unrecorded_outputs(scenario, instance_fmu)
     feedthrough = {n: instance_fmu[n].feedthrough for n in scenario.instances}
     check_no_algebraic_loop(scenario, edges, feedthrough)
     return CheckedScenario(scenario, dict(instance_fmu), edges, parameters, recorded,
