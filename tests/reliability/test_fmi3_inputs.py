@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import signal
 import zipfile
 from collections.abc import Callable
@@ -319,3 +320,25 @@ def test_an_output_the_default_record_leaves_out_is_a_warning(
     assert any(f"plant.extra ({kind})" in w for w in meta["warnings"]), meta["warnings"]
     header = (out / "result.csv").read_text(encoding="utf-8").splitlines()[0]
     assert "plant.extra" not in header and "plant.x_b" in header
+
+
+# ------------------------------------------------------------------- info / validate
+def test_info_and_validate_take_the_model_exchange_plant_by_name(tmp_path: Path,
+                                                                  built_fmus3: dict[str, Path]) -> None:
+    """``wmr-fmu run`` takes ``fmu = "WmrPlantME"`` by name; before, ``info WmrPlantME`` and
+    ``validate WmrPlantME`` said it was "not one of ours"."""
+    info = run_cli("info", "WmrPlantME")
+    assert info.returncode == 0 and "FMI 3.0 model exchange" in info.stdout, info.stderr
+    (tmp_path / "build" / "fmi3").mkdir(parents=True)
+    shutil.copy2(built_fmus3["WmrPlantME"], tmp_path / "build" / "fmi3" / "WmrPlantME.fmu")
+    valid = run_cli("validate", "--dir", str(tmp_path / "build"), "WmrPlantME")
+    assert valid.returncode == 0 and "no problems found" in valid.stdout, valid.stderr
+
+
+def test_validate_reports_an_fmi_version_run_refuses(tmp_path: Path,
+                                                     built_fmus3: dict[str, Path]) -> None:
+    """fmiVersion="3.1": ``run`` refuses it, ``validate`` said "no problems found" before."""
+    fmu = _rewrite(built_fmus3["WmrPlant"], tmp_path / "v31.fmu",
+                   lambda t: t.replace('fmiVersion="3.0"', 'fmiVersion="3.1"'))
+    valid = run_cli("validate", str(fmu))
+    assert _one_error(valid, "validate") and "fmiVersion 3.1" in valid.stdout, valid.stdout

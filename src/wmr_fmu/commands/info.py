@@ -79,8 +79,12 @@ def run(args: argparse.Namespace) -> int:
                  for n in names}
         print(reference_markdown(paths), end="")
         return 0
+    from .. import fmubuild3
+
     if args.fmu in fmubuild.FMU_NAMES and args.dir is None:
         path = fmubuild.ensure_built(args.fmu)
+    elif args.fmu in fmubuild3.ME_FMUS and args.dir is None:  # WmrPlantME: FMI 3.0 only
+        path = fmubuild.ensure_built(args.fmu, fmi=3)
     else:
         path = resolve_fmu(args.fmu, args.dir)
     md, rows = port_rows(path)

@@ -17,10 +17,20 @@ def resolve_fmu(text: str, build_dir: Path | None = None) -> Path:
         if not path.is_file():
             raise WmrFmuError(f"FMU {text}: {path} does not exist; run 'wmr-fmu build' first")
         return path
+    from .. import fmubuild3
+
+    if text in fmubuild3.ME_FMUS:  # WmrPlantME: FMI 3.0 only, in the build directory's fmi3/
+        path = (build_dir / fmubuild3.SUBDIR if build_dir else fmubuild3.DEFAULT_BUILD_DIR) / (
+            f"{text}.fmu")
+        if not path.is_file():
+            raise WmrFmuError(f"FMU {text}: {path} does not exist; run 'wmr-fmu build --fmi 3' "
+                              "first")
+        return path
     path = Path(text)
     if not path.is_file():
         raise WmrFmuError(
-            f"FMU '{text}': no such file and not one of ours ({', '.join(fmubuild.FMU_NAMES)})"
+            f"FMU '{text}': no such file and not one of ours "
+            f"({', '.join(fmubuild3.FMU_NAMES)})"
         )
     return path
 
@@ -37,6 +47,8 @@ def metadata_problems(path: Path) -> list[str]:
         if var.type in ("Real", "Float64") and not (
                 var.unit or (var.declaredType and var.declaredType.unit)):
             problems.append(f"{var.type} variable {var.name!r} has no unit")
+    if md.fmiVersion not in ("2.0", "3.0"):  # what wmr-fmu run would refuse
+        problems.append(f"fmiVersion {md.fmiVersion}: wmr-fmu runs FMI 2.0 and 3.0 FMUs only")
     interface = md.coSimulation or md.modelExchange  # FMI 3.0 WmrPlantME: model exchange
     if interface is None or (md.coSimulation is None and md.fmiVersion != "3.0"):
         problems.append("not a co-simulation FMU")
