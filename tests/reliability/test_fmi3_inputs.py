@@ -342,3 +342,24 @@ def test_validate_reports_an_fmi_version_run_refuses(tmp_path: Path,
                    lambda t: t.replace('fmiVersion="3.0"', 'fmiVersion="3.1"'))
     valid = run_cli("validate", str(fmu))
     assert _one_error(valid, "validate") and "fmiVersion 3.1" in valid.stdout, valid.stdout
+
+
+# ------------------------------------------------------------------- SSP of FMI 3.0 components
+def test_an_fmi3_ssp_runs_as_exported_and_says_when_fmi_does_not_apply(tmp_path: Path) -> None:
+    """``export-ssp --fmi 3`` then ``run`` of the archive gives the rows of ``run --fmi 3``; with
+    ``--fmi 2`` the archive's FMI 3.0 files still run (a file is what it is) — before, without a
+    word that ``--fmi 2`` had no effect; now one WARNING line says so."""
+    ssp = tmp_path / "upcc3.ssp"
+    assert run_cli("export-ssp", "upcc", "--fmi", "3", "-o", str(ssp)).returncode == 0
+    direct = run_cli("run", "upcc", "--fmi", "3", "--out", str(tmp_path / "direct"), *RUN)
+    assert direct.returncode == 0, direct.stderr
+    rows = (tmp_path / "direct" / "result.csv").read_text(encoding="utf-8")
+    for fmi in ("3", "2"):
+        out = tmp_path / f"ssp{fmi}"
+        run = run_cli("run", str(ssp), "--fmi", fmi, "--out", str(out), *RUN)
+        assert run.returncode == 0, run.stderr
+        assert (out / "result.csv").read_text(encoding="utf-8") == rows
+        meta = json.loads((out / "meta.json").read_text(encoding="utf-8"))
+        assert {i["fmi"] for i in meta["instances"].values()} == {3}
+        warnings = [line for line in run.stderr.splitlines() if "has no effect" in line]
+        assert len(warnings) == 1 and f"--fmi {fmi} has no effect" in warnings[0], run.stderr

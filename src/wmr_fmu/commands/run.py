@@ -84,6 +84,14 @@ def _run(args: argparse.Namespace, stop: StopRequest) -> int:
         from dataclasses import replace
 
         scenario = replace(scenario, fmi=args.fmi)
+        if not any(not s.fmu_is_path and s.fmi is None for s in scenario.instances.values()):
+            import logging
+
+            logging.getLogger("wmr_fmu.run").warning(
+                "--fmi %d has no effect on %s: it picks the version of our FMUs named without "
+                "an fmi key of their own, and every instance here is an FMU file or has its own "
+                "fmi key (an FMU file is what it is; for an SSP archive: export-ssp --fmi %d)",
+                args.fmi, args.scenario, args.fmi)
     out = args.out if args.out is not None else Path("results") / scenario.name
     if args.step_timeout is not None:
         from ..watchdog import run_with_watchdog  # per-call timeout (wmr_fmu.watchdog, issue 8)
