@@ -363,3 +363,20 @@ def test_an_fmi3_ssp_runs_as_exported_and_says_when_fmi_does_not_apply(tmp_path:
         assert {i["fmi"] for i in meta["instances"].values()} == {3}
         warnings = [line for line in run.stderr.splitlines() if "has no effect" in line]
         assert len(warnings) == 1 and f"--fmi {fmi} has no effect" in warnings[0], run.stderr
+
+
+def test_an_fmi3_fmu_without_a_binary_for_this_platform_names_what_it_has(
+        tmp_path: Path, built_fmus3: dict[str, Path]) -> None:
+    """Before: FMPy's ``Cannot find shared library /tmp/wmr_fmu_fmu_…/binaries/…`` (a temporary
+    folder the user never saw, and not what the archive does have)."""
+    src = built_fmus3["WmrPlant"]
+    moved = tmp_path / "elsewhere.fmu"
+    with zipfile.ZipFile(src) as zi, zipfile.ZipFile(moved, "w", zipfile.ZIP_DEFLATED) as zo:
+        for info in zi.infolist():
+            name = re.sub(r"^binaries/[^/]+/", "binaries/aarch64-darwin/", info.filename)
+            zo.writestr(name, zi.read(info))
+    case = _with_plant(scenario_on("upcc", built_fmus3, tmp_path / "sc"), moved,
+                       tmp_path / "case.toml")
+    line = _one_error(run_cli("run", str(case), "--out", str(tmp_path / "out"), *RUN))
+    assert f"{moved} has no binary for this platform (binaries/" in line, line
+    assert "it has binaries for aarch64-darwin)" in line and "/tmp/wmr_fmu_fmu_" not in line, line

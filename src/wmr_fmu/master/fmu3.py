@@ -95,6 +95,27 @@ class Fmu3Instance(FmuInstance):
             self.name.encode("utf-8"), self.fmu.guid.encode("utf-8"), resources, False, True,
             False, False, None, 0, ctypes.c_void_p(env), callback, self._intermediate)
 
+    def _no_binary(self, unzip: Any) -> str | None:
+        """``"PATH has no binary for this platform …"`` when the extracted FMU lacks
+        ``binaries/<platform>/<modelIdentifier>.<ext>`` (FMI 3.0 platform tuple), naming the
+        platforms the archive has; else None (the loader's own message is then the one)."""
+        import zipfile
+
+        from fmpy import platform_tuple, sharedLibraryExtension
+
+        member = f"binaries/{platform_tuple}/{self.fmu.model_identifier}{sharedLibraryExtension}"
+        if (unzip / member).is_file():
+            return None
+        try:
+            with zipfile.ZipFile(self.fmu.path) as zf:
+                names = zf.namelist()
+        except (OSError, zipfile.BadZipFile):
+            names = []
+        others = sorted({n.split("/")[1] for n in names
+                         if n.startswith("binaries/") and n.count("/") >= 2 and n.split("/")[1]})
+        return (f"{self.fmu.path} has no binary for this platform ({member}; it has "
+                f"{'binaries for ' + ', '.join(others) if others else 'no binaries'})")
+
     def instantiate(self, batching: bool = True) -> None:
         """``batching`` is ignored: FMI 3.0 has no batched entry (see the module)."""
         from fmpy.fmi3 import fmi3LogMessageCallback
@@ -105,9 +126,9 @@ class Fmu3Instance(FmuInstance):
                 guid=self.fmu.guid, modelIdentifier=self.fmu.model_identifier,
                 unzipDirectory=str(unzip), instanceName=self.name)
         except Exception as exc:
-            raise WmrFmuError(
-                f"{self.fmu.where}: cannot load the binary of {self.fmu.path}: {exc}"
-            ) from None
+            missing = self._no_binary(unzip)
+            raise WmrFmuError(f"{self.fmu.where}: " + (missing or f"cannot load the binary of "
+                                                       f"{self.fmu.path}: {exc}")) from None
         env = _NEXT_ENVIRONMENT[0]
         _NEXT_ENVIRONMENT[0] += 1
         _ENVIRONMENTS[env] = self.name
