@@ -380,3 +380,18 @@ def test_an_fmi3_fmu_without_a_binary_for_this_platform_names_what_it_has(
     line = _one_error(run_cli("run", str(case), "--out", str(tmp_path / "out"), *RUN))
     assert f"{moved} has no binary for this platform (binaries/" in line, line
     assert "it has binaries for aarch64-darwin)" in line and "/tmp/wmr_fmu_fmu_" not in line, line
+
+
+def test_solver_steps_survive_the_ssp_round_trip(tmp_path: Path) -> None:
+    """``solver_steps = 5`` on the model exchange plant: before, ``export-ssp`` dropped it, so
+    ``run`` of the archive integrated with one RK4 step per communication step — other rows,
+    without a word."""
+    scenario = _me_scenario(tmp_path)
+    ssp = tmp_path / "me.ssp"
+    assert run_cli("export-ssp", str(scenario), "-o", str(ssp)).returncode == 0
+    for source, out in ((scenario, "direct"), (ssp, "ssp")):
+        run = run_cli("run", str(source), "--out", str(tmp_path / out), "--stop-time", "0.2",
+                      "--no-plots", "--no-progress")
+        assert run.returncode == 0 and "WARNING" not in run.stderr, run.stderr
+    assert ((tmp_path / "ssp" / "result.csv").read_bytes()
+            == (tmp_path / "direct" / "result.csv").read_bytes())

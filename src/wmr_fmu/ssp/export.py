@@ -253,7 +253,9 @@ def system_structure_xml(system: ExportedSystem, parameter_sources: dict[str, st
         etree.SubElement(hint, q(OSP_ANNOTATION_NS, "StepSizeHint"),
                          value=format_seconds_decimal(spec.step))
         ours = add_annotation(component, WMR_ANNOTATION_TYPE)
-        etree.SubElement(ours, q(WMR_NS, "Step"), value=format_seconds_exact(spec.step))
+        step = etree.SubElement(ours, q(WMR_NS, "Step"), value=format_seconds_exact(spec.step))
+        if spec.solver_steps is not None:  # a model exchange instance's integration
+            step.set("solverSteps", str(spec.solver_steps))
 
     if edges:
         conns = etree.SubElement(ssd_system, q(SSD_NS, "Connections"))

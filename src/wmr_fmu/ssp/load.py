@@ -50,8 +50,11 @@ from .model import (
     SSD_NS,
     SSM_NS,
     SSV_NS,
+    WMR_ANNOTATION_TYPE,
+    WMR_NS,
     Connector,
     Experiment,
+    annotation_child,
     choice_companion,
     experiment_of,
     format_seconds_exact,
@@ -195,6 +198,8 @@ class _Component:
     connectors: dict[str, Connector]
     parameters: list[tuple[str, ParameterValue, str | None]]
     description: str
+    #: ``wmr:Step solverSteps``: a model exchange instance's RK4 steps per communication step
+    solver_steps: int | None = None
 
 
 def _read_ssd(zf: CheckedArchive, ssp: Path) -> tuple[etree._Element, str]:
@@ -353,6 +358,7 @@ def _scenario_data(root: etree._Element, system: etree._Element, ssp: Path,
                 "step": format_seconds_exact(steps[name]),
                 "parameters": {p: v for p, v, _ in comp.parameters},
                 **({"description": comp.description} if comp.description else {}),
+                **({"solver_steps": comp.solver_steps} if comp.solver_steps is not None else {}),
             }
             for name, comp in components.items()
         },
@@ -419,8 +425,20 @@ def _read_components(
             name=name, fmu_member=member, connectors=connectors,
             parameters=_read_bindings(element, zf, ssp, c_where),
             description=element.get("description", ""),
+            solver_steps=_solver_steps(element, c_where),
         )
     return components
+
+
+def _solver_steps(element: etree._Element, where: str) -> int | None:
+    """The ``solverSteps`` of a component's ``wmr:Step`` annotation (``None``: absent)."""
+    node = annotation_child(element, WMR_ANNOTATION_TYPE, q(WMR_NS, "Step"))
+    text = node.get("solverSteps") if node is not None else None
+    if text is None:
+        return None
+    if not text.isdigit() or int(text) < 1:
+        raise WmrFmuError(f"{where}: wmr:Step solverSteps must be an integer >= 1, got {text!r}")
+    return int(text)
 
 
 def _read_connections(
