@@ -395,3 +395,20 @@ def test_solver_steps_survive_the_ssp_round_trip(tmp_path: Path) -> None:
         assert run.returncode == 0 and "WARNING" not in run.stderr, run.stderr
     assert ((tmp_path / "ssp" / "result.csv").read_bytes()
             == (tmp_path / "direct" / "result.csv").read_bytes())
+
+
+@pytest.mark.parametrize("axis", ['"plant.fmi" = [2, 3]', '"plant.solver_steps" = [1, 5]'])
+def test_sweeping_an_instance_key_is_refused_before_any_run(tmp_path: Path, axis: str) -> None:
+    """``fmi`` and ``solver_steps`` are instance keys: before, the sweep started its cluster and
+    every run came back ``invalid`` (``unknown parameter: plant (WmrPlant) has no variable
+    'fmi'``); now the sweep file is refused in one line naming the axis."""
+    _me_scenario(tmp_path)
+    (tmp_path / "sweep.toml").write_text(
+        f'name = "keys"\nbase = "upcc_me.toml"\nstop_time = 0.1\nseed = 1\n[grid]\n{axis}\n',
+        encoding="utf-8")
+    out = tmp_path / "sweep"
+    line = _one_error(run_cli("sweep", str(tmp_path / "sweep.toml"), "--out", str(out),
+                              "--workers", "1", "--no-progress", timeout=300), "sweep")
+    key = axis.split('"')[1]
+    assert f"grid.{key}: '{key.split('.')[1]}' is a key of the instance" in line, line
+    assert not (out / "runs.csv").exists()

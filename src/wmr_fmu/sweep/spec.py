@@ -383,6 +383,9 @@ def _check_variable(path: Path, item: str, name: str, base: Scenario, limits: Ru
     if ref.instance not in base.instances:
         raise _fail(path, item, f"unknown instance '{ref.instance}' in {base.path} "
                     f"(instances: {', '.join(base.instances)})")
+    if ref.variable in ("fmi", "solver_steps"):  # instance keys, not FMU parameters
+        raise _fail(path, item, f"'{ref.variable}' is a key of the instance, not a parameter, and "
+                    "cannot be swept: set it in the base scenario (one sweep per value)")
     if ref.variable == "tilt_deg" and ref.instance != limits.camera:
         raise _fail(path, item, f"tilt_deg belongs to the camera instance '{limits.camera}'")
 
