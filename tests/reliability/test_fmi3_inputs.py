@@ -412,3 +412,26 @@ def test_sweeping_an_instance_key_is_refused_before_any_run(tmp_path: Path, axis
     key = axis.split('"')[1]
     assert f"grid.{key}: '{key.split('.')[1]}' is a key of the instance" in line, line
     assert not (out / "runs.csv").exists()
+
+
+# ------------------------------------------------------------------- the FMU cache
+def test_a_cache_entry_whose_binary_was_replaced_by_same_size_bytes_is_extracted_again(
+        tmp_path: Path) -> None:
+    """The manifest checks each cached file's size: a binary overwritten with as many bytes
+    passed it, and every later run failed (``cannot load the binary … wrong ELF class``) until
+    the user found and removed the entry. Now the entry is dropped and the FMU extracted again
+    (one WARNING line), and the run gives the rows of a run without the cache."""
+    env = {"WMR_FMU_CACHE": str(tmp_path / "cache")}
+    first = run_cli("run", "upcc", "--out", str(tmp_path / "first"), *RUN, env=env)
+    assert first.returncode == 0, first.stderr
+    binaries = sorted((tmp_path / "cache").glob("*/binaries/*/*.so"))
+    assert binaries, list((tmp_path / "cache").iterdir())
+    for so in binaries:
+        so.write_bytes(b"\x7fELF" + bytes(so.stat().st_size - 4))
+    again = run_cli("run", "upcc", "--out", str(tmp_path / "again"), *RUN, env=env)
+    assert again.returncode == 0, again.stderr
+    assert again.stderr.count("removing the damaged cache entry") == len(binaries), again.stderr
+    assert ((tmp_path / "again" / "result.csv").read_bytes()
+            == (tmp_path / "first" / "result.csv").read_bytes())
+    clean = run_cli("run", "upcc", "--out", str(tmp_path / "clean"), *RUN, env=env)
+    assert clean.returncode == 0 and "damaged" not in clean.stderr, clean.stderr

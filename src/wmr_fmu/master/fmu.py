@@ -322,7 +322,7 @@ class FmuInstance:
 
     # -- life cycle --------------------------------------------------------------------------
 
-    def instantiate(self, batching: bool = True) -> None:
+    def instantiate(self, batching: bool = True, retry_damaged_cache: bool = True) -> None:
         """``batching``: use the runtime's ``wmrFmi2Batch`` when the binary has it."""
         unzip = self.fmu.unzip_dir
         if self.fmu.own_runtime:  # our C runtime: no FMPy (see .native)
@@ -356,6 +356,13 @@ class FmuInstance:
                 instanceName=self.name,
             )
         except Exception as exc:
+            entry = self.fmu.cache_entry
+            if entry is not None and unzip == entry and retry_damaged_cache:
+                # a cache entry whose binary was replaced by one of the same size passes the
+                # manifest check: drop it and extract the FMU again, once
+                fmu_cache.discard(entry)
+                self.fmu.cache_entry = self.fmu._unzip_dir = None
+                return self.instantiate(batching, retry_damaged_cache=False)
             raise WmrFmuError(
                 f"{self.fmu.where}: cannot load the binary of {self.fmu.path}: {exc}"
             ) from None

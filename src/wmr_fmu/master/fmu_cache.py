@@ -152,6 +152,14 @@ def _remove(entry: Path) -> None:
     shutil.rmtree(trash, ignore_errors=True)
 
 
+def discard(entry: Path) -> None:
+    """Remove an entry whose files cannot be used (e.g. a binary that does not load although
+    it has its size): the next use extracts the FMU again."""
+    log.warning("removing the damaged cache entry %s (its binary does not load); extracting the "
+                "FMU again", entry)
+    _remove(entry)
+
+
 def store(root: Path, digest: str, archive: CheckedArchive, skip: object) -> Path | None:
     """Extract ``archive`` (already verified) into the entry of ``digest``; the entry (this
     process's or a concurrent one's), or ``None`` when the cache cannot be written."""
