@@ -82,6 +82,8 @@ def check_choice_agreement(scenario: Scenario, fmus: Mapping[str, LoadedFmu]) ->
             if choice.name not in fmu.variables or choice.code_name not in fmu.variables:
                 continue
             code = params[choice.code_name]
+            if isinstance(code, bool) and choice.kind == "Boolean":  # item "true" / "false"
+                code = choice.text(code)
             if isinstance(code, str):  # an FMI 3.0 Enumeration item name
                 code = 0 if code == choice.zero_item else choice.codes().get(code)
             value = params[choice.name]

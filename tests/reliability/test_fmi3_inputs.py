@@ -435,3 +435,23 @@ def test_a_cache_entry_whose_binary_was_replaced_by_same_size_bytes_is_extracted
             == (tmp_path / "first" / "result.csv").read_bytes())
     clean = run_cli("run", "upcc", "--out", str(tmp_path / "clean"), *RUN, env=env)
     assert clean.returncode == 0 and "damaged" not in clean.stderr, clean.stderr
+
+
+def test_a_boolean_choice_code_takes_true_and_false_as_its_items(tmp_path: Path) -> None:
+    """``phi_d_bounded_code`` (FMI 3.0 Enumeration PhiDBounded: use_phi_d_bounded, false, true):
+    ``--set controller.phi_d_bounded_code=true`` reads as a Boolean, which the Enumeration
+    refused before (``needs an integer or an item name, got True``) although ``true`` is the
+    name of its item; against ``phi_d_bounded`` it is checked like any code."""
+    args = ("avsdc-100hz", "--fmi", "3", *RUN)
+    ok = run_cli("run", *args, "--out", str(tmp_path / "ok"), "--set",
+                 "controller.phi_d_bounded_code=true")
+    assert ok.returncode == 0, ok.stderr
+    same = run_cli("run", *args, "--out", str(tmp_path / "same"), "--set",
+                   "controller.phi_d_bounded_code=2")
+    assert same.returncode == 0, same.stderr
+    assert ((tmp_path / "ok" / "result.csv").read_bytes()
+            == (tmp_path / "same" / "result.csv").read_bytes())
+    line = _one_error(run_cli("run", *args, "--out", str(tmp_path / "bad"), "--set",
+                              "controller.phi_d_bounded=true", "--set",
+                              "controller.phi_d_bounded_code=false"))
+    assert "phi_d_bounded_code = False selects 'false'" in line and "disagree" in line, line

@@ -218,6 +218,9 @@ def check_parameter_value(where: str, var: Variable, value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise WmrFmuError(f"{where}: {label} parameter needs a number, got {value!r}")
         return float(value)
+    if (t == "Enumeration" and isinstance(value, bool)
+            and {"false", "true"} <= {n for n, _ in var.items}):
+        value = "true" if value else "false"  # a Boolean choice's items (phi_d_bounded_code)
     if t == "Enumeration" and var.items and isinstance(value, str):
         by_name = dict(var.items)
         if value not in by_name:
