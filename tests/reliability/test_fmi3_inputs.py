@@ -385,10 +385,16 @@ def test_an_fmi3_fmu_without_a_binary_for_this_platform_names_what_it_has(
 def test_solver_steps_survive_the_ssp_round_trip(tmp_path: Path) -> None:
     """``solver_steps = 5`` on the model exchange plant: before, ``export-ssp`` dropped it, so
     ``run`` of the archive integrated with one RK4 step per communication step — other rows,
-    without a word."""
+    without a word; and the SSD declared the plant ``implementation="CoSimulation"``, which an
+    SSP host cannot instantiate (WmrPlantME has only a ModelExchange interface)."""
     scenario = _me_scenario(tmp_path)
     ssp = tmp_path / "me.ssp"
     assert run_cli("export-ssp", str(scenario), "-o", str(ssp)).returncode == 0
+    with zipfile.ZipFile(ssp) as zf:
+        ssd = zf.read("SystemStructure.ssd").decode("utf-8")
+    plant = re.search(r'<ssd:Component name="plant"[^>]*>', ssd)
+    assert plant and 'implementation="ModelExchange"' in plant.group(0), plant
+    assert ssd.count('implementation="CoSimulation"') == 3
     for source, out in ((scenario, "direct"), (ssp, "ssp")):
         run = run_cli("run", str(source), "--out", str(tmp_path / out), "--stop-time", "0.2",
                       "--no-plots", "--no-progress")

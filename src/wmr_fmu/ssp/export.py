@@ -219,7 +219,8 @@ def system_structure_xml(system: ExportedSystem, parameter_sources: dict[str, st
         fmu = system.fmu(name)
         component = etree.SubElement(
             elements, q(SSD_NS, "Component"), name=name, type=FMU_COMPONENT_TYPE,
-            source=f"resources/{system.members[name]}", implementation="CoSimulation",
+            source=f"resources/{system.members[name]}",
+            implementation="ModelExchange" if fmu.interface == "me" else "CoSimulation",
         )
         if spec.description:
             component.set("description", spec.description)

@@ -200,6 +200,9 @@ class _Component:
     description: str
     #: ``wmr:Step solverSteps``: a model exchange instance's RK4 steps per communication step
     solver_steps: int | None = None
+    #: the component's ``implementation`` (ModelExchange: checked against the FMU)
+    implementation: str = "any"
+    line: int | None = None
 
 
 def _read_ssd(zf: CheckedArchive, ssp: Path) -> tuple[etree._Element, str]:
@@ -412,9 +415,10 @@ def _read_components(
         if kind != FMU_COMPONENT_TYPE:
             raise WmrFmuError(f"{c_where}: unsupported component type '{kind}' (FMUs only)")
         implementation = element.get("implementation", "any")
-        if implementation not in ("any", "CoSimulation"):
+        if implementation not in ("any", "CoSimulation", "ModelExchange"):
             raise WmrFmuError(
-                f"{c_where}: unsupported implementation '{implementation}' (co-simulation only)"
+                f"{c_where}: unsupported implementation '{implementation}' (CoSimulation, or "
+                "ModelExchange for an FMI 3.0 model exchange FMU, which the master integrates)"
             )
         source = element.get("source", "")
         member = _archive_member(source, "", c_where, "FMU")
@@ -426,6 +430,7 @@ def _read_components(
             parameters=_read_bindings(element, zf, ssp, c_where),
             description=element.get("description", ""),
             solver_steps=_solver_steps(element, c_where),
+            implementation=implementation, line=line,
         )
     return components
 
@@ -495,6 +500,11 @@ def _check_declarations(
     parameter units are the FMU's. Connections, parameter values and the rest: the master."""
     for name, comp in components.items():
         fmu = instance_fmu[name]
+        if comp.implementation == "ModelExchange" and fmu.interface != "me":
+            raise WmrFmuError(
+                f"{where}: line {comp.line}: component '{name}': unsupported implementation "
+                f"'ModelExchange': {fmu.path} is run as a co-simulation FMU (the master integrates "
+                "FMI 3.0 model exchange FMUs only)")
         for connector in comp.connectors.values():
             var = fmu.variables.get(connector.name)
             if var is None:
