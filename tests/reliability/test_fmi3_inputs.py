@@ -461,3 +461,22 @@ def test_a_boolean_choice_code_takes_true_and_false_as_its_items(tmp_path: Path)
                               "controller.phi_d_bounded=true", "--set",
                               "controller.phi_d_bounded_code=false"))
     assert "phi_d_bounded_code = False selects 'false'" in line and "disagree" in line, line
+
+
+def test_an_fmu_whose_own_binary_does_not_load_is_not_blamed_on_the_cache(
+        tmp_path: Path, built_fmus: dict[str, Path]) -> None:
+    """The cache's repair (above) is for a cached binary that is not the archive's: an archive
+    whose binary itself does not load is still one error line, without a cache warning."""
+    broken = tmp_path / "WmrPlant.fmu"
+    with zipfile.ZipFile(built_fmus["WmrPlant"]) as zi, \
+            zipfile.ZipFile(broken, "w", zipfile.ZIP_DEFLATED) as zo:
+        for info in zi.infolist():
+            data = zi.read(info)
+            if info.filename.startswith("binaries/") and info.filename.endswith(".so"):
+                data = b"\x7fELF" + bytes(len(data) - 4)
+            zo.writestr(info.filename, data)
+    case = _with_plant(scenario_on("upcc", built_fmus, tmp_path / "sc"), broken,
+                       tmp_path / "case.toml")
+    run = run_cli("run", str(case), "--out", str(tmp_path / "out"), *RUN,
+                  env={"WMR_FMU_CACHE": str(tmp_path / "cache")})
+    assert "cannot load the binary of" in _one_error(run)

@@ -357,7 +357,8 @@ class FmuInstance:
             )
         except Exception as exc:
             entry = self.fmu.cache_entry
-            if entry is not None and unzip == entry and retry_damaged_cache:
+            if (entry is not None and unzip == entry and retry_damaged_cache
+                    and fmu_cache.differs_from(entry, self.fmu.path)):
                 # a cache entry whose binary was replaced by one of the same size passes the
                 # manifest check: drop it and extract the FMU again, once
                 fmu_cache.discard(entry)

@@ -152,11 +152,30 @@ def _remove(entry: Path) -> None:
     shutil.rmtree(trash, ignore_errors=True)
 
 
+def differs_from(entry: Path, fmu: Path) -> bool:
+    """Whether a binary in ``entry`` is not the archive's (CRC-32 of each ``binaries/`` member
+    the entry holds): a binary that does not load is the cache's fault only then."""
+    import zipfile
+    import zlib
+
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            for info in zf.infolist():
+                if not info.filename.startswith("binaries/") or info.is_dir():
+                    continue
+                cached = entry / info.filename
+                if cached.is_file() and zlib.crc32(cached.read_bytes()) != info.CRC:
+                    return True
+    except (OSError, zipfile.BadZipFile):
+        return False
+    return False
+
+
 def discard(entry: Path) -> None:
-    """Remove an entry whose files cannot be used (e.g. a binary that does not load although
-    it has its size): the next use extracts the FMU again."""
-    log.warning("removing the damaged cache entry %s (its binary does not load); extracting the "
-                "FMU again", entry)
+    """Remove an entry whose binary does not load although it has its size and is not the
+    archive's (:func:`differs_from`): the next use extracts the FMU again."""
+    log.warning("removing the damaged cache entry %s (its binary is not the FMU's); extracting "
+                "the FMU again", entry)
     _remove(entry)
 
 
