@@ -132,6 +132,7 @@ def resolve_fmus(scenario: Scenario, resolve_fmu: FmuResolver | None = None,
                 if loaded_fmus is not None:
                     loaded_fmus[path] = fmus[path]
         instance_fmu[name] = fmus[path]
+        check_scalar_ports(scenario, name, fmus[path])
         if scenario.instances[name].solver_steps is not None and fmus[path].interface != "me":
             raise WmrFmuError(f"{scenario.where(f'instances.{name}.solver_steps')}: only for a "
                               f"model exchange FMU; {path} is a co-simulation FMU (it steps "
@@ -145,6 +146,20 @@ def resolve_fmus(scenario: Scenario, resolve_fmu: FmuResolver | None = None,
 
 # ------------------------------------------------------------------------------------------
 # single checks
+
+
+def check_scalar_ports(scenario: Scenario, instance: str, fmu: LoadedFmu) -> None:
+    """Refuse an FMI 3.0 array input or output (a variable with ``<Dimension>``): the master
+    reads, writes and records scalars only, so it would take the first element for the whole
+    array. Array parameters and locals are refused only when set (:func:`check_parameters`)."""
+    for v in fmu.model_description.modelVariables:
+        dims = getattr(v, "dimensions", None)
+        if dims and v.causality in ("input", "output"):
+            raise WmrFmuError(
+                f"{scenario.where(f'instances.{instance}.fmu')}: {fmu.path}: {v.causality} "
+                f"'{v.name}' is an array ({v.type} with {len(dims)} dimension(s)); the master "
+                "connects and records scalar variables only"
+            )
 
 
 def variable_of(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu], instance: str,
@@ -203,6 +218,9 @@ def check_parameter_value(where: str, var: Variable, value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise WmrFmuError(f"{where}: {label} parameter needs a number, got {value!r}")
         return float(value)
+    if (t == "Enumeration" and isinstance(value, bool)
+            and {"false", "true"} <= {n for n, _ in var.items}):
+        value = "true" if value else "false"  # a Boolean choice's items (phi_d_bounded_code)
     if t == "Enumeration" and var.items and isinstance(value, str):
         by_name = dict(var.items)
         if value not in by_name:
@@ -247,6 +265,11 @@ def check_parameters(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu],
         if var.causality != "parameter":
             raise WmrFmuError(f"{where}: '{instance}.{pname}' is {_a(var.causality)}, "
                               "not a parameter")
+        if fmu.fmi_version == 3 and any(
+                getattr(v, "dimensions", None) for v in fmu.model_description.modelVariables
+                if v.name == pname):
+            raise WmrFmuError(f"{where}: '{instance}.{pname}' is an array parameter; a scenario "
+                              "sets scalar parameters only")
         values.append((var, check_parameter_value(where, var, value)))
     return values
 
@@ -277,6 +300,25 @@ def check_recorded(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu]) ->
                               "recorded")
         recorded.append(Port(ref.instance, var))
     return recorded
+
+
+def unrecorded_outputs(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu]) -> list[str]:
+    """A warning (also logged) when the default ``record`` (every output) leaves out outputs of
+    a type the master does not record (an FMI 3.0 Float32, Int64, UInt8, Binary, Clock ...; a
+    String), so that a column missing from ``result.csv`` is never a silent surprise."""
+    if scenario.record is not None:
+        return []
+    left = [f"{name}.{v.name} ({type_label(v)})" for name in scenario.instances
+            for v in instance_fmu[name].outputs() if v.type not in NUMERIC_TYPES]
+    if not left:
+        return []
+    from ..parameter_use import log
+
+    warning = (f"{scenario.where('record')}: not recorded (default: every output): "
+               f"{', '.join(left[:4])}{', ...' if len(left) > 4 else ''}: the master records "
+               "Float64/Real, Int32/Integer, Boolean and Enumeration outputs only")
+    log.warning("%s", warning)
+    return [warning]
 
 
 def check_no_algebraic_loop(scenario: Scenario, edges: list[Edge],
@@ -314,6 +356,7 @@ def check_scenario(scenario: Scenario, instance_fmu: Mapping[str, LoadedFmu]) ->
                   for name in scenario.instances}
     warnings = check_parameter_use(scenario, dict(instance_fmu))
     recorded = check_recorded(scenario, instance_fmu)
+    warnings += unrecorded_outputs(scenario, instance_fmu)
     feedthrough = {n: instance_fmu[n].feedthrough for n in scenario.instances}
     check_no_algebraic_loop(scenario, edges, feedthrough)
     return CheckedScenario(scenario, dict(instance_fmu), edges, parameters, recorded,

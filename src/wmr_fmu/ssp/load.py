@@ -50,8 +50,11 @@ from .model import (
     SSD_NS,
     SSM_NS,
     SSV_NS,
+    WMR_ANNOTATION_TYPE,
+    WMR_NS,
     Connector,
     Experiment,
+    annotation_child,
     choice_companion,
     experiment_of,
     format_seconds_exact,
@@ -195,6 +198,11 @@ class _Component:
     connectors: dict[str, Connector]
     parameters: list[tuple[str, ParameterValue, str | None]]
     description: str
+    #: ``wmr:Step solverSteps``: a model exchange instance's RK4 steps per communication step
+    solver_steps: int | None = None
+    #: the component's ``implementation`` (ModelExchange: checked against the FMU)
+    implementation: str = "any"
+    line: int | None = None
 
 
 def _read_ssd(zf: CheckedArchive, ssp: Path) -> tuple[etree._Element, str]:
@@ -353,6 +361,7 @@ def _scenario_data(root: etree._Element, system: etree._Element, ssp: Path,
                 "step": format_seconds_exact(steps[name]),
                 "parameters": {p: v for p, v, _ in comp.parameters},
                 **({"description": comp.description} if comp.description else {}),
+                **({"solver_steps": comp.solver_steps} if comp.solver_steps is not None else {}),
             }
             for name, comp in components.items()
         },
@@ -406,9 +415,10 @@ def _read_components(
         if kind != FMU_COMPONENT_TYPE:
             raise WmrFmuError(f"{c_where}: unsupported component type '{kind}' (FMUs only)")
         implementation = element.get("implementation", "any")
-        if implementation not in ("any", "CoSimulation"):
+        if implementation not in ("any", "CoSimulation", "ModelExchange"):
             raise WmrFmuError(
-                f"{c_where}: unsupported implementation '{implementation}' (co-simulation only)"
+                f"{c_where}: unsupported implementation '{implementation}' (CoSimulation, or "
+                "ModelExchange for an FMI 3.0 model exchange FMU, which the master integrates)"
             )
         source = element.get("source", "")
         member = _archive_member(source, "", c_where, "FMU")
@@ -419,8 +429,21 @@ def _read_components(
             name=name, fmu_member=member, connectors=connectors,
             parameters=_read_bindings(element, zf, ssp, c_where),
             description=element.get("description", ""),
+            solver_steps=_solver_steps(element, c_where),
+            implementation=implementation, line=line,
         )
     return components
+
+
+def _solver_steps(element: etree._Element, where: str) -> int | None:
+    """The ``solverSteps`` of a component's ``wmr:Step`` annotation (``None``: absent)."""
+    node = annotation_child(element, WMR_ANNOTATION_TYPE, q(WMR_NS, "Step"))
+    text = node.get("solverSteps") if node is not None else None
+    if text is None:
+        return None
+    if not text.isdigit() or int(text) < 1:
+        raise WmrFmuError(f"{where}: wmr:Step solverSteps must be an integer >= 1, got {text!r}")
+    return int(text)
 
 
 def _read_connections(
@@ -477,6 +500,11 @@ def _check_declarations(
     parameter units are the FMU's. Connections, parameter values and the rest: the master."""
     for name, comp in components.items():
         fmu = instance_fmu[name]
+        if comp.implementation == "ModelExchange" and fmu.interface != "me":
+            raise WmrFmuError(
+                f"{where}: line {comp.line}: component '{name}': unsupported implementation "
+                f"'ModelExchange': {fmu.path} is run as a co-simulation FMU (the master integrates "
+                "FMI 3.0 model exchange FMUs only)")
         for connector in comp.connectors.values():
             var = fmu.variables.get(connector.name)
             if var is None:
