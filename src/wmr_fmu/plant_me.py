@@ -24,6 +24,7 @@ Imports only the standard library and the adapter (bundled into the ME FMU).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any, ClassVar
 
 from .fmu_adapter import FmiState, StepError
@@ -59,6 +60,11 @@ class PlantModelExchange:
 
     def declare(self) -> None:
         super().declare()  # type: ignore[misc]  (the WmrPlant ports)
+        ports = self.ports  # type: ignore[attr-defined]
+        # the CS plant's RK4 sub-steps: kept (same value references as WmrPlant), not used here
+        ports["substeps"] = replace(ports["substeps"], description=(
+            "not used by the Model Exchange plant (the importer's solver integrates it); "
+            "kept so the ports match WmrPlant"))
         register = self.register_extra  # type: ignore[attr-defined]
         #: value references of the states and of their derivatives, in state order
         self.state_references: list[int] = []
