@@ -26,6 +26,19 @@ TOP = 'reference = "upcc"'
 _SUBSTEPS = "substeps = 5  # RK4 steps per communication step\n"
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _default_builds() -> None:
+    """The FMUs the CLI resolves by name, current in the default build folders before any test
+    here runs the CLI: a first run of a fresh checkout would otherwise build them and log
+    ``built …`` lines before the one error line the tests count."""
+    from wmr_fmu import fmubuild, fmubuild3
+
+    for name in fmubuild.FMU_NAMES:
+        fmubuild.ensure_built(name)
+    for name in fmubuild3.FMU_NAMES:
+        fmubuild.ensure_built(name, fmi=3)
+
+
 def _rewrite(src: Path, dst: Path, edit_md: Callable[[str], str]) -> Path:
     """A copy of FMU ``src`` whose modelDescription.xml is ``edit_md(text)``."""
     with zipfile.ZipFile(src) as zi, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zo:
