@@ -115,7 +115,7 @@ def run_meta(run: Master, ok: bool, wall: float, recorder: CsvRecorder | None,
             for name, spec in sc.instances.items()
         },
         "connections": [str(c) for c in sc.connections],
-        "warnings": list(system.warnings),
+        "warnings": list(system.warnings) + (recorder.warnings if recorder is not None else []),
         "rows": recorder.rows_kept if recorder is not None else 0,
         # the result.csv of this run (SHA-256, size), None when it wrote none: a pair of
         # files from different runs is recognised (wmr-fmu plot refuses it)

@@ -25,12 +25,13 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..atomic import commit, discard, temporary_path, write_atomic
 from ..outdir import OutputError, output_error
+from .csv_writer import format_row_tuples
 from .observers import Observer
 
 if TYPE_CHECKING:
@@ -47,36 +48,6 @@ def csv_header(columns: Sequence[str]) -> str:
     return ",".join('"' + c.replace('"', '""') + '"' for c in ["time", *columns])
 
 
-def _integer_text(v: float) -> str:
-    return str(int(v)) if v == v else repr(v)  # NaN stays "nan"
-
-
-def format_row_tuples(rows: Sequence[Sequence[float]], integer_columns: Iterable[int]) -> str:
-    """CSV text of rows: shortest round-trip decimals (``repr``), integer columns without a
-    fraction. Column by column with C-level ``map``s (a column that holds one value throughout
-    is formatted once), then joined row by row: the same text as value by value."""
-    if not rows:
-        return "\n"
-    cols = set(integer_columns)
-    n = len(rows)
-    texts = []
-    for k, column in enumerate(zip(*rows, strict=True)):
-        fmt = _integer_text if k in cols else repr
-        first = column[0]
-        if first == first and column.count(first) == n and _same_sign(column, first):
-            texts.append([fmt(first)] * n)
-        else:
-            texts.append(list(map(fmt, column)))
-    return "\n".join(map(",".join, zip(*texts, strict=True))) + "\n"
-
-
-def _same_sign(column: Sequence[float], first: float) -> bool:
-    """(``count`` compares with ``==``: 0.0 and -0.0 are equal but print differently)"""
-    if first != 0.0:
-        return True
-    return len({repr(v) for v in column}) == 1
-
-
 def format_rows(rows: np.ndarray, integer_columns: np.ndarray) -> str:
     """:func:`format_row_tuples` of a 2-D array."""
     return format_row_tuples(rows.tolist(), integer_columns.tolist())
@@ -84,7 +55,17 @@ def format_rows(rows: np.ndarray, integer_columns: np.ndarray) -> str:
 
 class CsvRecorder(Observer):
     """Fixed-width rows of floats: ``time`` then one column per recorded signal (the observer
-    that writes ``result.csv``: the runner makes one when it has an output folder)."""
+    that writes ``result.csv``: the runner makes one when it has an output folder).
+
+    Once :data:`WRITER_START_VALUES` values are pending (a run too short for that formats its
+    rows itself), the rows go as packed doubles, :data:`WRITER_SEND_VALUES` at a time, to a
+    **writer process** (:mod:`.csv_writer`) that formats and appends them on another core while
+    the run steps; ``finish`` waits for it. Same bytes, same failures: a write error in the writer
+    is raised here as the same :class:`~wmr_fmu.outdir.OutputError` at the next hand-over (or at
+    ``finish``); a writer that dies is named in a warning and the recorder writes the rest itself
+    (the file cut back to the rows the writer confirmed, the others formatted here).
+    ``WMR_FMU_CSV_WRITER=0`` keeps every run in one process.
+    """
 
     name = "recorder"
 
@@ -98,9 +79,12 @@ class CsvRecorder(Observer):
         self.rows_written = 0
         self.tmp_path = temporary_path(path)
         self._sha256 = hashlib.sha256()
+        self._digest: str | None = None  # the writer's SHA-256 of the whole file
         self._bytes = 0
         #: the first write error: no more rows are taken, finish() drops the temporary file
         self.error: OutputError | None = None
+        #: one-line warnings for meta.json (a writer process that died)
+        self.warnings: list[str] = []
         self._identity: dict[str, Any] | None = None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -109,12 +93,15 @@ class CsvRecorder(Observer):
             raise output_error(path, exc) from None
         self._integer = [i + 1 for i in integer_columns]
         self.last_row: tuple[float, ...] | None = None
-        self._write(csv_header(self.columns) + "\n")
+        self._writer: _Writer | None = None
+        start = -(-WRITER_START_VALUES // self.width)
+        self._limit = min(self.chunk_rows, start) if _writer_enabled() else self.chunk_rows
+        self._header = (csv_header(self.columns) + "\n").encode("utf-8")
+        self._write(self._header)
 
-    def _write(self, text: str) -> None:
+    def _write(self, data: bytes) -> None:
         if self.error is not None:
             raise self.error
-        data = text.encode("utf-8")
         try:
             self._file.write(data)
         except OSError as exc:
@@ -130,15 +117,128 @@ class CsvRecorder(Observer):
         """One row (time first), kept as it is (the runner hands over a new tuple each time)."""
         chunk = self.chunk
         chunk.append(row)
-        if len(chunk) == self.chunk_rows:
+        if len(chunk) == self._limit:
             self.flush()
 
     def flush(self) -> None:
-        if self.chunk:
-            self._write(format_row_tuples(self.chunk, self._integer))
-            self.last_row = self.chunk[-1]
-            self.rows_written += len(self.chunk)
+        if not self.chunk:
+            return
+        if self._writer is None and self._limit < self.chunk_rows:
+            # enough rows for the writer process to pay off (or, if it cannot start, none)
+            self._limit = self.chunk_rows
+            if self.rows_written == 0 and self.error is None:
+                self._start_writer()
+        if self._writer is not None:
+            self._send()
+            return
+        self._write(format_row_tuples(self.chunk, self._integer).encode("utf-8"))
+        self.last_row = self.chunk[-1]
+        self.rows_written += len(self.chunk)
+        self.chunk = []
+
+    # -- the writer process -----------------------------------------------------------------
+
+    def _start_writer(self) -> None:
+        try:
+            self._file.flush()  # the header is in the file: the writer appends after it
+        except OSError as exc:
+            self.error = output_error(self.path, exc)
+            raise self.error from None
+        writer = _Writer.start(self._file.fileno(), self.width, self._integer)
+        if writer is None:
+            return
+        self._writer = writer
+        self._limit = max(1, WRITER_SEND_VALUES // self.width)
+        if not writer.send(b"P", self._header):
+            self._writer_died()
+
+    def _send(self) -> None:
+        writer = self._writer
+        assert writer is not None
+        chunk = self.chunk
+        if self.error is not None:
+            raise self.error
+        self._check(writer.poll())
+        from array import array
+        from itertools import chain
+
+        if writer.send(b"R", array("d", chain.from_iterable(chunk)).tobytes(), chunk):
+            self.last_row = chunk[-1]
+            self.rows_written += len(chunk)
             self.chunk = []
+        else:
+            self._writer_died()
+
+    def _check(self, errno: int | None) -> None:
+        """A write error the writer reported: the recorder's own error, as if it wrote."""
+        if errno is not None:
+            import os
+
+            self._stop_writer()
+            self.error = output_error(self.path, OSError(errno, os.strerror(errno)))
+            raise self.error
+
+    def _stop_writer(self) -> None:
+        if self._writer is not None:
+            self._writer.kill()
+            self._writer = None
+
+    def _writer_died(self) -> None:
+        """The writer ended without being asked: note it, cut the file back to the rows it
+        confirmed and write every other row here (the rows sent but not confirmed, then the
+        pending ones)."""
+        writer = self._writer
+        assert writer is not None
+        self._check(writer.poll())
+        unconfirmed = writer.unconfirmed()
+        size, rows = writer.size, writer.rows
+        how = writer.kill()
+        self._writer = None
+        self._limit = self.chunk_rows
+        warning = (f"{self.path}: the writer process (pid {writer.pid}) {how}; the run writes "
+                   f"the file itself from row {rows + 1} on (nothing lost)")
+        self.warnings.append(warning)
+        import logging
+
+        logging.getLogger(__name__).warning("%s", warning)
+        chunk = self.chunk
+        try:
+            self._file.seek(size)
+            self._file.truncate()
+            self._sha256 = hashlib.sha256()
+            with open(self.tmp_path, "rb") as f:
+                while block := f.read(1 << 20):
+                    self._sha256.update(block)
+            self._bytes = size
+        except OSError as exc:
+            self.error = output_error(self.path, exc)
+            raise self.error from None
+        self.rows_written = rows
+        self.chunk = []
+        for rows_of_message in unconfirmed:
+            self.chunk.extend(rows_of_message)
+        self.chunk.extend(chunk)
+        pending, self.chunk = self.chunk, []
+        for k in range(0, len(pending), self.chunk_rows):
+            self.chunk = pending[k:k + self.chunk_rows]
+            self.flush()
+
+    def _finish_writer(self) -> None:
+        """Hand over the last rows, wait for the writer to write them and take its SHA-256."""
+        if self.chunk:
+            self._send()
+        writer = self._writer
+        if writer is None:  # it died on the way: the rows were written here
+            self.flush()
+            return
+        done = writer.end()
+        self._check(writer.poll())
+        if done is None:  # died before writing everything: the rest is written here
+            self._writer_died()
+            self.flush()
+            return
+        self._writer = None
+        self._bytes, self.rows_written, self._digest = done
 
     @property
     def rows(self) -> int:
@@ -163,7 +263,10 @@ class CsvRecorder(Observer):
             return
         if self.error is None:
             try:
-                self.flush()
+                if self._writer is not None:
+                    self._finish_writer()
+                else:
+                    self.flush()
                 self._file.close()
                 commit(self.tmp_path, self.path)
             except OutputError:
@@ -171,17 +274,184 @@ class CsvRecorder(Observer):
             except OSError as exc:
                 self.error = output_error(self.path, exc)
             else:
-                self._identity = {"sha256": self._sha256.hexdigest(), "bytes": self._bytes}
+                digest = self._digest or self._sha256.hexdigest()
+                self._identity = {"sha256": digest, "bytes": self._bytes}
                 return
         self.abort()
         raise self.error
 
     def abort(self) -> None:
-        """Drop the temporary file (nothing was run, or it could not be written). Never raises."""
+        """Drop the temporary file (nothing was run, or it could not be written); the writer
+        process, if any, is ended. Never raises."""
+        self._stop_writer()
         if not self._file.closed:
             with contextlib.suppress(OSError):  # a flush failing again still closes the file
                 self._file.close()
         discard(self.tmp_path)
+
+
+#: values pending before a run's rows go to a writer process (≈ 110 rows of upcc's 38 values:
+#: a run with fewer rows formats them itself; starting the writer costs the run ≈ 1 ms)
+WRITER_START_VALUES = 4096
+#: values per hand-over to the writer (32 kB of doubles)
+WRITER_SEND_VALUES = 4096
+
+
+def _writer_enabled() -> bool:
+    import os
+
+    return os.environ.get("WMR_FMU_CSV_WRITER", "1") != "0" and hasattr(os, "posix_spawn")
+
+
+class _Writer:
+    """The parent's end of a writer process (:mod:`.csv_writer`)."""
+
+    def __init__(self, pid: int, to_writer: int, from_writer: int) -> None:
+        self.pid = pid
+        self._out = to_writer
+        self._in = from_writer
+        self._buf = b""
+        #: bytes and rows in the file, as the writer confirmed them
+        self.size = 0
+        self.rows = 0
+        self._sent: list[tuple[int, list[tuple[float, ...]]]] = []  # (rows after, rows)
+        self._sent_rows = 0
+        self._errno: int | None = None
+        self._done: tuple[int, int, str] | None = None
+        self._reaped: int | None = None
+
+    @classmethod
+    def start(cls, fd: int, width: int, integer_columns: Sequence[int]) -> _Writer | None:
+        """Spawn the writer appending to ``fd`` (None if it cannot be started: the recorder
+        writes itself)."""
+        import os
+        import sys
+
+        script = str(Path(__file__).with_name("csv_writer.py"))
+        r0 = w0 = r1 = w1 = -1
+        try:
+            r0, w0 = os.pipe()
+            r1, w1 = os.pipe()
+            with contextlib.suppress(Exception):  # room for a whole short run: no blocking
+                import fcntl
+
+                fcntl.fcntl(w0, fcntl.F_SETPIPE_SZ, 1 << 20)
+            pid = os.posix_spawn(
+                sys.executable,
+                [sys.executable, "-I", "-S", script, "3", str(width),
+                 ",".join(map(str, integer_columns))],
+                os.environ,
+                file_actions=[(os.POSIX_SPAWN_DUP2, r0, 0), (os.POSIX_SPAWN_DUP2, w1, 1),
+                              (os.POSIX_SPAWN_DUP2, fd, 3),
+                              (os.POSIX_SPAWN_OPEN, 2, os.devnull, os.O_WRONLY, 0)],
+                setsid=True,  # not in the terminal's process group: Ctrl-C is the run's
+            )
+        except (OSError, ValueError):
+            for d in (r0, w0, r1, w1):
+                if d >= 0:
+                    with contextlib.suppress(OSError):
+                        os.close(d)
+            return None
+        os.close(r0)
+        os.close(w1)
+        os.set_blocking(r1, False)
+        return cls(pid, w0, r1)
+
+    def send(self, kind: bytes, payload: bytes, rows: list[tuple[float, ...]] | None = None) -> bool:
+        """Hand over one message (False: the writer is gone)."""
+        import os
+        import struct
+
+        data = memoryview(struct.pack("<cI", kind, len(payload)) + payload)
+        try:
+            while data:
+                data = data[os.write(self._out, data):]
+        except OSError:  # BrokenPipeError: it died
+            return False
+        if rows is not None:
+            self._sent_rows += len(rows)
+            self._sent.append((self._sent_rows, rows))
+        return True
+
+    def poll(self, block: bool = False) -> int | None:
+        """Read the writer's status records; the errno of a write error it reported, else None.
+        ``block``: wait until it closes its end (it has exited)."""
+        import os
+        import select
+        import struct
+
+        while True:
+            try:
+                data = os.read(self._in, 1 << 16)
+            except BlockingIOError:
+                if not block:
+                    break
+                select.select([self._in], [], [])
+                continue
+            except OSError:
+                break
+            if not data:
+                break
+            self._buf += data
+            while len(self._buf) >= 49:
+                kind, a, b, digest = struct.unpack("<cQQ32s", self._buf[:49])
+                self._buf = self._buf[49:]
+                if kind == b"A":
+                    self.size, self.rows = a, b
+                    while self._sent and self._sent[0][0] <= b:
+                        self._sent.pop(0)
+                elif kind == b"X":
+                    self._errno = a
+                elif kind == b"D":
+                    self._done = (a, b, digest.hex())
+        return self._errno
+
+    def unconfirmed(self) -> list[list[tuple[float, ...]]]:
+        """The rows handed over but not confirmed as written, message by message."""
+        return [rows for _, rows in self._sent]
+
+    def end(self) -> tuple[int, int, str] | None:
+        """Ask the writer to finish; its (bytes, rows, SHA-256) once it has, None if it died first
+        (or reported a write error: see :meth:`poll`)."""
+        self.send(b"E", b"")
+        self.poll(block=True)  # (also after a failed send: what it reported before it ended)
+        self._reap()
+        if self._done is not None and self._done[1] != self._sent_rows:
+            self._done = None
+        return self._done
+
+    def _reap(self) -> int:
+        import os
+
+        if self._reaped is None:
+            for fd in (self._out, self._in):
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+            while True:
+                try:
+                    _, status = os.waitpid(self.pid, 0)
+                except ChildProcessError:
+                    status = 0
+                except InterruptedError:
+                    continue
+                break
+            self._reaped = os.waitstatus_to_exitcode(status)
+        return self._reaped
+
+    def kill(self) -> str:
+        """End the writer (if still running) and reap it; how it ended, in words."""
+        import os
+        import signal
+
+        if self._reaped is None:
+            with contextlib.suppress(OSError):
+                os.kill(self.pid, signal.SIGKILL)
+        code = self._reap()
+        if code < 0:
+            with contextlib.suppress(ValueError):
+                return f"was killed by {signal.Signals(-code).name}"
+            return f"was killed by signal {-code}"
+        return f"exited with status {code}"
 
 
 class MemoryRecorder(Observer):
