@@ -26,6 +26,7 @@ import contextlib
 import hashlib
 import json
 from collections.abc import Sequence
+from itertools import starmap
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -144,6 +145,8 @@ class CsvRecorder(Observer):
         except OSError as exc:
             self.error = output_error(self.path, exc)
             raise self.error from None
+        if not _packable(self.chunk, self._integer):
+            return
         writer = _Writer.start(self._file.fileno(), self.width, self._integer)
         if writer is None:
             return
@@ -159,10 +162,7 @@ class CsvRecorder(Observer):
         if self.error is not None:
             raise self.error
         self._check(writer.poll())
-        from array import array
-        from itertools import chain
-
-        if writer.send(b"R", array("d", chain.from_iterable(chunk)).tobytes(), chunk):
+        if writer.send(b"R", b"".join(starmap(writer.pack_row, chunk)), chunk):
             self.last_row = chunk[-1]
             self.rows_written += len(chunk)
             self.chunk = []
@@ -293,8 +293,16 @@ class CsvRecorder(Observer):
 #: values pending before a run's rows go to a writer process (≈ 110 rows of upcc's 38 values:
 #: a run with fewer rows formats them itself; starting the writer costs the run ≈ 1 ms)
 WRITER_START_VALUES = 4096
-#: values per hand-over to the writer (32 kB of doubles)
-WRITER_SEND_VALUES = 4096
+#: values per hand-over to the writer (16 kB of doubles; the last one is formatted after the run)
+WRITER_SEND_VALUES = 2048
+
+
+def _packable(rows: list[tuple[float, ...]], integer_columns: Sequence[int]) -> bool:
+    """Whether the rows keep their text as doubles: every value a float but those of integer
+    columns (an ``int`` in a Real column would print as ``1``, not ``1.0``)."""
+    skip = set(integer_columns)
+    return all(type(v) is float or (k in skip and type(v) in (int, bool))
+               for row in (rows[0], rows[-1]) for k, v in enumerate(row))
 
 
 def _writer_enabled() -> bool:
@@ -306,8 +314,12 @@ def _writer_enabled() -> bool:
 class _Writer:
     """The parent's end of a writer process (:mod:`.csv_writer`)."""
 
-    def __init__(self, pid: int, to_writer: int, from_writer: int) -> None:
+    def __init__(self, pid: int, to_writer: int, from_writer: int, width: int) -> None:
+        import struct
+
         self.pid = pid
+        #: one row as packed doubles
+        self.pack_row = struct.Struct(f"{width}d").pack
         self._out = to_writer
         self._in = from_writer
         self._buf = b""
@@ -355,7 +367,7 @@ class _Writer:
         os.close(r0)
         os.close(w1)
         os.set_blocking(r1, False)
-        return cls(pid, w0, r1)
+        return cls(pid, w0, r1, width)
 
     def send(self, kind: bytes, payload: bytes, rows: list[tuple[float, ...]] | None = None) -> bool:
         """Hand over one message (False: the writer is gone)."""
