@@ -119,16 +119,24 @@ class CsvRecorder(Observer):
         chunk = self.chunk
         chunk.append(row)
         if len(chunk) == self._limit:
-            self.flush()
+            self._hand_over()
 
-    def flush(self) -> None:
-        if not self.chunk:
-            return
+    def _hand_over(self) -> None:
         if self._writer is None and self._limit < self.chunk_rows:
-            # enough rows for the writer process to pay off (or, if it cannot start, none)
+            # enough rows for the writer process to pay off (or, if it cannot start, go on
+            # collecting a whole chunk)
             self._limit = self.chunk_rows
             if self.rows_written == 0 and self.error is None:
                 self._start_writer()
+        if self._writer is not None:
+            self._send()
+        elif len(self.chunk) >= self.chunk_rows:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the pending rows (to the writer process, if there is one)."""
+        if not self.chunk:
+            return
         if self._writer is not None:
             self._send()
             return
@@ -150,6 +158,7 @@ class CsvRecorder(Observer):
         writer = _Writer.start(self._file.fileno(), self.width, self._integer)
         if writer is None:
             return
+        writer.size, writer.rows = self._bytes, self.rows_written  # in the file already
         self._writer = writer
         self._limit = max(1, WRITER_SEND_VALUES // self.width)
         if not writer.send(b"P", self._header):
