@@ -5,7 +5,9 @@
 Printed: median run wall (load + instantiate + initialise + step + write) of each, recording's
 share of the run, and µs per row; the same from the minima (steadier on a loaded machine); and
 the recorder's own time (its ``append`` per row and ``finish``: formatting, writing, the move
-into place, timed around the calls inside the runs with ``result.csv``) as a share of those runs.
+into place, timed around the calls inside the runs with ``result.csv``) as a share of those runs;
+and the CPU time of child processes per run with ``result.csv`` (the writer process that formats
+and writes the rows while the run steps, ``getrusage(RUSAGE_CHILDREN)``; 0 for a tree without it).
 ``--before SRC`` runs the same measurement with ``PYTHONPATH=SRC`` (another checkout's ``src``)
 in alternating child processes, so the before and after figures come from one invocation.
 
@@ -39,10 +41,18 @@ def measure(repeat: int) -> dict[str, float]:
     rows = 0
     # the recorder's own time in the runs with result.csv (its append per row, and finish:
     # formatting, writing, the move into place), timed around its calls
+    import resource
+
     from wmr_fmu.master import recorder as rec_module
 
     inside = [0.0]
     own: list[float] = []
+    child_cpu: list[float] = []
+
+    def children() -> float:
+        ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return ru.ru_utime + ru.ru_stime
+
     timer = time.perf_counter
 
     def timed(fn):
@@ -61,6 +71,7 @@ def measure(repeat: int) -> dict[str, float]:
             for kind in (("csv", "none") if r % 2 == 0 else ("none", "csv")):
                 out = Path(tmp) / f"{kind}{r}" if kind == "csv" else None
                 inside[0] = 0.0
+                c0 = children()
                 t0 = time.perf_counter()
                 result = Master(load_system(load_scenario(scenario_file)), out,
                                 progress=False).run()
@@ -69,10 +80,12 @@ def measure(repeat: int) -> dict[str, float]:
                     walls[kind].append(wall)
                     if kind == "csv":
                         own.append(inside[0] / wall)
+                        child_cpu.append(children() - c0)
                 rows = result.meta.get("rows", rows) if kind == "csv" else rows
     csv, none = statistics.median(walls["csv"]), statistics.median(walls["none"])
     return {"csv": csv, "none": none, "rows": rows, "csv_min": min(walls["csv"]),
-            "none_min": min(walls["none"]), "own": statistics.median(own)}
+            "none_min": min(walls["none"]), "own": statistics.median(own),
+            "child_cpu": statistics.median(child_cpu)}
 
 
 def report(label: str, m: dict[str, float]) -> None:
@@ -84,7 +97,8 @@ def report(label: str, m: dict[str, float]) -> None:
         low = m["csv_min"] - m["none_min"]
         print(f"  {'':8s} minima: {m['csv_min']:.3f} s and {m['none_min']:.3f} s: recording "
               f"{low * 1e3:.1f} ms = {low / m['csv_min'] * 100:.1f} %;  the recorder's own time "
-              f"(append + finish, timed inside the run): {m['own'] * 100:.1f} % of the run")
+              f"(append + finish, timed inside the run): {m['own'] * 100:.1f} % of the run; "
+              f"child processes' CPU {m.get('child_cpu', 0.0) * 1e3:.1f} ms per run")
 
 
 def main() -> None:
@@ -113,7 +127,8 @@ def main() -> None:
             runs[label].append(json.loads(done.stdout.strip().splitlines()[-1]))
     print(f"upcc 20 s, median over 3 alternating processes x {args.repeat} runs each")
     for label, ms in runs.items():
-        report(label, {k: statistics.median(m[k] for m in ms) for k in ("csv", "none", "rows", "own")}
+        report(label, {k: statistics.median(m[k] for m in ms)
+                       for k in ("csv", "none", "rows", "own", "child_cpu")}
                | {k: min(m[k] for m in ms) for k in ("csv_min", "none_min")})
 
 
