@@ -171,11 +171,13 @@ class CsvRecorder(Observer):
         if self.error is not None:
             raise self.error
         self._check(writer.poll())
-        if writer.send(b"R", b"".join(starmap(writer.pack_row, chunk)), chunk):
-            self.last_row = chunk[-1]
-            self.rows_written += len(chunk)
-            self.chunk = []
-        else:
+        payload = b"".join(starmap(writer.pack_row, chunk))
+        # the rows are the writer's from here on (until it confirms them, it keeps a copy):
+        # whatever interrupts the hand-over, no row is lost or written twice
+        self.last_row = chunk[-1]
+        self.rows_written += len(chunk)
+        self.chunk = []
+        if not writer.send(b"R", payload, chunk):
             self._writer_died()
 
     def _check(self, errno: int | None) -> None:
@@ -383,15 +385,15 @@ class _Writer:
         import os
         import struct
 
+        if rows is not None:  # kept until confirmed, also if this write is interrupted
+            self._sent_rows += len(rows)
+            self._sent.append((self._sent_rows, rows))
         data = memoryview(struct.pack("<cI", kind, len(payload)) + payload)
         try:
             while data:
                 data = data[os.write(self._out, data):]
         except OSError:  # BrokenPipeError: it died
             return False
-        if rows is not None:
-            self._sent_rows += len(rows)
-            self._sent.append((self._sent_rows, rows))
         return True
 
     def poll(self, block: bool = False) -> int | None:
@@ -434,7 +436,11 @@ class _Writer:
     def end(self) -> tuple[int, int, str] | None:
         """Ask the writer to finish; its (bytes, rows, SHA-256) once it has, None if it died first
         (or reported a write error: see :meth:`poll`)."""
+        import os
+
         self.send(b"E", b"")
+        with contextlib.suppress(OSError):  # (a message cut off by an interruption: the
+            os.close(self._out)             # writer sees the end of its input and exits)
         self.poll(block=True)  # (also after a failed send: what it reported before it ended)
         self._reap()
         if self._done is not None and self._done[1] != self._sent_rows:
