@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from wmr_fmu.master.recorder import WRITER_START_VALUES, CsvRecorder
+from wmr_fmu.master.recorder import WRITER_SEND_VALUES, CsvRecorder
 
 EDGES = [0.0, -0.0, math.nan, math.inf, -math.inf, 5e-324, -5e-324, 2.2250738585072014e-308,
          2.225073858507201e-308, 1.7976931348623157e308, 2.0 ** 53, 2.0 ** 53 + 2, 1e16, 9999999999999998.0,
@@ -41,6 +41,8 @@ def _rows(n: int, width: int, seed: int) -> list[tuple[float, ...]]:
 
 def _write(path: Path, rows: list[tuple[float, ...]], width: int) -> tuple[bytes, dict]:
     rec = CsvRecorder(path, [f"c{k}" for k in range(1, width)], integer_columns=[1])
+    if rec._writer is not None:  # (a run steps while it starts up; here the rows come at once)
+        assert rec._writer.wait_ready()
     for row in rows:
         rec.append(row)
     used = rec._writer is not None
@@ -52,7 +54,7 @@ def _write(path: Path, rows: list[tuple[float, ...]], width: int) -> tuple[bytes
 @pytest.mark.parametrize("width", [2, 9, 38])
 def test_writer_bytes_equal_the_recorders_own(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                               width: int) -> None:
-    rows = _rows(3 * WRITER_START_VALUES // width + 7, width, width)
+    rows = _rows(5 * WRITER_SEND_VALUES // width + 7, width, width)
     via_writer, ident = _write(tmp_path / "a.csv", rows, width)
     assert ident["writer"], "the writer process did not start"
     monkeypatch.setenv("WMR_FMU_CSV_WRITER", "0")

@@ -68,7 +68,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> bytes:
 
 def test_writer_writes_the_same_bytes(tmp_path: Path, reference: bytes) -> None:
     mark, env = _env()
-    for stop in ("20", "0.5"):  # 2001 rows through the writer, 51 (too few for it) without
+    for stop in ("20", "0.5"):  # 2001 rows through the writer; 51 (done before it is ready?)
         out = tmp_path / stop
         run = run_cli("run", str(UPCC), "--out", str(out), "--stop-time", stop, *RUN, env=env)
         assert run.returncode == 0 and run.stderr == "", run.stderr[-3000:]

@@ -16,8 +16,9 @@ The pipe protocol. Parent to writer (the writer's stdin): messages ``kind`` (1 b
 length (``uint32``, little endian) + payload; ``P`` bytes already in the file (the header, written
 by the parent: hashed, not written again), ``R`` rows (``WIDTH`` doubles each, native byte order),
 ``E`` the end. Writer to parent (its stdout): records of :data:`STATUS` — ``A`` (bytes in the file,
-rows in the file) after every ``R`` written in full, ``X`` (errno, rows) when a write failed
-(then it exits), ``D`` (bytes, rows, SHA-256 of the whole file) at the end.
+rows in the file) after ``P`` (it is ready) and after every ``R`` written in full, ``X`` (errno,
+rows) when a write failed (then it exits), ``D`` (bytes, rows, SHA-256 of the whole file) at the
+end.
 """
 
 from __future__ import annotations
@@ -105,9 +106,10 @@ def _writer(fd: int, width: int, integer_columns: list[int]) -> int:  # pragma: 
         if kind == b"E":
             os.write(1, pack(b"D", size, rows, sha.digest()))
             return 0
-        if kind == b"P":
+        if kind == b"P":  # started up: ready for rows
             sha.update(payload)
             size += len(payload)
+            os.write(1, pack(b"A", size, rows, b""))
             continue
         values = array("d")
         values.frombytes(payload)

@@ -58,10 +58,11 @@ class CsvRecorder(Observer):
     """Fixed-width rows of floats: ``time`` then one column per recorded signal (the observer
     that writes ``result.csv``: the runner makes one when it has an output folder).
 
-    Once :data:`WRITER_START_VALUES` values are pending (a run too short for that formats its
-    rows itself), the rows go as packed doubles, :data:`WRITER_SEND_VALUES` at a time, to a
-    **writer process** (:mod:`.csv_writer`) that formats and appends them on another core while
-    the run steps; ``finish`` waits for it. Same bytes, same failures: a write error in the writer
+    The recorder starts a **writer process** (:mod:`.csv_writer`) when it is made (before the
+    first step); once it has started up (≈ 15 ms), the rows go to it as packed doubles,
+    :data:`WRITER_SEND_VALUES` at a time, and it formats and appends them on another core while
+    the run steps; ``finish`` waits for it (a run that ends before the writer is ready writes
+    its rows itself, and the writer is ended). Same bytes, same failures: a write error in the writer
     is raised here as the same :class:`~wmr_fmu.outdir.OutputError` at the next hand-over (or at
     ``finish``); a writer that dies is named in a warning and the recorder writes the rest itself
     (the file cut back to the rows the writer confirmed, the others formatted here).
@@ -95,10 +96,11 @@ class CsvRecorder(Observer):
         self._integer = [i + 1 for i in integer_columns]
         self.last_row: tuple[float, ...] | None = None
         self._writer: _Writer | None = None
-        start = -(-WRITER_START_VALUES // self.width)
-        self._limit = min(self.chunk_rows, start) if _writer_enabled() else self.chunk_rows
+        self._limit = self.chunk_rows
         self._header = (csv_header(self.columns) + "\n").encode("utf-8")
         self._write(self._header)
+        if _writer_enabled():
+            self._start_writer()
 
     def _write(self, data: bytes) -> None:
         if self.error is not None:
@@ -118,19 +120,22 @@ class CsvRecorder(Observer):
         """One row (time first), kept as it is (the runner hands over a new tuple each time)."""
         chunk = self.chunk
         chunk.append(row)
-        if len(chunk) == self._limit:
+        if len(chunk) >= self._limit:
             self._hand_over()
 
     def _hand_over(self) -> None:
-        if self._writer is None and self._limit < self.chunk_rows:
-            # enough rows for the writer process to pay off (or, if it cannot start, go on
-            # collecting a whole chunk)
-            self._limit = self.chunk_rows
-            if self.rows_written == 0 and self.error is None:
-                self._start_writer()
-        if self._writer is not None:
-            self._send()
-        elif len(self.chunk) >= self.chunk_rows:
+        writer = self._writer
+        if writer is not None:
+            if not writer.ready and len(self.chunk) < self.chunk_rows:
+                writer.poll()
+                if not writer.ready:  # still starting: the rows wait here
+                    return
+            if not writer.sent_rows and not _packable(self.chunk, self._integer):
+                self._drop_writer()
+            else:
+                self._send()
+                return
+        if len(self.chunk) >= self.chunk_rows:
             self.flush()
 
     def flush(self) -> None:
@@ -148,21 +153,25 @@ class CsvRecorder(Observer):
     # -- the writer process -----------------------------------------------------------------
 
     def _start_writer(self) -> None:
+        """Start the writer process (it takes rows once it has confirmed the header: until then,
+        and if it cannot start, they wait here)."""
         try:
             self._file.flush()  # the header is in the file: the writer appends after it
-        except OSError as exc:
-            self.error = output_error(self.path, exc)
-            raise self.error from None
-        if not _packable(self.chunk, self._integer):
-            return
+        except OSError:
+            return  # written here: the error comes with the first rows, as without a writer
         writer = _Writer.start(self._file.fileno(), self.width, self._integer)
         if writer is None:
             return
         writer.size, writer.rows = self._bytes, self.rows_written  # in the file already
         self._writer = writer
-        self._limit = max(1, WRITER_SEND_VALUES // self.width)
+        self._limit = max(1, min(self.chunk_rows, WRITER_SEND_VALUES // self.width))
         if not writer.send(b"P", self._header):
             self._writer_died()
+
+    def _drop_writer(self) -> None:
+        """No rows for the writer after all (it has none yet): end it, write them here."""
+        self._stop_writer()
+        self._limit = self.chunk_rows
 
     def _send(self) -> None:
         writer = self._writer
@@ -235,7 +244,16 @@ class CsvRecorder(Observer):
             self.flush()
 
     def _finish_writer(self) -> None:
-        """Hand over the last rows, wait for the writer to write them and take its SHA-256."""
+        """Hand over the last rows, wait for the writer to write them and take its SHA-256 (a
+        run that ended before the writer was ready: the rows are written here)."""
+        writer = self._writer
+        assert writer is not None
+        writer.poll()
+        if not writer.sent_rows and (not writer.ready
+                                     or not _packable(self.chunk or [()], self._integer)):
+            self._drop_writer()
+            self.flush()
+            return
         if self.chunk:
             self._send()
         writer = self._writer
@@ -301,9 +319,6 @@ class CsvRecorder(Observer):
         discard(self.tmp_path)
 
 
-#: values pending before a run's rows go to a writer process (≈ 110 rows of upcc's 38 values:
-#: a run with fewer rows formats them itself; starting the writer costs the run ≈ 1 ms)
-WRITER_START_VALUES = 4096
 #: values per hand-over to the writer (16 kB of doubles; the last one is formatted after the run)
 WRITER_SEND_VALUES = 2048
 
@@ -338,8 +353,11 @@ class _Writer:
         self.size = 0
         self.rows = 0
         self._sent: list[tuple[int, list[tuple[float, ...]]]] = []  # (rows after, rows)
-        self._sent_rows = 0
+        self.sent_rows = 0
         self._errno: int | None = None
+        #: it has confirmed the header (started up: from now on it takes rows)
+        self.ready = False
+        self._eof = False
         self._done: tuple[int, int, str] | None = None
         self._reaped: int | None = None
 
@@ -386,8 +404,8 @@ class _Writer:
         import struct
 
         if rows is not None:  # kept until confirmed, also if this write is interrupted
-            self._sent_rows += len(rows)
-            self._sent.append((self._sent_rows, rows))
+            self.sent_rows += len(rows)
+            self._sent.append((self.sent_rows, rows))
         data = memoryview(struct.pack("<cI", kind, len(payload)) + payload)
         try:
             while data:
@@ -414,6 +432,7 @@ class _Writer:
             except OSError:
                 break
             if not data:
+                self._eof = True
                 break
             self._buf += data
             while len(self._buf) >= 49:
@@ -421,6 +440,7 @@ class _Writer:
                 self._buf = self._buf[49:]
                 if kind == b"A":
                     self.size, self.rows = a, b
+                    self.ready = True
                     while self._sent and self._sent[0][0] <= b:
                         self._sent.pop(0)
                 elif kind == b"X":
@@ -428,6 +448,16 @@ class _Writer:
                 elif kind == b"D":
                     self._done = (a, b, digest.hex())
         return self._errno
+
+    def wait_ready(self) -> bool:
+        """Block until the writer has started up (False: it ended first)."""
+        import select
+
+        while True:
+            self.poll()
+            if self.ready or self._eof:
+                return self.ready
+            select.select([self._in], [], [])
 
     def unconfirmed(self) -> list[list[tuple[float, ...]]]:
         """The rows handed over but not confirmed as written, message by message."""
@@ -443,7 +473,7 @@ class _Writer:
             os.close(self._out)             # writer sees the end of its input and exits)
         self.poll(block=True)  # (also after a failed send: what it reported before it ended)
         self._reap()
-        if self._done is not None and self._done[1] != self._sent_rows:
+        if self._done is not None and self._done[1] != self.sent_rows:
             self._done = None
         return self._done
 
