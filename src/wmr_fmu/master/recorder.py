@@ -334,7 +334,11 @@ def _packable(rows: list[tuple[float, ...]], integer_columns: Sequence[int]) -> 
 def _writer_enabled() -> bool:
     import os
 
-    return os.environ.get("WMR_FMU_CSV_WRITER", "1") != "0" and hasattr(os, "posix_spawn")
+    if os.environ.get("WMR_FMU_CSV_WRITER", "1") == "0" or not hasattr(os, "posix_spawn"):
+        return False
+    # a second core to format on (with one, the writer's work would only be added to the run's)
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)
+    return len(cpus) > 1
 
 
 class _Writer:
