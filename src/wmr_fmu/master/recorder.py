@@ -8,7 +8,9 @@ request.
 
 Rows are collected as tuples in a chunk of bounded size (:data:`CHUNK_VALUES` values, whatever
 the number of columns); a full chunk is appended to a temporary file next to the destination,
-so memory stays bounded for long runs. No numpy: a run imports none. :meth:`CsvRecorder.finish`
+so memory stays bounded for long runs. No numpy: a run imports none. Where a second CPU is
+available the rows are formatted and appended by a writer process instead, while the run steps
+(:mod:`.csv_writer`: the same bytes; see :class:`CsvRecorder`). :meth:`CsvRecorder.finish`
 flushes the last rows and renames the temporary file to ``result.csv`` (also after a failed
 run: the rows up to the last good communication point are kept).
 
@@ -391,7 +393,7 @@ class _Writer:
                               (os.POSIX_SPAWN_OPEN, 2, os.devnull, os.O_WRONLY, 0)],
                 setsid=True,  # not in the terminal's process group: Ctrl-C is the run's
             )
-        except (OSError, ValueError):
+        except (OSError, ValueError, NotImplementedError):  # (setsid where it is missing)
             for d in (r0, w0, r1, w1):
                 if d >= 0:
                     with contextlib.suppress(OSError):
