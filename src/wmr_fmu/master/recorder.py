@@ -130,9 +130,10 @@ class CsvRecorder(Observer):
         if writer is not None:
             if not writer.ready and len(self.chunk) < self.chunk_rows:
                 writer.poll()
-                if not writer.ready:  # still starting: the rows wait here
+                if not writer.ready and not writer.eof:  # still starting: the rows wait here
                     return
-            if not writer.sent_rows and not _packable(self.chunk, self._integer):
+            if not writer.sent_rows and (not writer.ready
+                                         or not _packable(self.chunk, self._integer)):
                 self._drop_writer()
             else:
                 self._send()
@@ -167,8 +168,8 @@ class CsvRecorder(Observer):
         writer.size, writer.rows = self._bytes, self.rows_written  # in the file already
         self._writer = writer
         self._limit = max(1, min(self.chunk_rows, WRITER_SEND_VALUES // self.width))
-        if not writer.send(b"P", self._header):
-            self._writer_died()
+        if not writer.send(b"P", self._header):  # it could not start: the rows are written here
+            self._drop_writer()
 
     def _drop_writer(self) -> None:
         """No rows for the writer after all (it has none yet): end it, write them here."""
@@ -363,7 +364,8 @@ class _Writer:
         self._errno: int | None = None
         #: it has confirmed the header (started up: from now on it takes rows)
         self.ready = False
-        self._eof = False
+        #: it closed its end (it has exited)
+        self.eof = False
         self._done: tuple[int, int, str] | None = None
         self._reaped: int | None = None
 
@@ -438,7 +440,7 @@ class _Writer:
             except OSError:
                 break
             if not data:
-                self._eof = True
+                self.eof = True
                 break
             self._buf += data
             while len(self._buf) >= 49:
@@ -461,7 +463,7 @@ class _Writer:
 
         while True:
             self.poll()
-            if self.ready or self._eof:
+            if self.ready or self.eof:
                 return self.ready
             select.select([self._in], [], [])
 
