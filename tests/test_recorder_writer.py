@@ -54,6 +54,7 @@ def _write(path: Path, rows: list[tuple[float, ...]], width: int) -> tuple[bytes
 @pytest.mark.parametrize("width", [2, 9, 38])
 def test_writer_bytes_equal_the_recorders_own(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                               width: int) -> None:
+    monkeypatch.setenv("WMR_FMU_CSV_WRITER", "1")  # (by default only where a core is free)
     rows = _rows(5 * WRITER_SEND_VALUES // width + 7, width, width)
     via_writer, ident = _write(tmp_path / "a.csv", rows, width)
     assert ident["writer"], "the writer process did not start"

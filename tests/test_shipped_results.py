@@ -31,7 +31,11 @@ def test_every_shipped_scenario_is_recorded() -> None:
 
 
 @pytest.mark.parametrize("name", sorted(RECORDED))
-def test_result_csv_is_unchanged(name: str, built_fmus: dict[str, Path], tmp_path: Path) -> None:
+def test_result_csv_is_unchanged(name: str, built_fmus: dict[str, Path], tmp_path: Path,
+                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    # written by the recorder's writer process (by default only where a core is free; the
+    # recorder's own formatting is compared with it byte for byte in test_recorder_writer.py)
+    monkeypatch.setenv("WMR_FMU_CSV_WRITER", "1")
     expected = RECORDED[name]
     scenario = load_scenario(SCENARIOS / f"{name}.toml")
     if float(scenario.stop_time) != expected["stop_time"]:

@@ -49,8 +49,9 @@ def _writers(mark: str) -> list[int]:
 
 
 def _env(**extra: str) -> tuple[str, dict[str, str]]:
+    """A marker, and the writer forced on (by default it runs only where a core is free)."""
     mark = uuid.uuid4().hex
-    return mark, {MARK: mark, **extra}
+    return mark, {MARK: mark, "WMR_FMU_CSV_WRITER": "1", **extra}
 
 
 def _temp_files(folder: Path) -> list[str]:

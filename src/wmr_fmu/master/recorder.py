@@ -68,7 +68,7 @@ class CsvRecorder(Observer):
     is raised here as the same :class:`~wmr_fmu.outdir.OutputError` at the next hand-over (or at
     ``finish``); a writer that dies is named in a warning and the recorder writes the rest itself
     (the file cut back to the rows the writer confirmed, the others formatted here).
-    ``WMR_FMU_CSV_WRITER=0`` keeps every run in one process.
+    Whether there is a writer: :func:`_writer_enabled` (``WMR_FMU_CSV_WRITER``).
     """
 
     name = "recorder"
@@ -335,13 +335,23 @@ def _packable(rows: list[tuple[float, ...]], integer_columns: Sequence[int]) -> 
 
 
 def _writer_enabled() -> bool:
+    """``WMR_FMU_CSV_WRITER``: ``0`` never a writer process, ``1`` always (where ``posix_spawn``
+    exists), unset: where a core is free for it — more than one CPU in this process's affinity and
+    a load average (1 min) below their number − 0.5 (with every core busy, the writer's work would
+    be added to the run's instead of done beside it)."""
     import os
 
-    if os.environ.get("WMR_FMU_CSV_WRITER", "1") == "0" or not hasattr(os, "posix_spawn"):
+    choice = os.environ.get("WMR_FMU_CSV_WRITER", "")
+    if choice == "0" or not hasattr(os, "posix_spawn"):
         return False
-    # a second core to format on (with one, the writer's work would only be added to the run's)
-    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)
-    return len(cpus) > 1
+    if choice == "1":
+        return True
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = 0.0
+    return cpus > 1 and load < cpus - 0.5
 
 
 class _Writer:
