@@ -8,6 +8,8 @@ the recorder's own time (its ``append`` per row and ``finish``: formatting, writ
 into place, timed around the calls inside the runs with ``result.csv``) as a share of those runs;
 and the CPU time of child processes per run with ``result.csv`` (the writer process that formats
 and writes the rows while the run steps, ``getrusage(RUSAGE_CHILDREN)``; 0 for a tree without it).
+``WMR_FMU_CSV_WRITER=1`` in the environment forces the writer process on (by default it runs only
+where a core is free), ``=0`` off; a tree without it ignores the variable.
 ``--before SRC`` runs the same measurement with ``PYTHONPATH=SRC`` (another checkout's ``src``)
 in alternating child processes, so the before and after figures come from one invocation.
 
@@ -85,7 +87,8 @@ def measure(repeat: int) -> dict[str, float]:
     csv, none = statistics.median(walls["csv"]), statistics.median(walls["none"])
     return {"csv": csv, "none": none, "rows": rows, "csv_min": min(walls["csv"]),
             "none_min": min(walls["none"]), "own": statistics.median(own),
-            "child_cpu": statistics.median(child_cpu)}
+            "child_cpu": statistics.median(child_cpu),
+            "writer_runs": sum(c > 0.005 for c in child_cpu) / len(child_cpu)}
 
 
 def report(label: str, m: dict[str, float]) -> None:
@@ -98,7 +101,8 @@ def report(label: str, m: dict[str, float]) -> None:
         print(f"  {'':8s} minima: {m['csv_min']:.3f} s and {m['none_min']:.3f} s: recording "
               f"{low * 1e3:.1f} ms = {low / m['csv_min'] * 100:.1f} %;  the recorder's own time "
               f"(append + finish, timed inside the run): {m['own'] * 100:.1f} % of the run; "
-              f"child processes' CPU {m.get('child_cpu', 0.0) * 1e3:.1f} ms per run")
+              f"child processes' CPU {m.get('child_cpu', 0.0) * 1e3:.1f} ms per run "
+              f"(runs with a writer process: {m.get('writer_runs', 0.0) * 100:.0f} %)")
 
 
 def main() -> None:
@@ -129,6 +133,7 @@ def main() -> None:
     for label, ms in runs.items():
         report(label, {k: statistics.median(m[k] for m in ms)
                        for k in ("csv", "none", "rows", "own", "child_cpu")}
+               | {"writer_runs": statistics.mean(m["writer_runs"] for m in ms)}
                | {k: min(m[k] for m in ms) for k in ("csv_min", "none_min")})
 
 
