@@ -7,9 +7,9 @@ inherits from the run): the same bytes; a writer killed at its first or sixth ba
 test hook ``WMR_FMU_CSV_WRITER_FAULT=kill:N``: SIGKILL halfway through writing) — the run names it
 in one warning and writes the rest itself; SIGINT and SIGTERM sent to the writer itself are
 ignored, the run's own SIGINT stops the run with the rows of an uninterrupted one; the step-timeout
-watchdog (``os._exit``) ends the writer before it ends the process. A full disk in the writer is
-``test_output_faults.py::test_full_disk_removes_temp_files_and_keeps_meta`` (the writer is on by
-default there), signals to the run ``test_signals.py``.
+watchdog (``os._exit``) ends the writer before it ends the process; a full disk in the writer is
+the run's error. The writer is forced on (``WMR_FMU_CSV_WRITER=1``: by default it runs only where
+a core is free). Signals to the run: ``test_signals.py``.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from pathlib import Path
 import pytest
 
 from .support import REPO, child_env, count, run_cli, scenario_on
+from .test_output_faults import assert_one_line, run_with, small_disk, temp_files
 
 UPCC = REPO / "scenarios" / "upcc.toml"
 MARK = "WMR_TEST_WRITER_MARK"
@@ -165,3 +166,25 @@ def test_step_timeout_ends_the_writer_with_the_rows_written(tmp_path: Path,
         assert meta["result_csv"]["bytes"] == len(files[writer])
         assert _temp_files(out) == [] and _writers(mark) == []
     assert files["1"] == files["0"]
+
+
+def test_full_disk_in_the_writer_is_the_runs_error(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """The writer's failed write (a real 200 kB tmpfs, else RLIMIT_FSIZE) is reported by the run
+    as its own: one line naming result.csv, exit 2, no temporary file, meta.json written, and the
+    writer is gone."""
+    mark, env = _env()
+    for key, value in env.items():
+        monkeypatch.setenv(key, value)  # (run_with passes this process's environment on)
+    out = tmp_path / "disk"
+    with small_disk(out) as preexec:
+        run = run_with(preexec, "run", str(UPCC), "--out", str(out), *RUN)
+        line = assert_one_line(run)
+        assert str(out / "result.csv") in line and "cannot write" in line, line
+        assert temp_files(out) == [] and not (out / "result.csv").exists()
+        meta = json.loads((out / "meta.json").read_text(encoding="utf-8"))
+    assert meta["status"] == "error" and meta["rows"] == 0 and meta["result_csv"] is None
+    assert meta["failure"]["phase"] == "step" and meta["warnings"] == []
+    assert _writers(mark) == []
+    count("full disk in the writer process", f"exit 2, one line, no temp file, meta.json written, "
+          f"stopped at t = {meta['simulated_until']} s")
