@@ -424,6 +424,8 @@ class _Writer:
         if rows is not None:  # kept until confirmed, also if this write is interrupted
             self.sent_rows += len(rows)
             self._sent.append((self.sent_rows, rows))
+        if self._out < 0:
+            return False
         data = memoryview(struct.pack("<cI", kind, len(payload)) + payload)
         try:
             while data:
@@ -439,7 +441,7 @@ class _Writer:
         import select
         import struct
 
-        while True:
+        while self._in >= 0:
             try:
                 data = os.read(self._in, 1 << 16)
             except BlockingIOError:
@@ -473,7 +475,7 @@ class _Writer:
 
         while True:
             self.poll()
-            if self.ready or self.eof:
+            if self.ready or self.eof or self._in < 0:
                 return self.ready
             select.select([self._in], [], [])
 
@@ -484,24 +486,32 @@ class _Writer:
     def end(self) -> tuple[int, int, str] | None:
         """Ask the writer to finish; its (bytes, rows, SHA-256) once it has, None if it died first
         (or reported a write error: see :meth:`poll`)."""
-        import os
-
         self.send(b"E", b"")
-        with contextlib.suppress(OSError):  # (a message cut off by an interruption: the
-            os.close(self._out)             # writer sees the end of its input and exits)
+        # (a message cut off by an interruption: the writer sees the end of its input and exits)
+        self._close_out()
         self.poll(block=True)  # (also after a failed send: what it reported before it ended)
         self._reap()
         if self._done is not None and self._done[1] != self.sent_rows:
             self._done = None
         return self._done
 
+    def _close_out(self) -> None:
+        import os
+
+        if self._out >= 0:
+            with contextlib.suppress(OSError):
+                os.close(self._out)
+            self._out = -1  # (never closed twice: the number may belong to another file by then)
+
     def _reap(self) -> int:
         import os
 
         if self._reaped is None:
-            for fd in (self._out, self._in):
+            self._close_out()
+            if self._in >= 0:
                 with contextlib.suppress(OSError):
-                    os.close(fd)
+                    os.close(self._in)
+                self._in = -1
             while True:
                 try:
                     _, status = os.waitpid(self.pid, 0)
