@@ -4,7 +4,7 @@ run steps.
 :func:`format_row_tuples` is the one formatter of ``result.csv`` rows (shortest round-trip decimals,
 ``repr``; integer columns without a fraction). It is used in the run's own process
 (:class:`~wmr_fmu.master.recorder.CsvRecorder` without a writer, :class:`MemoryRecorder`) and,
-run as a script (``python -I -S csv_writer.py FD WIDTH INTEGER_COLUMNS``), by the **writer
+run as a script (``python -I -S csv_writer.py WIDTH INTEGER_COLUMNS``), by the **writer
 process**: the recorder hands it the kept rows as packed doubles and the writer formats them with
 the same function of the same interpreter (so the bytes are those of an in-process run by
 construction) and appends them to the temporary file, on another core while the run steps.
@@ -13,8 +13,9 @@ This module imports nothing but the standard library (the writer starts with ``-
 no package), and nothing at all when imported by the recorder.
 
 The pipe protocol. Parent to writer (the writer's stdin): messages ``kind`` (1 byte) + payload
-length (``uint32``, little endian) + payload; ``P`` bytes already in the file (the header, written
-by the parent: hashed, not written again), ``R`` rows (``WIDTH`` doubles each, native byte order),
+length (``uint32``, little endian) + payload; ``P`` the temporary file's path, a NUL and the bytes
+already in it (the header, written by the parent: hashed, not written again; the writer opens the
+file to append), ``R`` rows (``WIDTH`` doubles each, native byte order),
 ``E`` the end. Writer to parent (its stdout): records of :data:`STATUS` — ``A`` (bytes in the file,
 rows in the file) after ``P`` (it is ready) and after every ``R`` written in full, ``X`` (errno,
 rows) when a write failed (then it exits), ``D`` (bytes, rows, SHA-256 of the whole file) at the
@@ -78,7 +79,7 @@ def format_flat(values: Sequence[float], width: int, integer_columns: Iterable[i
                           integer_columns)
 
 
-def _writer(fd: int, width: int, integer_columns: list[int]) -> int:  # pragma: no cover - child
+def _writer(width: int, integer_columns: list[int]) -> int:  # pragma: no cover - child
     import hashlib
     import os
     import struct
@@ -95,6 +96,7 @@ def _writer(fd: int, width: int, integer_columns: list[int]) -> int:  # pragma: 
     fault = os.environ.get("WMR_FMU_CSV_WRITER_FAULT", "")
     die_after = int(fault[5:]) if fault.startswith("kill:") else -1
     messages = 0
+    fd = -1
     while True:
         head = read(MESSAGE_SIZE)
         if len(head) < MESSAGE_SIZE:  # the parent is gone without an end: leave the file to it
@@ -107,8 +109,14 @@ def _writer(fd: int, width: int, integer_columns: list[int]) -> int:  # pragma: 
             os.write(1, pack(b"D", size, rows, sha.digest()))
             return 0
         if kind == b"P":  # started up: ready for rows
-            sha.update(payload)
-            size += len(payload)
+            path, _, prefix = payload.partition(b"\0")
+            try:
+                fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+            except OSError as exc:
+                os.write(1, pack(b"X", exc.errno or 0, rows, b""))
+                return EXIT_WRITE_ERROR
+            sha.update(prefix)
+            size += len(prefix)
             os.write(1, pack(b"A", size, rows, b""))
             continue
         values = array("d")
@@ -141,8 +149,7 @@ if __name__ == "__main__":  # pragma: no cover - the writer process
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
-        code = _writer(int(sys.argv[1]), int(sys.argv[2]),
-                       [int(c) for c in sys.argv[3].split(",") if c])
+        code = _writer(int(sys.argv[1]), [int(c) for c in sys.argv[2].split(",") if c])
     except BaseException:  # reported by its exit code, never a traceback
         code = 70
     os._exit(code)

@@ -90,19 +90,21 @@ class CsvRecorder(Observer):
         #: one-line warnings for meta.json (a writer process that died)
         self.warnings: list[str] = []
         self._identity: dict[str, Any] | None = None
+        self._integer = [i + 1 for i in integer_columns]
+        self.last_row: tuple[float, ...] | None = None
+        self._limit = self.chunk_rows
+        # spawned before the file exists: the file still appears right before the first step
+        self._writer = _Writer.start(self.width, self._integer) if _writer_enabled() else None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.tmp_path, "wb")  # noqa: SIM115
         except OSError as exc:
+            self._stop_writer()
             raise output_error(path, exc) from None
-        self._integer = [i + 1 for i in integer_columns]
-        self.last_row: tuple[float, ...] | None = None
-        self._writer: _Writer | None = None
-        self._limit = self.chunk_rows
         self._header = (csv_header(self.columns) + "\n").encode("utf-8")
         self._write(self._header)
-        if _writer_enabled():
-            self._start_writer()
+        if self._writer is not None:
+            self._attach_writer()
 
     def _write(self, data: bytes) -> None:
         if self.error is not None:
@@ -155,21 +157,22 @@ class CsvRecorder(Observer):
 
     # -- the writer process -----------------------------------------------------------------
 
-    def _start_writer(self) -> None:
-        """Start the writer process (it takes rows once it has confirmed the header: until then,
+    def _attach_writer(self) -> None:
+        """Give the writer process the file (it takes rows once it has confirmed it: until then,
         and if it cannot start, they wait here)."""
+        import os
+
+        writer = self._writer
+        assert writer is not None
         try:
             self._file.flush()  # the header is in the file: the writer appends after it
         except OSError:
-            return  # written here: the error comes with the first rows, as without a writer
-        writer = _Writer.start(self._file.fileno(), self.width, self._integer)
-        if writer is None:
+            self._drop_writer()  # written here: the error comes with the first rows, as before
             return
         writer.size, writer.rows = self._bytes, self.rows_written  # in the file already
-        self._writer = writer
         self._limit = max(1, min(self.chunk_rows, WRITER_SEND_VALUES // self.width))
-        if not writer.send(b"P", self._header):  # it could not start: the rows are written here
-            self._drop_writer()
+        if not writer.send(b"P", os.fsencode(self.tmp_path) + b"\0" + self._header):
+            self._drop_writer()  # it could not start: the rows are written here
 
     def _drop_writer(self) -> None:
         """No rows for the writer after all (it has none yet): end it, write them here."""
@@ -380,9 +383,8 @@ class _Writer:
         self._reaped: int | None = None
 
     @classmethod
-    def start(cls, fd: int, width: int, integer_columns: Sequence[int]) -> _Writer | None:
-        """Spawn the writer appending to ``fd`` (None if it cannot be started: the recorder
-        writes itself)."""
+    def start(cls, width: int, integer_columns: Sequence[int]) -> _Writer | None:
+        """Spawn the writer (None if it cannot be started: the recorder writes itself)."""
         import os
         import sys
 
@@ -397,11 +399,10 @@ class _Writer:
                 fcntl.fcntl(w0, fcntl.F_SETPIPE_SZ, 1 << 20)
             pid = os.posix_spawn(
                 sys.executable,
-                [sys.executable, "-I", "-S", script, "3", str(width),
+                [sys.executable, "-I", "-S", script, str(width),
                  ",".join(map(str, integer_columns))],
                 os.environ,
                 file_actions=[(os.POSIX_SPAWN_DUP2, r0, 0), (os.POSIX_SPAWN_DUP2, w1, 1),
-                              (os.POSIX_SPAWN_DUP2, fd, 3),
                               (os.POSIX_SPAWN_OPEN, 2, os.devnull, os.O_WRONLY, 0)],
                 setsid=True,  # not in the terminal's process group: Ctrl-C is the run's
             )
