@@ -24,7 +24,9 @@ end.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+TYPE_CHECKING = False  # (typing is not imported: the writer starts with as few modules as it can)
+if TYPE_CHECKING:
+    from collections.abc import Iterable, Sequence
 
 #: writer -> parent status record: kind, bytes (or errno), rows, SHA-256 digest (``D`` only)
 STATUS = "<cQQ32s"
@@ -80,16 +82,19 @@ def format_flat(values: Sequence[float], width: int, integer_columns: Iterable[i
 
 
 def _writer(width: int, integer_columns: list[int]) -> int:  # pragma: no cover - child
-    import hashlib
     import os
     import struct
     import sys
-    from array import array
+
+    try:  # the built-in module: no OpenSSL to load (≈ 3 ms of start-up)
+        from _sha256 import sha256
+    except ImportError:
+        from hashlib import sha256
 
     read = sys.stdin.buffer.read
     pack = struct.Struct(STATUS).pack
     header = struct.Struct(MESSAGE).unpack
-    sha = hashlib.sha256()
+    sha = sha256()
     size = rows = 0
     # test hook (tests/reliability): end this process with SIGKILL halfway through writing the
     # rows message after the N first ones, as a crash would
@@ -119,10 +124,10 @@ def _writer(width: int, integer_columns: list[int]) -> int:  # pragma: no cover 
             size += len(prefix)
             os.write(1, pack(b"A", size, rows, b""))
             continue
-        values = array("d")
-        values.frombytes(payload)
+        # (struct, not array: array imports collections.abc, ≈ 2 ms of start-up)
+        values = struct.unpack(f"{length // 8}d", payload)
         n = len(values) // width
-        data = format_flat(values.tolist(), width, integer_columns).encode("utf-8")
+        data = format_flat(values, width, integer_columns).encode("utf-8")
         view = memoryview(data)
         try:
             if messages == die_after:
@@ -141,13 +146,13 @@ def _writer(width: int, integer_columns: list[int]) -> int:  # pragma: no cover 
 
 
 if __name__ == "__main__":  # pragma: no cover - the writer process
+    import _signal  # (signal would import enum: ≈ 2 ms of start-up)
     import os
-    import signal
     import sys
 
     # the run's process coordinates stopping: a signal meant for it must not end the writer
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _signal.signal(_signal.SIGINT, _signal.SIG_IGN)
+    _signal.signal(_signal.SIGTERM, _signal.SIG_IGN)
     try:
         code = _writer(int(sys.argv[1]), [int(c) for c in sys.argv[2].split(",") if c])
     except BaseException:  # reported by its exit code, never a traceback
