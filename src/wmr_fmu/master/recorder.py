@@ -61,7 +61,7 @@ class CsvRecorder(Observer):
     that writes ``result.csv``: the runner makes one when it has an output folder).
 
     The recorder starts a **writer process** (:mod:`.csv_writer`) when it is made (before the
-    first step); once it has started up (≈ 15 ms), the rows go to it as packed doubles,
+    first step); once it has started up (≈ 10 ms), the rows go to it as packed doubles,
     :data:`WRITER_SEND_VALUES` at a time, and it formats and appends them on another core while
     the run steps; ``finish`` waits for it (a run that ends before the writer is ready writes
     its rows itself, and the writer is ended). Same bytes, same failures: a write error in the writer
