@@ -13,7 +13,10 @@ where a core is free), ``=0`` off; a tree without it ignores the variable.
 ``--before SRC`` runs the same measurement with ``PYTHONPATH=SRC`` (another checkout's ``src``)
 in alternating child processes, so the before and after figures come from one invocation.
 
-Run: ``.venv/bin/python benchmarks/recording_cost.py [--repeat 9] [--before /tmp/old/src]``
+``--startup`` instead times the writer process's start: ``posix_spawn`` in the run's process, and
+spawn to its first row written (20 starts, medians).
+
+Run: ``.venv/bin/python benchmarks/recording_cost.py [--repeat 9] [--before /tmp/old/src] [--startup]``
 """
 
 from __future__ import annotations
@@ -91,6 +94,36 @@ def measure(repeat: int) -> dict[str, float]:
             "writer_runs": sum(c > 0.005 for c in child_cpu) / len(child_cpu)}
 
 
+def startup(n: int = 20) -> None:
+    import select
+
+    from wmr_fmu.master.recorder import _Writer
+
+    spawn, first = [], []
+    with tempfile.TemporaryDirectory(prefix="wmr_bench_rec_") as tmp:
+        for i in range(n + 1):  # the first start warms up
+            path = Path(tmp) / f"f{i}"
+            path.touch()
+            t0 = time.perf_counter()
+            w = _Writer.start(38, [])
+            t1 = time.perf_counter()
+            assert w is not None
+            w.send(b"P", os.fsencode(path) + b"\0")
+            w.send(b"R", w.pack_row(*([0.5] * 38)), [(0.5,) * 38])
+            while w.rows == 0:
+                select.select([w._in], [], [])
+                w.poll()
+            t2 = time.perf_counter()
+            w.end()
+            if i:
+                spawn.append(t1 - t0)
+                first.append(t2 - t0)
+    print(f"writer process, {n} starts: posix_spawn in the run's process "
+          f"{statistics.median(spawn) * 1e3:.2f} ms (min {min(spawn) * 1e3:.2f}); "
+          "spawn to its first row written "
+          f"{statistics.median(first) * 1e3:.1f} ms (min {min(first) * 1e3:.1f})")
+
+
 def report(label: str, m: dict[str, float]) -> None:
     rec = m["csv"] - m["none"]
     print(f"  {label:8s} run with result.csv {m['csv']:.3f} s, without output {m['none']:.3f} s: "
@@ -110,7 +143,11 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=9)
     ap.add_argument("--before", type=Path, default=None)
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--startup", action="store_true", help="time the writer process's start")
     args = ap.parse_args()
+    if args.startup:
+        startup()
+        return
     if args.child:
         print(json.dumps(measure(args.repeat)))
         return
