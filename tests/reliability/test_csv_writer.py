@@ -8,7 +8,7 @@ test hook ``WMR_FMU_CSV_WRITER_FAULT=kill:N``: SIGKILL halfway through writing) 
 in one warning and writes the rest itself; SIGINT and SIGTERM sent to the writer itself are
 ignored, the run's own SIGINT stops the run with the rows of an uninterrupted one; the step-timeout
 watchdog (``os._exit``) ends the writer before it ends the process; a full disk in the writer is
-the run's error. The writer is forced on (``WMR_FMU_CSV_WRITER=1``: by default it runs only where
+the run's error; the writer of a SIGKILLed run exits. The writer is forced on (``WMR_FMU_CSV_WRITER=1``: by default it runs only where
 a core is free). Signals to the run: ``test_signals.py``.
 """
 
@@ -188,3 +188,27 @@ def test_full_disk_in_the_writer_is_the_runs_error(tmp_path: Path,
     assert _writers(mark) == []
     count("full disk in the writer process", f"exit 2, one line, no temp file, meta.json written, "
           f"stopped at t = {meta['simulated_until']} s")
+
+
+def test_writer_of_a_killed_run_exits(tmp_path: Path) -> None:
+    """SIGKILL to the run (no clean-up possible): its writer sees its input close and exits, no
+    orphan is left (the temporary file stays, named after the run, as without a writer)."""
+    mark, env = _env()
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wmr_fmu.cli", "run", str(UPCC), "--out", str(out),
+         "--stop-time", "10000", *RUN], env={**child_env(), **env},
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait(proc, lambda: len(_writers(mark)) == 1, "the writer started")
+        tmp_csv = out / f".result.csv.{proc.pid}.tmp"
+        _wait(proc, lambda: tmp_csv.exists() and tmp_csv.stat().st_size > 10_000,
+              "rows written by the writer")
+    finally:
+        proc.kill()
+        proc.wait()
+    end = time.monotonic() + 60  # (a wait for the writer to go, not a timed assertion)
+    while _writers(mark) and time.monotonic() < end:
+        time.sleep(0.05)
+    assert _writers(mark) == []
+    assert tmp_csv.exists() and not (out / "result.csv").exists()
