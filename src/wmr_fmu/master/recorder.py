@@ -339,22 +339,36 @@ def _packable(rows: list[tuple[float, ...]], integer_columns: Sequence[int]) -> 
 
 def _writer_enabled() -> bool:
     """``WMR_FMU_CSV_WRITER``: ``0`` never a writer process, ``1`` always (where ``posix_spawn``
-    exists), unset: where a core is free for it — more than one CPU in this process's affinity and
-    a load average (1 min) below their number − 0.5 (with every core busy, the writer's work would
-    be added to the run's instead of done beside it)."""
+    exists), unset: where a core is free for it (:func:`_core_free`)."""
     import os
 
     choice = os.environ.get("WMR_FMU_CSV_WRITER", "")
     if choice == "0" or not hasattr(os, "posix_spawn"):
         return False
-    if choice == "1":
-        return True
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return choice == "1" or _core_free()
+
+
+def _core_free() -> bool:
+    """More than one CPU in this process's affinity, and on the machine a 1-minute load average
+    below its CPUs − 0.5 and, at this moment, fewer runnable processes than CPUs (this one
+    included; ``/proc/loadavg``). With every core busy the writer's work would be added to the
+    run's instead of done beside it (measured: ``benchmarks/README.md``)."""
+    import os
+
+    mine = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    cpus = os.cpu_count() or 1
+    if mine < 2:
+        return False
     try:
-        load = os.getloadavg()[0]
-    except OSError:
-        load = 0.0
-    return cpus > 1 and load < cpus - 0.5
+        with open("/proc/loadavg", "rb") as f:
+            fields = f.read().split()
+        load, running = float(fields[0]), int(fields[3].split(b"/")[0])
+    except (OSError, ValueError, IndexError):
+        try:
+            load, running = os.getloadavg()[0], 1
+        except OSError:
+            return True
+    return load < cpus - 0.5 and running < cpus
 
 
 class _Writer:
