@@ -8,8 +8,9 @@ test hook ``WMR_FMU_CSV_WRITER_FAULT=kill:N``: SIGKILL halfway through writing) 
 in one warning and writes the rest itself; SIGINT and SIGTERM sent to the writer itself are
 ignored, the run's own SIGINT stops the run with the rows of an uninterrupted one; the step-timeout
 watchdog (``os._exit``) ends the writer before it ends the process; a full disk in the writer is
-the run's error; the writer of a SIGKILLed run exits. The writer is forced on (``WMR_FMU_CSV_WRITER=1``: by default it runs only where
-a core is free). Signals to the run: ``test_signals.py``.
+the run's error; the writer of a SIGKILLed run exits. The writer is forced on
+(``WMR_FMU_CSV_WRITER=1``: by default it runs only where a core is free). Signals to the run:
+``test_signals.py``.
 """
 
 from __future__ import annotations
