@@ -41,6 +41,7 @@ from wmr_fmu.fmu_adapter import WmrSlave
 from wmr_fmu.fmu_contract import (
     DEFAULT_ESTIMATES,
     PHI_D_UNITS,
+    avsdc_kernel,
     declare_estimate_parameters,
     declare_kinematic_inputs,
     declare_logging_outputs,
@@ -132,6 +133,7 @@ class AvsdcController(WmrSlave):
             velocity_estimator=self.choice_value("velocity_estimator"),
             frame_period=p["frame_period"], box_d=box_d,
         )
+        self.law.kernel = avsdc_kernel(self.law)  # compiled (wmr_kernels.c) when the runtime has it
         self.held_command = (0.0, 0.0)
         self.held_error = (0.0, 0.0)
         self.held_velocity = (0.0, 0.0)

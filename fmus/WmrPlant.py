@@ -15,6 +15,7 @@ parameters of this FMU only: the controllers never see them. ``mode_code`` (Inte
 from pythonfmu import DefaultExperiment
 
 from wmr_fmu.fmu_adapter import WmrSlave
+from wmr_fmu.fmu_contract import rk4_kernel
 from wmr_fmu.model.choices import PLANT_MODE
 from wmr_fmu.model.robot import (
     PLANT_MODES,
@@ -108,6 +109,7 @@ class WmrPlant(WmrSlave):
                                               p["disturbance_phase"])
             if p["disturbance_amplitude"] else None,
         )
+        self.plant.rk4_kernel = rk4_kernel()  # compiled (wmr_kernels.c) when the runtime has it
 
     def update_outputs(self) -> None:
         out = self.values

@@ -4,24 +4,71 @@ A kinematic controller FMU (``AvskcController``, ``BaselineController`` or a use
 any tool) has exactly these ports; the dynamic controller (``AvsdcController``) extends them.
 :class:`KinematicController` is the slave both kinematic FMUs are: the law (24) with the
 adaptation (32)-(37) on or off (:attr:`KinematicController.adapt`).
-Bundled into each FMU next to :mod:`wmr_fmu.fmu_adapter`.
+Bundled into each FMU next to :mod:`wmr_fmu.fmu_adapter`. Also the switch to the compiled
+model kernels (:func:`avsdc_kernel`, :func:`rk4_kernel`): the module ``_wmr_kernels`` our C
+runtime puts into ``sys.modules`` before it imports a slave (``fmi_runtime/wmr_kernels.c``);
+under another binary (pythonfmu's) it is absent and the models run their Python arithmetic.
 """
 
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from collections.abc import Callable, Sequence
+from typing import Any, ClassVar
 
 from pythonfmu import DefaultExperiment
 
 from .fmu_adapter import StepError, WmrSlave
+from .model.avsdc import AvsdcController as AvsdcLaw
+from .model.avsdc import AvsdcTerms, avsdc_terms
+from .model.avskc import SINGULAR_TOLERANCE, AvskcGains
 from .model.avskc import AvskcController as AvskcLaw
-from .model.avskc import AvskcGains
 from .model.camera import camera_from_preset
 from .model.measurement import NoMeasurementError, require_initial_measurement
 from .model.projection import ParameterBox
 from .model.robot import RobotParameters
 from .model.settings import estimates_with_factors
+
+try:  # the compiled kernels of our C runtime (wmr_kernels.c): bit for bit the Python functions
+    from _wmr_kernels import avsdc_terms as _c_avsdc_terms  # type: ignore[import-not-found]
+    from _wmr_kernels import rk4_dynamic as _c_rk4_dynamic  # type: ignore[import-not-found]
+except ImportError:  # another binary (pythonfmu's), or no C compiler at build time
+    _c_avsdc_terms = _c_rk4_dynamic = None
+
+
+def avsdc_kernel(law: AvsdcLaw) -> Callable[..., AvsdcTerms] | None:
+    """:func:`~wmr_fmu.model.avsdc.avsdc_terms` bound to ``law``'s gains and boxes, computed by
+    the compiled kernel (:attr:`AvsdcController.kernel <wmr_fmu.model.avsdc.AvsdcController>`);
+    None without it. Where the kernel declines (a singular N̂, sin of an infinity, an argument
+    it does not take) the Python function runs, and raises or computes as always."""
+    if _c_avsdc_terms is None or len(law.box_a) != 8 or len(law.box_b) != 5:
+        return None
+    c_terms = _c_avsdc_terms
+    g, box_a, box_b = law.gains, law.box_a, law.box_b
+    consts = (g.gamma, g.beta_tau, g.beta_y, g.adaptation_gain_a, g.adaptation_gain_b,
+              g.adaptation_gain_d, SINGULAR_TOLERANCE, *box_a.lower, *box_a.upper, *box_b.lower,
+              *box_b.upper)
+    make = AvsdcTerms._make
+
+    def kernel(phi_a: Sequence[float], phi_b: Sequence[float], phi_d: Sequence[float],
+               y: Sequence[float], y_dot: Sequence[float], y_d: Sequence[float],
+               yd_dot: Sequence[float], yd_ddot: Sequence[float], theta: float, xb: float,
+               yb: float, v: float, omega: float) -> AvsdcTerms:
+        r = c_terms(consts, phi_a, phi_b, phi_d, y, y_dot, y_d, yd_dot, yd_ddot, theta, xb, yb,
+                    v, omega)
+        if r is None:
+            return avsdc_terms(phi_a, phi_b, phi_d, y, y_dot, y_d, yd_dot, yd_ddot, theta, xb, yb,
+                               v, omega, g, box_a, box_b)
+        return make(r)
+
+    return kernel
+
+
+def rk4_kernel() -> Callable[..., Any] | None:
+    """The compiled :func:`~wmr_fmu.model.robot.rk4_dynamic` for
+    :attr:`PlantModel.rk4_kernel <wmr_fmu.model.robot.PlantModel>`; None without it."""
+    return _c_rk4_dynamic
+
 
 #: Default estimate settings: the paper's PCC camera, d = 0.3 m, bounds [0.6 φ, 1.3 φ] and
 #: initial estimates 0.8 φ (Section 5). Scenarios set their own.

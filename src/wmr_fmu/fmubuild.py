@@ -73,16 +73,19 @@ BUNDLED_MODULES: tuple[Path, ...] = (ADAPTER_DIR, PACKAGE_DIR / "fmu_contract.py
 RUNTIME_DIR = PACKAGE_DIR / "fmi_runtime"
 RUNTIME_SOURCE = RUNTIME_DIR / "wmr_fmi_runtime.c"
 #: The C sources of each FMI version's runtime binary: its own file and the shared core.
+#: ``wmr_kernels.c``: the compiled model kernels (module ``_wmr_kernels``), in both.
 RUNTIME_SOURCES: dict[int, tuple[Path, ...]] = {
-    2: (RUNTIME_SOURCE, RUNTIME_DIR / "wmr_fmi_common.c"),
-    3: (RUNTIME_DIR / "wmr_fmi3_runtime.c", RUNTIME_DIR / "wmr_fmi_common.c"),
+    2: (RUNTIME_SOURCE, RUNTIME_DIR / "wmr_fmi_common.c", RUNTIME_DIR / "wmr_kernels.c"),
+    3: (RUNTIME_DIR / "wmr_fmi3_runtime.c", RUNTIME_DIR / "wmr_fmi_common.c",
+        RUNTIME_DIR / "wmr_kernels.c"),
 }
 #: The headers of ours they include: the shared core's and (FMI 3) the vendored FMI 3.0 standard
 #: headers; the FMI 2 standard headers come from FMPy. Sources and headers together are what a
 #: build's content hash covers of the runtime.
 RUNTIME_HEADERS: dict[int, tuple[Path, ...]] = {
-    2: (RUNTIME_DIR / "wmr_fmi_common.h",),
-    3: (RUNTIME_DIR / "wmr_fmi_common.h", RUNTIME_DIR / "fmi3Functions.h",
+    2: (RUNTIME_DIR / "wmr_fmi_common.h", RUNTIME_DIR / "wmr_kernels.h"),
+    3: (RUNTIME_DIR / "wmr_fmi_common.h", RUNTIME_DIR / "wmr_kernels.h",
+        RUNTIME_DIR / "fmi3Functions.h",
         RUNTIME_DIR / "fmi3FunctionTypes.h", RUNTIME_DIR / "fmi3PlatformTypes.h"),
 }
 #: The runtime's manifest inside the FMU (read by the C runtime at fmi2Instantiate).
@@ -323,9 +326,10 @@ def compile_runtime(cache_dir: Path, fmi: int = 2) -> Path | None:
             link += [f"-L{stub_dir}", "-Wl,--no-as-needed"]
         link += ["-ldl"]
     with replacing(target) as tmp:
-        # the runtime's own folder first: the vendored FMI 3 headers, then FMPy's FMI 2 ones
-        _run_compiler([*compiler, "-shared", "-fPIC", "-O2", "-Wall", "-I", str(RUNTIME_DIR), "-I",
-                       str(headers), "-o", str(tmp), *map(str, sources), *link],
+        # the runtime's own folder first: the vendored FMI 3 headers, then FMPy's FMI 2 ones;
+        # -ffp-contract=off: every a*b+c of the kernels two roundings, as in Python (no FMA)
+        _run_compiler([*compiler, "-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-I",
+                       str(RUNTIME_DIR), "-I", str(headers), "-o", str(tmp), *map(str, sources), *link],
                       f"the FMI {fmi} runtime")
     return target
 

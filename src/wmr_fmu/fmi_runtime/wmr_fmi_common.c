@@ -37,6 +37,7 @@
 #include <wchar.h>
 
 #include "wmr_fmi_common.h"
+#include "wmr_kernels.h"
 
 #define MANIFEST_NAME "wmr_fmu_runtime.txt"
 #define OVERRIDE_VARIABLE "WMR_FMU_PYTHON"
@@ -118,6 +119,9 @@ static int resolve_python(void *handle, char *missing, size_t missing_size) {
     *(void **)(&py.DontWriteBytecodeFlag) = dlsym(handle, "Py_DontWriteBytecodeFlag");
     /* for wmrFmi2PyBatch only (a host without them uses wmrFmi2Batch) */
     *(void **)(&py.CFunctionNewEx) = dlsym(handle, "PyCFunction_NewEx");
+    /* for the kernels module only (without them the slaves run their Python arithmetic) */
+    *(void **)(&py.ModuleNew) = dlsym(handle, "PyModule_New");
+    *(void **)(&py.SetAttrString) = dlsym(handle, "PyObject_SetAttrString");
     return 1;
 }
 
@@ -730,6 +734,18 @@ static int ensure_python(const WmrManifest *m, char *error, size_t error_size) {
 }
 
 
+int wmr_python_from_process(void) {
+    pthread_mutex_lock(&python_lock);
+    int ok = py.ready;
+    if (!ok) {
+        char missing[256];
+        void *self = dlopen(NULL, RTLD_NOW);
+        ok = self != NULL && resolve_python(self, missing, sizeof missing) && py.IsInitialized();
+    }
+    pthread_mutex_unlock(&python_lock);
+    return ok;
+}
+
 int wmr_ensure_python(const WmrManifest *m, char *error, size_t error_size) {
     pthread_mutex_lock(&python_lock);
     int ok = ensure_python(m, error, error_size);
@@ -768,6 +784,7 @@ int wmr_load_slave_class(const char *resources, const char *module, const char *
         snprintf(error, error_size, "cannot add the resources to sys.path: %s", exception);
         return 0;
     }
+    wmr_kernels_install(); /* _wmr_kernels in sys.modules before the slave imports it */
     PyObject *loaded = py.ImportModule(module);
     if (loaded) *cls = py.GetAttrString(loaded, class_name);
     wmr_decref(&loaded);

@@ -124,6 +124,9 @@ typedef struct {
     int *DontWriteBytecodeFlag;
     /* optional (wmrFmi2PyBatch): NULL if this Python lacks them */
     PyObject *(*CFunctionNewEx)(void *, PyObject *, PyObject *);
+    /* optional (the kernels module, wmr_kernels.c) */
+    PyObject *(*ModuleNew)(const char *);
+    int (*SetAttrString)(PyObject *, const char *, PyObject *);
 } WmrPython;
 
 /* The C API, valid once wmr_ensure_python succeeded (py.ready). */
@@ -163,6 +166,9 @@ void wmr_free_manifest(WmrManifest *m);
 int wmr_check_archive(const char *resources, const WmrManifest *m, const char *token,
                       const WmrTokenName *token_name, char *module, size_t module_size,
                       char *error, size_t error_size);
+/* The C API of the Python this process already runs (a Python host loading the binary by
+   ctypes, e.g. the tests); 1 on success. Does not start Python or mark py ready. */
+int wmr_python_from_process(void);
 /* Make the C API usable (the host's Python, or one found and started here); thread-safe. */
 int wmr_ensure_python(const WmrManifest *m, char *error, size_t error_size);
 /* Put ``resources`` on sys.path and import module.class_name into *cls; GIL held. */

@@ -17,7 +17,7 @@ With these, V̇_D = −β_τ|r_τ|² − β_y ẑ²|r_y|² − r_τᵀ F r_τ + 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -424,6 +424,9 @@ class AvsdcController:
                 frame_period, phi_a_initial, phi_b_initial)
         else:
             self.estimator = ImageVelocityEstimator(velocity_estimator, frame_period)
+        #: None, or :func:`avsdc_terms` bound to these gains and boxes (the same arguments up to
+        #: ``omega``, the same result bit for bit), e.g. a compiled one given by the FMU layer
+        self.kernel: Callable[..., AvsdcTerms] | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -453,10 +456,15 @@ class AvsdcController:
             return cached[1]
         y_used, y_dot, frame = self.estimator.peek(y, theta, v, omega, self.phi_a, self.phi_b,
                                                    xb, yb)
-        terms = avsdc_terms(
-            self.phi_a, self.phi_b, self.phi_d, y_used, y_dot, y_d, yd_dot, yd_ddot,
-            theta, xb, yb, v, omega, self.gains, self.box_a, self.box_b,
-        )
+        kernel = self.kernel
+        if kernel is None:
+            terms = avsdc_terms(
+                self.phi_a, self.phi_b, self.phi_d, y_used, y_dot, y_d, yd_dot, yd_ddot,
+                theta, xb, yb, v, omega, self.gains, self.box_a, self.box_b,
+            )
+        else:
+            terms = kernel(self.phi_a, self.phi_b, self.phi_d, y_used, y_dot, y_d, yd_dot,
+                           yd_ddot, theta, xb, yb, v, omega)
         sample = AvsdcSample(terms, y_used, y_dot, frame,
                              (y_used[0] - y_d[0], y_used[1] - y_d[1]))
         self._cache = (key, sample)

@@ -13,7 +13,7 @@ skew-symmetric (Property 3).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -247,8 +247,8 @@ class PlantModel:
     Inputs are held constant over a call to :meth:`step`, which integrates ``substeps`` RK4 steps.
     """
 
-    __slots__ = ("_constants", "_input_limits", "_lag", "disturbance", "limits", "mode", "robot",
-                 "state", "time", "time_constant")
+    __slots__ = ("_constants", "_disturbance_terms", "_input_limits", "_lag", "disturbance",
+                 "limits", "mode", "rk4_kernel", "robot", "state", "time", "time_constant")
 
     def __init__(
         self,
@@ -278,6 +278,13 @@ class PlantModel:
         self.time = 0.0
         # fixed at construction (robot, mode and limits are): per step only the arithmetic
         self._constants = dynamics_constants(robot)
+        dist = self.disturbance
+        self._disturbance_terms = (None if dist is None else
+                                   (dist.amplitude, dist.rate, dist.phase))
+        #: None, or :func:`rk4_dynamic` with the disturbance given as (A, r, φ) or None,
+        #: returning the same list bit for bit, or None where it declines (then rk4_dynamic runs):
+        #: e.g. a compiled one given by the FMU layer
+        self.rk4_kernel: Callable[..., list[float] | None] | None = None
         lim = self.limits
         self._input_limits = (
             (_active_limit(lim.max_linear_velocity), _active_limit(lim.max_angular_velocity))
@@ -324,8 +331,14 @@ class PlantModel:
         x = self.state
         if self.mode == "dynamic":  # the same RK4, written out (rk4_dynamic)
             t0 = self.time if t is None else t
-            self.state = x = rk4_dynamic(x, t0, h, substeps, u1, u2, f1, f2, self._constants,
-                                         self.disturbance)
+            kernel = self.rk4_kernel
+            new = (None if kernel is None else
+                   kernel(x, t0, h, substeps, u1, u2, f1, f2, self._constants,
+                          self._disturbance_terms))
+            if new is None:
+                new = rk4_dynamic(x, t0, h, substeps, u1, u2, f1, f2, self._constants,
+                                  self.disturbance)
+            self.state = x = new
             self.time = t0 + h
             return x
         if self.mode == "kinematic" and not self._lag:
