@@ -72,8 +72,41 @@ def _ticks(sc: Scenario) -> tuple[dict[str, int], int, int, Fraction]:
     return steps, int((sc.stop_time - sc.start_time) / tick), int(sc.output_interval / tick), tick
 
 
+def _kernels() -> Any:
+    """The compiled model kernels (``_wmr_kernels`` of this tree's runtime binary, loaded by
+    ctypes as the FMUs' runtime offers them), or None (no compiler, or a tree without them)."""
+    import ctypes
+
+    try:
+        binary = fmubuild.compile_runtime(Path(tempfile.gettempdir()) / "wmr_bench_kernels")
+        make = ctypes.PyDLL(str(binary)).wmr_kernels_module if binary else None
+    except AttributeError:  # a runtime without wmr_kernels.c
+        return None
+    if make is None:
+        return None
+    make.restype = ctypes.py_object
+    try:
+        return make()
+    except ValueError:  # NULL: this Python lacks what the kernels need
+        return None
+
+
+def _use_kernels(law: Any, plant: PlantModel, dynamic: bool) -> bool:
+    """Give the monolithic loop the kernels the FMUs use (where this tree has them)."""
+    kernels = _kernels()
+    if kernels is None or not hasattr(plant, "rk4_kernel"):
+        return False
+    from wmr_fmu.fmu_contract import avsdc_kernel
+
+    plant.rk4_kernel = kernels.rk4_dynamic
+    if dynamic:
+        law.kernel = avsdc_kernel(law, kernels.avsdc_terms)
+    return True
+
+
 def monolithic(sc: Scenario, out: Path) -> tuple[float, float]:
-    """The closed loop of ``sc`` (upcc- or tcc-like) without FMI. (stepping s, final u)."""
+    """The closed loop of ``sc`` (upcc- or tcc-like) without FMI. (stepping s, final u); with the
+    compiled kernels (:func:`_use_kernels`) where the FMUs have them too."""
     inst = {name: dict(spec.parameters) for name, spec in sc.instances.items()}
     steps, n, out_every, tick = _ticks(sc)
     cam = camera_from_preset(str(inst["camera"].get("preset", "pcc")))
@@ -83,6 +116,7 @@ def monolithic(sc: Scenario, out: Path) -> tuple[float, float]:
         k: float(v) for k, v in tp.items() if k != "shape"})
     dynamic = sc.instances["controller"].fmu == "AvsdcController"
     law: Any = build_controller(inst["controller"], sc.instances["controller"].fmu)
+    _use_kernels(law, plant, dynamic)
     d = inst.get("disturbance", {})
     amp, rate, phase = (float(d.get("amplitude", 0.0)), float(d.get("rate", 1.0)),
                         float(d.get("phase", 0.0)))

@@ -36,14 +36,16 @@ except ImportError:  # another binary (pythonfmu's), or no C compiler at build t
     _c_avsdc_terms = _c_rk4_dynamic = None
 
 
-def avsdc_kernel(law: AvsdcLaw) -> Callable[..., AvsdcTerms] | None:
+def avsdc_kernel(law: AvsdcLaw, c_terms: Callable[..., Any] | None = None
+                 ) -> Callable[..., AvsdcTerms] | None:
     """:func:`~wmr_fmu.model.avsdc.avsdc_terms` bound to ``law``'s gains and boxes, computed by
-    the compiled kernel (:attr:`AvsdcController.kernel <wmr_fmu.model.avsdc.AvsdcController>`);
-    None without it. Where the kernel declines (a singular N̂, sin of an infinity, an argument
-    it does not take) the Python function runs, and raises or computes as always."""
-    if _c_avsdc_terms is None or len(law.box_a) != 8 or len(law.box_b) != 5:
+    the compiled kernel ``c_terms`` (default: ``_wmr_kernels.avsdc_terms``) for
+    :attr:`AvsdcController.kernel <wmr_fmu.model.avsdc.AvsdcController>`; None without it.
+    Where the kernel declines (a singular N̂, sin of an infinity, an argument it does not take)
+    the Python function runs, and raises or computes as always."""
+    c_terms = _c_avsdc_terms if c_terms is None else c_terms
+    if c_terms is None or len(law.box_a) != 8 or len(law.box_b) != 5:
         return None
-    c_terms = _c_avsdc_terms
     g, box_a, box_b = law.gains, law.box_a, law.box_b
     consts = (g.gamma, g.beta_tau, g.beta_y, g.adaptation_gain_a, g.adaptation_gain_b,
               g.adaptation_gain_d, SINGULAR_TOLERANCE, *box_a.lower, *box_a.upper, *box_b.lower,
