@@ -176,10 +176,12 @@ def _standard_functions(header: Path, prefix: str) -> set[str]:
 
 def test_both_runtimes_export_their_fmi_functions_only(runtime3: Path, tmp_path: Path) -> None:
     """The shared core (wmr_fmi_common.c) stays hidden: each binary exports its FMI version's
-    functions, the URI parser and (FMI 2) wmrFmi2Batch and wmrFmi2PyBatch, nothing else."""
+    functions, the URI parser, the kernels module (wmr_kernels_module, for the tests) and (FMI 2)
+    wmrFmi2Batch and wmrFmi2PyBatch, nothing else."""
     fmi3 = _standard_functions(fmubuild.RUNTIME_DIR / "fmi3Functions.h", "fmi3")
     assert len(fmi3) > 70 and "fmi3DoStep" in fmi3 and "fmi3GetFloat64" in fmi3
-    assert _exported(runtime3) == fmi3 | {"wmr_fmi_parse_resource_uri"}  # all of FMI 3
+    assert _exported(runtime3) == fmi3 | {"wmr_fmi_parse_resource_uri",
+                                          "wmr_kernels_module"}  # all of FMI 3
     import fmpy
 
     fmi2 = _standard_functions(Path(fmpy.__file__).parent / "c-code" / "fmi2Functions.h", "fmi2")
@@ -187,7 +189,8 @@ def test_both_runtimes_export_their_fmi_functions_only(runtime3: Path, tmp_path:
     runtime2 = fmubuild.compile_runtime(tmp_path, fmi=2)
     assert runtime2 is not None
     exported = _exported(runtime2)  # the Co-Simulation functions of FMI 2
-    assert exported - fmi2 == {"wmr_fmi_parse_resource_uri", "wmrFmi2Batch", "wmrFmi2PyBatch"}
+    assert exported - fmi2 == {"wmr_fmi_parse_resource_uri", "wmrFmi2Batch", "wmrFmi2PyBatch",
+                               "wmr_kernels_module"}
     assert {"fmi2DoStep", "fmi2Instantiate", "fmi2GetReal"} <= exported
 
 
