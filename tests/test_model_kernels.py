@@ -16,17 +16,25 @@ import ctypes
 import math
 import random
 from collections.abc import Callable
-from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
 import pytest
 
 from wmr_fmu import fmubuild
-from wmr_fmu.model.avsdc import AvsdcGains, AvsdcTerms, avsdc_terms
-from wmr_fmu.model.avskc import SINGULAR_TOLERANCE
+from wmr_fmu.fmu_contract import avsdc_kernel
+from wmr_fmu.model.avsdc import AvsdcController, AvsdcGains, AvsdcTerms, avsdc_terms
+from wmr_fmu.model.avskc import SINGULAR_TOLERANCE, SingularInteractionError
+from wmr_fmu.model.camera import camera_from_preset
 from wmr_fmu.model.projection import ParameterBox
-from wmr_fmu.model.robot import rk4_dynamic
+from wmr_fmu.model.robot import (
+    ActuatorLimits,
+    PlantModel,
+    RobotParameters,
+    SinusoidalDisturbance,
+    rk4_dynamic,
+)
+from wmr_fmu.model.settings import estimates_with_factors
 
 N = 100_000
 RAISES = (ValueError, ZeroDivisionError, OverflowError)
@@ -166,7 +174,52 @@ def test_kernels_decline_what_they_do_not_take(kernels: Any) -> None:
         0.0, 0.0, 0.0, 0.0, 0.0]
 
 
-def test_source_mentions_no_fast_math() -> None:
-    """The build compiles the kernels with -ffp-contract=off (a*b+c two roundings, as Python)."""
-    text = Path(fmubuild.__file__).read_text(encoding="utf-8")
-    assert '"-ffp-contract=off"' in text
+def test_models_step_with_the_kernels_as_without(kernels: Any) -> None:
+    """The AVSDC law and the dynamic plant in a closed loop (frames every 1 ms, actuator limits,
+    disturbance (58)) with the kernels as the FMUs give them: the same states at every step; and
+    the wrapper raises the Python's error where the kernel declines."""
+    robot, cam = RobotParameters(), camera_from_preset("pcc")
+    est = estimates_with_factors(cam, robot.feature_offset, robot=robot)
+    used: list[bool] = []
+
+    def counted(*args: Any) -> Any:
+        r = kernels.avsdc_terms(*args)
+        used.append(r is not None)
+        return r
+
+    def run(with_kernels: bool) -> list[object]:
+        law = AvsdcController(AvsdcGains(adaptation_gain_b=1e8), est.box_a, est.box_b,
+                              est.phi_a_initial, est.phi_b_initial, est.phi_d_initial,
+                              frame_period=1e-3)
+        plant = PlantModel(robot, "dynamic", x0=0.05, y0=-0.1, theta0=0.2,
+                           limits=ActuatorLimits(max_force=4.0, max_torque=1.5),
+                           disturbance=SinusoidalDisturbance())
+        if with_kernels:
+            law.kernel = avsdc_kernel(law, counted)
+            plant.rk4_kernel = kernels.rk4_dynamic
+        out: list[object] = []
+        y = (0.0, 0.0)
+        for k in range(3000):
+            t = k * 2e-4
+            xb, yb, th, v, w = plant.state
+            xp, yp = plant.feature_point()
+            if cam.depth(xp, yp) > 0.0:
+                u, vv, _ = cam.project(xp, yp)
+                y = (u, vv)
+            force, torque = law.step(2e-4, y, (310.0 + 20.0 * math.sin(t), 350.0),
+                                     (20.0 * math.cos(t), 0.0), (-20.0 * math.sin(t), 0.0),
+                                     th, xb, yb, v, w)
+            plant.step(1e-4, force, torque, 0.1, -0.1, substeps=2, t=t)
+            plant.step(1e-4, force, torque, 0.1, -0.1, substeps=2)
+            out.append(bits(tuple(law.get_state()) + tuple(plant.state)))
+        return out
+
+    assert run(True) == run(False)
+    assert len(used) == 3000 and all(used)
+    law = AvsdcController(AvsdcGains(), est.box_a, est.box_b, est.phi_a_initial,
+                          est.phi_b_initial, est.phi_d_initial)
+    kernel = avsdc_kernel(law, kernels.avsdc_terms)
+    assert kernel is not None
+    with pytest.raises(SingularInteractionError, match="estimated interaction matrix"):
+        kernel([0.0] * 8, [0.0] * 5, [1.0] * 5, (0.0, 0.0), (0.0, 0.0), (1.0, 1.0), (0.0, 0.0),
+               (0.0, 0.0), 0.0, 0.0, 0.0, 0.0, 0.0)
