@@ -20,7 +20,7 @@ from pythonfmu import DefaultExperiment
 
 from .fmu_adapter import StepError, WmrSlave
 from .model.avsdc import AvsdcController as AvsdcLaw
-from .model.avsdc import AvsdcTerms, avsdc_terms
+from .model.avsdc import AvsdcGains, AvsdcTerms, avsdc_terms
 from .model.avskc import SINGULAR_TOLERANCE, AvskcGains
 from .model.avskc import AvskcController as AvskcLaw
 from .model.camera import camera_from_preset
@@ -36,34 +36,52 @@ except ImportError:  # another binary (pythonfmu's), or no C compiler at build t
     _c_avsdc_terms = _c_rk4_dynamic = None
 
 
-def avsdc_kernel(law: AvsdcLaw, c_terms: Callable[..., Any] | None = None
-                 ) -> Callable[..., AvsdcTerms] | None:
-    """:func:`~wmr_fmu.model.avsdc.avsdc_terms` bound to ``law``'s gains and boxes, computed by
-    the compiled kernel ``c_terms`` (default: ``_wmr_kernels.avsdc_terms``) for
-    :attr:`AvsdcController.kernel <wmr_fmu.model.avsdc.AvsdcController>`; None without it.
+class AvsdcKernel:
+    """:func:`~wmr_fmu.model.avsdc.avsdc_terms` bound to gains and boxes, computed by the compiled
+    kernel ``c_terms`` (for :attr:`AvsdcController.kernel <wmr_fmu.model.avsdc.AvsdcController>`).
     Where the kernel declines (a singular N̂, sin of an infinity, an argument it does not take)
-    the Python function runs, and raises or computes as always."""
+    the Python function runs, and raises or computes as always. Pickled (an FMU state) as the
+    recipe: unpickled, it is this process's kernel again, or None (the Python runs)."""
+
+    __slots__ = ("box_a", "box_b", "c_terms", "consts", "gains")
+
+    def __init__(self, gains: AvsdcGains, box_a: ParameterBox, box_b: ParameterBox,
+                 c_terms: Callable[..., Any]) -> None:
+        self.gains, self.box_a, self.box_b, self.c_terms = gains, box_a, box_b, c_terms
+        self.consts = (gains.gamma, gains.beta_tau, gains.beta_y, gains.adaptation_gain_a,
+                       gains.adaptation_gain_b, gains.adaptation_gain_d, SINGULAR_TOLERANCE,
+                       *box_a.lower, *box_a.upper, *box_b.lower, *box_b.upper)
+
+    def __call__(self, phi_a: Sequence[float], phi_b: Sequence[float], phi_d: Sequence[float],
+                 y: Sequence[float], y_dot: Sequence[float], y_d: Sequence[float],
+                 yd_dot: Sequence[float], yd_ddot: Sequence[float], theta: float, xb: float,
+                 yb: float, v: float, omega: float) -> AvsdcTerms:
+        r = self.c_terms(self.consts, phi_a, phi_b, phi_d, y, y_dot, y_d, yd_dot, yd_ddot, theta,
+                         xb, yb, v, omega)
+        if r is None:
+            return avsdc_terms(phi_a, phi_b, phi_d, y, y_dot, y_d, yd_dot, yd_ddot, theta, xb, yb,
+                               v, omega, self.gains, self.box_a, self.box_b)
+        return _make_terms(r)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (_avsdc_kernel_again, (self.gains, self.box_a, self.box_b))
+
+
+_make_terms = AvsdcTerms._make
+
+
+def _avsdc_kernel_again(gains: AvsdcGains, box_a: ParameterBox, box_b: ParameterBox
+                        ) -> AvsdcKernel | None:
+    return None if _c_avsdc_terms is None else AvsdcKernel(gains, box_a, box_b, _c_avsdc_terms)
+
+
+def avsdc_kernel(law: AvsdcLaw, c_terms: Callable[..., Any] | None = None) -> AvsdcKernel | None:
+    """An :class:`AvsdcKernel` for ``law``'s gains and boxes with ``c_terms`` (default:
+    ``_wmr_kernels.avsdc_terms``); None without a kernel."""
     c_terms = _c_avsdc_terms if c_terms is None else c_terms
     if c_terms is None or len(law.box_a) != 8 or len(law.box_b) != 5:
         return None
-    g, box_a, box_b = law.gains, law.box_a, law.box_b
-    consts = (g.gamma, g.beta_tau, g.beta_y, g.adaptation_gain_a, g.adaptation_gain_b,
-              g.adaptation_gain_d, SINGULAR_TOLERANCE, *box_a.lower, *box_a.upper, *box_b.lower,
-              *box_b.upper)
-    make = AvsdcTerms._make
-
-    def kernel(phi_a: Sequence[float], phi_b: Sequence[float], phi_d: Sequence[float],
-               y: Sequence[float], y_dot: Sequence[float], y_d: Sequence[float],
-               yd_dot: Sequence[float], yd_ddot: Sequence[float], theta: float, xb: float,
-               yb: float, v: float, omega: float) -> AvsdcTerms:
-        r = c_terms(consts, phi_a, phi_b, phi_d, y, y_dot, y_d, yd_dot, yd_ddot, theta, xb, yb,
-                    v, omega)
-        if r is None:
-            return avsdc_terms(phi_a, phi_b, phi_d, y, y_dot, y_d, yd_dot, yd_ddot, theta, xb, yb,
-                               v, omega, g, box_a, box_b)
-        return make(r)
-
-    return kernel
+    return AvsdcKernel(law.gains, law.box_a, law.box_b, c_terms)
 
 
 def rk4_kernel() -> Callable[..., Any] | None:

@@ -409,13 +409,18 @@ PyObject *wmr_kernels_module(void) {
     if (dladdr((void *)wmr_kernels_module, &info) == 0 || info.dli_fname == NULL) return NULL;
     if (dlopen(info.dli_fname, RTLD_NOW | RTLD_NODELETE) == NULL) return NULL;
     PyObject *module = py.ModuleNew("_wmr_kernels");
-    if (module == NULL) {
+    /* the functions' __module__: pickle saves them as _wmr_kernels.<name> (an FMU state holds
+       the plant's kernel), found again in sys.modules where our runtime runs the slave */
+    PyObject *module_name = module ? py.UnicodeFromString("_wmr_kernels") : NULL;
+    if (module_name == NULL) {
+        if (module) py.DecRef(module);
         py.ErrClear();
         return NULL;
     }
     for (size_t i = 0; i < sizeof table / sizeof table[0]; i++) {
         KernelDef *def = (KernelDef *)calloc(1, sizeof *def);
         if (def == NULL) {
+            py.DecRef(module_name);
             py.DecRef(module);
             return NULL;
         }
@@ -423,15 +428,17 @@ PyObject *wmr_kernels_module(void) {
         def->function = table[i].function;
         def->flags = 0x0080;
         def->doc = table[i].doc;
-        PyObject *function = py.CFunctionNewEx(def, NULL, NULL);
+        PyObject *function = py.CFunctionNewEx(def, NULL, module_name);
         if (function == NULL || py.SetAttrString(module, table[i].name, function) != 0) {
             if (function) py.DecRef(function);
             py.ErrClear();
+            py.DecRef(module_name);
             py.DecRef(module);
             return NULL;
         }
         py.DecRef(function);
     }
+    py.DecRef(module_name);
     kernels_module = module;
     py.IncRef(module);
     return module;
