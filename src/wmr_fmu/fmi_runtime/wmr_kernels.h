@@ -5,7 +5,7 @@
 
 #include "wmr_fmi_common.h"
 
-/* The module object (a new reference), made once per process; NULL (error cleared) when this
+/* The module object (a new reference), made once per loaded binary; NULL (error cleared) when this
    Python lacks the C API it needs or sin/cos cannot be found. Exported for the tests (ctypes):
    the caller holds the GIL. */
 __attribute__((visibility("default"))) PyObject *wmr_kernels_module(void);
