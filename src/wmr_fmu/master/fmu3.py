@@ -40,6 +40,7 @@ import ctypes
 import logging
 import weakref
 from collections.abc import Callable, Sequence
+from operator import itemgetter
 from typing import Any
 
 from ..errors import WmrFmuError, indented_lines
@@ -56,7 +57,7 @@ from .fmu import (
     status_name,
 )
 from .graph import Edge
-from .signals import Call, SignalTable
+from .signals import Call, InstanceCalls, SignalTable
 
 #: the FMI 3.0 get/set function and C type of each of the master's types
 _FUNCTIONS = {"Real": ("Float64", ctypes.c_double), "Integer": ("Int32", ctypes.c_int32),
@@ -432,7 +433,7 @@ class Fmu3Calls:
             source = table.real_c if kind == "Real" else table.int_c
             values = (_FUNCTIONS[kind][1] * len(vrs_list))()
             gather: Callable[[Any], Any] = (
-                (lambda t, k=sources[0]: (t[k],)) if len(sources) == 1 else _getter(sources))
+                (lambda t, k=sources[0]: (t[k],)) if len(sources) == 1 else itemgetter(*sources))
             setters.append((gather, source, inst.raw_set[kind],
                             (ctypes.c_uint * len(vrs_list))(*vrs_list), len(vrs_list), values,
                             f"fmi3Set{fn_names[kind]}"))
@@ -522,16 +523,7 @@ class Fmu3Calls:
         self.keep: Call | None = keep if table.recorded_from(inst.name) else None
         self.steps_done: Callable[[], int] = steps_done
 
-    def run(self, action: str, t: float = 0.0) -> int:
-        """Call ``read``, ``write`` or ``keep`` if there is anything to do (status 0 if not)."""
-        call = getattr(self, action)
-        return call(t) if call is not None else 0
-
-
-def _getter(sources: list[int]) -> Callable[[Any], Any]:
-    from operator import itemgetter
-
-    return itemgetter(*sources)
+    run = InstanceCalls.run
 
 
 def calls_for(inst: FmuInstance, table: SignalTable, incoming: Sequence[Edge],
@@ -539,6 +531,4 @@ def calls_for(inst: FmuInstance, table: SignalTable, incoming: Sequence[Edge],
     """:class:`~.signals.InstanceCalls` or, for an FMI 3.0 instance, :class:`Fmu3Calls`."""
     if isinstance(inst, Fmu3Instance):
         return Fmu3Calls(inst, table, incoming, step_seconds, every_write)
-    from .signals import InstanceCalls
-
     return InstanceCalls(inst, table, incoming, step_seconds, every_write=every_write)
