@@ -19,6 +19,7 @@ String.
 """
 
 import math
+import operator
 import random
 from collections import deque
 
@@ -47,6 +48,8 @@ class CameraSensor(WmrSlave):
     )
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=0.01)
     direct_feedthrough = True
+    #: the frame after fmi2DoStep is computed when read: the master sets the next x_p, y_p first
+    lazy_outputs_after_step = True
     state_attributes = (
         "camera", "rng", "frame_noise", "history", "last_visible_uv", "was_visible", "seen",
     )
@@ -126,6 +129,7 @@ class CameraSensor(WmrSlave):
         self.was_visible = True
         self.seen = False  # a visible frame has been output
         self.frame_noise = self._draw_noise()
+        self._last_frame: tuple | None = None  # (what the last frame was made of, the frame)
 
     def parameter_warnings(self) -> list[str]:
         preset = str(self.choice_value("preset"))
@@ -144,13 +148,20 @@ class CameraSensor(WmrSlave):
         return self.rng.gauss(0.0, std), self.rng.gauss(0.0, std)
 
     def _live_frame(self) -> tuple[float, float, bool, float]:
-        """(u, v, visible, depth) of the frame at the current communication point."""
+        """(u, v, visible, depth) of the frame at the current communication point.
+
+        fmi2DoStep needs the frame its outputs showed: it is taken again only if one of what it
+        is made of (inputs, noise, held point, camera) is not the very object it was made from."""
         p = self.values
-        u, v, depth, visible = self.camera.observe(p["x_p"], p["y_p"], self.frame_noise,
-                                                   p["quantization"])
-        if not visible:
-            return (*self.last_visible_uv, False, depth)
-        return (u, v, True, depth)
+        x, y = p["x_p"], p["y_p"]
+        made = (x, y, self.frame_noise, self.last_visible_uv, self.camera)
+        last = self._last_frame
+        if last is not None and all(map(operator.is_, made, last[0])):
+            return last[1]
+        u, v, depth, visible = self.camera.observe(x, y, self.frame_noise, p["quantization"])
+        frame = (u, v, True, depth) if visible else (*self.last_visible_uv, False, depth)
+        self._last_frame = (made, frame)
+        return frame
 
     def update_outputs(self) -> None:
         live = self._live_frame()

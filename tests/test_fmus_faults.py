@@ -92,6 +92,8 @@ def test_invalid_value_reference_is_an_error(built_fmus, fmu_instance) -> None:
 
 
 def test_feature_point_behind_camera_or_outside_image(built_fmus, fmu_instance) -> None:
+    from ctypes import c_int, c_uint
+
     inst = fmu_instance(built_fmus["CameraSensor"])
     assert inst.initialize(x_p=0.4, y_p=0.1) == FMI_OK
     assert inst.get("visible") is True
@@ -100,11 +102,16 @@ def test_feature_point_behind_camera_or_outside_image(built_fmus, fmu_instance) 
     for x_p, y_p in ((30.0, 0.1), (0.4, 40.0)):  # far outside the 600 × 600 image
         inst.messages.clear()
         inst.set(x_p=x_p, y_p=y_p)
-        assert inst.step(0.01) == FMI_WARNING
+        # the frame after a step is taken when read (lazy outputs): the warning comes with it
+        assert inst.step(0.01) == FMI_OK
+        assert not [m for s, m in inst.messages if s == FMI_WARNING]
+        vr, visible = (c_uint * 1)(inst.vr("visible")), (c_int * 1)()
+        assert inst.status("GetBoolean", vr, 1, visible) == FMI_WARNING
+        assert visible[0] == 0
         assert inst.get("visible") is False
         assert (inst.get("u"), inst.get("v")) == seen  # held, never NaN
         warnings = [m for s, m in inst.messages if s == FMI_WARNING]
-        assert warnings and "not visible" in warnings[0]
+        assert len(warnings) == 1 and "not visible" in warnings[0]
         inst.set(x_p=0.4, y_p=0.1)
         assert inst.step(0.01) == FMI_OK
         assert inst.get("visible") is True
@@ -112,8 +119,9 @@ def test_feature_point_behind_camera_or_outside_image(built_fmus, fmu_instance) 
     behind = fmu_instance(built_fmus["CameraSensor"])
     assert behind.initialize(preset="custom", pitch=1.2, x_p=1.0, y_p=1.0) == FMI_OK
     behind.set(x_p=20.0, y_p=1.0)
-    assert behind.step(0.01) == FMI_WARNING
+    assert behind.step(0.01) == FMI_OK
     assert behind.get("visible") is False and behind.get("depth") <= 0.0
+    assert [m for s, m in behind.messages if s == FMI_WARNING]
     assert math.isfinite(behind.get("u")) and math.isfinite(behind.get("v"))
 
 
@@ -210,9 +218,13 @@ def test_errors_reach_the_host_with_logging_off(built_fmus, fmu_instance) -> Non
 
 
 def test_warnings_are_filtered_by_debug_logging_categories(built_fmus, fmu_instance) -> None:
+    from ctypes import c_int, c_uint
+
     inst = fmu_instance(built_fmus["CameraSensor"])
     inst.fmu.setDebugLogging(True, ["logStatusError"])
     assert inst.initialize(x_p=0.4, y_p=0.1) == FMI_OK
     inst.set(x_p=30.0)
-    assert inst.step(0.01) == FMI_WARNING  # the status is kept ...
+    assert inst.step(0.01) == FMI_OK  # the frame is taken when read (lazy outputs)
+    vr, visible = (c_uint * 1)(inst.vr("visible")), (c_int * 1)()
+    assert inst.status("GetBoolean", vr, 1, visible) == FMI_WARNING  # the status is kept ...
     assert not [m for s, m in inst.messages if s == FMI_WARNING]  # ... the message filtered
