@@ -137,6 +137,8 @@ class AvsdcController(WmrSlave):
         self.held_command = (0.0, 0.0)
         self.held_error = (0.0, 0.0)
         self.held_velocity = (0.0, 0.0)
+        #: (law, its evaluate() of the inputs at the last update_outputs), or None
+        self.evaluated: tuple | None = None
 
     def _measurement(self) -> tuple:
         p = self.values
@@ -147,9 +149,10 @@ class AvsdcController(WmrSlave):
     def update_outputs(self) -> None:
         if self.values["visible"]:
             # The command of this sample, from the inputs at this communication point; only
-            # fmi2DoStep advances the law (and reuses this evaluation, which the law caches).
+            # fmi2DoStep advances the law (and reuses this evaluation: see advance).
             law = self.law
             sample = law.evaluate(*self._measurement())
+            self.evaluated = (law, sample)
             command = (sample.terms.force, sample.terms.torque)
             error, velocity = sample.image_error, sample.y_dot
             depth, active = sample.terms.depth_estimate, sample.terms.projection_active
@@ -168,6 +171,12 @@ class AvsdcController(WmrSlave):
         if not self.values["visible"]:
             return  # hold the last command, no adaptation on a missing measurement
         law = self.law
-        self.held_command = law.step(h, *self._measurement())
+        evaluated = self.evaluated
+        if not self.outputs_stale and evaluated is not None and evaluated[0] is law:
+            # no input set since update_outputs evaluated this law: its sample is this step's
+            self.held_command = law.advance_with(evaluated[1], h)
+        else:
+            self.held_command = law.step(h, *self._measurement())
+        self.evaluated = None
         self.held_error = law.image_error
         self.held_velocity = law.image_velocity

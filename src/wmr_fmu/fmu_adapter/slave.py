@@ -61,12 +61,23 @@ _TERMINATED = FmiState.TERMINATED
 #: States in which outputs made stale by new inputs (or a lazy step) are recomputed when read.
 _COMPUTING = frozenset({_STEP_COMPLETE, _TERMINATED})
 _KINDS = ("Real", "Integer", "Boolean", "String")
+_isfinite = math.isfinite
 _GET_NAMES = {kind: f"fmi2Get{kind}" for kind in _KINDS}
 _SET_NAMES = {kind: f"fmi2Set{kind}" for kind in _KINDS}
 
 
 class StepError(Exception):
     """A failure inside a slave hook that must be reported as fmi2Error (message is logged)."""
+
+
+def _sum_finite(values: Any) -> bool:
+    """True when the sum of ``values`` is finite (then every one is: see
+    :meth:`WmrSlaveCore._inputs_finite`); False for anything else, a value that is not a number
+    included (``fmi2DoStep`` then checks and names it)."""
+    try:
+        return _isfinite(sum(values))
+    except TypeError:
+        return False
 
 
 def _reraise(exc: BaseException) -> Callable[[], Any]:
@@ -377,7 +388,8 @@ class WmrSlaveCore(PortTable):
                     # (a loop of stores: cheaper than dict.update(zip(...)) for a few values)
                     for name, value in zip(names, values, strict=False):
                         own[name] = value
-                    self.inputs_known_finite = False
+                    if self.inputs_known_finite:
+                        self.inputs_known_finite = _sum_finite(values)
                 else:
                     for name, value in zip(names, values, strict=False):
                         own[name] = coerce(kind, value)
@@ -432,7 +444,10 @@ class WmrSlaveCore(PortTable):
                 own = self.values
                 for name, value in zip(last[1], values, strict=False):
                     own[name] = value
-                self.inputs_known_finite = False
+                # finite before and these finite: still finite (one C-level sum of the new
+                # values instead of all inputs at the next step; see _inputs_finite)
+                if self.inputs_known_finite:
+                    self.inputs_known_finite = _sum_finite(values)
                 if vrs and self._feedthrough_inputs:
                     self.outputs_stale = True
                 return

@@ -475,7 +475,14 @@ class AvsdcController:
         theta: float, xb: float, yb: float, v: float, omega: float,
     ) -> tuple[float, float]:
         """Command (force, torque) for this sample, then advance estimates and estimator by dt."""
-        sample = self.evaluate(y, y_d, yd_dot, yd_ddot, theta, xb, yb, v, omega)
+        return self.advance_with(self.evaluate(y, y_d, yd_dot, yd_ddot, theta, xb, yb, v, omega),
+                                 dt)
+
+    def advance_with(self, sample: AvsdcSample, dt: float) -> tuple[float, float]:
+        """:meth:`step` from its sample: ``sample`` is :meth:`evaluate` of this sample's
+        measurement with the current estimates (nothing advanced since). Returns the command
+        (force, torque) and advances estimates and estimator by dt: (44)-(48) by explicit
+        Euler, φ̂_a, φ̂_b projected (32)-(37)."""
         t = sample.terms
         self.estimator.commit(sample.y_used, sample.y_dot, sample.frame)
         self.command = (t.force, t.torque)
