@@ -73,9 +73,11 @@ BUNDLED_MODULES: tuple[Path, ...] = (ADAPTER_DIR, PACKAGE_DIR / "fmu_contract.py
 RUNTIME_DIR = PACKAGE_DIR / "fmi_runtime"
 RUNTIME_SOURCE = RUNTIME_DIR / "wmr_fmi_runtime.c"
 #: The C sources of each FMI version's runtime binary: its own file and the shared core.
-#: ``wmr_kernels.c``: the compiled model kernels (module ``_wmr_kernels``), in both.
+#: ``wmr_kernels.c``: the compiled model kernels (module ``_wmr_kernels``), in both;
+#: ``wmr_master_loop.c``: the master's step loop in C (``wmrFmi2StepLoop``), FMI 2.0.
 RUNTIME_SOURCES: dict[int, tuple[Path, ...]] = {
-    2: (RUNTIME_SOURCE, RUNTIME_DIR / "wmr_fmi_common.c", RUNTIME_DIR / "wmr_kernels.c"),
+    2: (RUNTIME_SOURCE, RUNTIME_DIR / "wmr_fmi_common.c", RUNTIME_DIR / "wmr_kernels.c",
+        RUNTIME_DIR / "wmr_master_loop.c"),
     3: (RUNTIME_DIR / "wmr_fmi3_runtime.c", RUNTIME_DIR / "wmr_fmi_common.c",
         RUNTIME_DIR / "wmr_kernels.c"),
 }

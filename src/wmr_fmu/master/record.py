@@ -94,6 +94,7 @@ def run_meta(run: Master, ok: bool, wall: float, recorder: CsvRecorder | None,
         "time_base_tick": format_seconds(tb.tick),
         "coupling": sc.coupling,
         "coupling_mode": run.scheme.mode,  # derived | classic (explicit order) | jacobi
+        "step_loop": run.step_loop,  # c (wmrFmi2StepLoop, docs/master.md) | python
         "order": system.order,
         "instances": {
             name: {

@@ -39,6 +39,7 @@ from ..errors import WmrFmuError, one_line
 from ..outdir import OutputError, run_folder
 from ..stop import Interrupted, RunStoppedError, StopRequest
 from .checks import FmuResolver, LoadedSystem, load_system
+from .cloop import FAILED, PYTHON, ROWS, STOP_TICK, STOPPED, CompiledLoop, exact_times, loop_function
 from .coupling import KEEP, READ, STEP, WRITE, PointActions
 from .fmu import WARNING, FmuInstance, status_name
 from .graph import Edge
@@ -125,6 +126,8 @@ class Master:
         self.step_wall: float | None = None
         #: the run's ``result.csv`` recorder while it runs (a watchdog thread writes it out)
         self.recorder: CsvRecorder | None = None
+        #: which step loop ran: ``"c"`` (:mod:`.cloop`) or ``"python"`` (``None``: none yet)
+        self.step_loop: str | None = None
 
     # -- failures -------------------------------------------------------------------------------
 
@@ -219,8 +222,22 @@ class Master:
         """The prepared calls of ``actions``, leaving out those with nothing to do, with an
         instance's calls batched where the runtime allows it (:meth:`_batched`)."""
         calls = [self.calls[n] for n in self.scheme.names]
-        verbs = _VERBS
         bound: list[tuple[Call, int]] = []
+        for kind, i, names in self._groups(actions):
+            if kind != "batch":
+                bound.append((getattr(calls[i], kind if kind != "single" else names[0]), i))
+            else:
+                batch = calls[i].batch
+                assert batch is not None
+                bound.append((batch(names, i in self._direct), i))
+        return tuple(bound)
+
+    def _groups(self, actions: Iterable[tuple[str, int]]) -> list[tuple[str, int, list[str]]]:
+        """What :meth:`_bind` binds, as ``(kind, instance, verbs)``: kind ``commit`` or
+        ``commit_direct`` (a staged read), ``single`` (one action: ``verbs[0]``) or ``batch``
+        (``batch(verbs, direct)``)."""
+        verbs = _VERBS
+        out: list[tuple[str, int, list[str]]] = []
         staged, direct = self._staged, self._direct
         for group in self._batched(self._kept(actions)):
             verb, i = group[0]
@@ -229,14 +246,12 @@ class Master:
                 if i in staged and v in (STEP, STEP_PART):  # its outputs right after the step
                     names.append("stage" if v == STEP else "stage_part")  # (see _stageable)
             if i in staged and _BASE.get(verb, verb) == READ:
-                bound.append((calls[i].commit_direct if i in direct else calls[i].commit, i))
+                out.append(("commit_direct" if i in direct else "commit", i, names))
             elif len(names) == 1:
-                bound.append((getattr(calls[i], names[0]), i))
+                out.append(("single", i, names))
             else:
-                batch = calls[i].batch
-                assert batch is not None
-                bound.append((batch(names, i in direct), i))
-        return tuple(bound)
+                out.append(("batch", i, names))
+        return out
 
     def _kept(self, actions: Iterable[tuple[str, int]]) -> list[tuple[str, int]]:
         """``actions`` without those that have nothing to do."""
@@ -457,6 +472,28 @@ class Master:
                     return [[a] for a in given]
         return [[given[pos] for pos in group] for group in order]
 
+    def _compiled(self, plan: list[Any], length: int) -> CompiledLoop | None:
+        """The plan for the step loop in C (:mod:`.cloop`), or ``None`` where it does not
+        apply: the Python loop then (``lean=False``, an observer wrapping calls, an FMI 3.0 or
+        foreign instance, an older runtime binary, ``WMR_FMU_STEP_LOOP=python``, times not
+        exact in int64/double)."""
+        tb, table = self.tb, self.table
+        assert table is not None
+        if not (self.lean and self.batching):
+            return None
+        calls = [self.calls[n] for n in self.scheme.names]
+        function = loop_function(calls)
+        if function is None or not exact_times(tb.start_ticks, tb.stop_ticks, tb.tick_num,
+                                               tb.tick_den):
+            return None
+        groups = [(p.offset, p.record, self._groups(p.actions.gather),
+                   self._groups(p.actions.advance)) for p in plan]
+        first = self._groups(a for a in plan[0].actions.gather if a[0] not in (READ, READ_PART))
+        steps = [float(self.scenario.instances[n].step) for n in self.scheme.names]
+        return CompiledLoop(function, calls, table, groups, first, self._direct, steps,  # type: ignore[arg-type]
+                            length, tb.start_ticks, tb.stop_ticks, tb.tick_num, tb.tick_den,
+                            self.stop)
+
     def _step_loop(self) -> bool:
         """Every communication point from the start to the stop time; ``False`` if it stopped
         early (a failure, noted in :attr:`failure`, or a stop request)."""
@@ -520,6 +557,27 @@ class Master:
             return True
 
         self.phase = "step"
+        loop = self._compiled(plan, length) if not (samplers or finished) else None
+        self.step_loop = "c" if loop is not None else "python"
+        if loop is not None:
+            state = loop.state
+            while True:
+                code = loop.run(append)
+                self.last_good_ticks = state.last_good
+                if code == STOP_TICK:
+                    ticks, (_, record, _, _, at_stop) = state.ticks, points[state.p]
+                    return ticks > stop or last_point(at_stop, ticks, record)
+                if code == STOPPED:  # point t done, its row written: stop here
+                    return False
+                if code in (PYTHON, FAILED):
+                    i, call, parts = loop.current()
+                    st = (call(state.t) if code == PYTHON or parts is None
+                          else parts.after_failure(state.mask, state.status, state.failed))
+                    if st > 1:
+                        return fail(i, st, state.ticks, state.t, points[state.p][1])
+                    state.a += 1  # go on after it
+                elif code != ROWS:
+                    raise WmrFmuError(f"the step loop in C returned {code} (unknown)")
         base = start
         while True:
             for offset, record, gather, advance, at_stop in points:

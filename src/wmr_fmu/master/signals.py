@@ -56,6 +56,22 @@ class _Inputs:
     gather: Callable[[Any], Any]  # the source entries out of the table (one C-level call)
 
 
+@dataclass
+class BatchParts:
+    """One :meth:`InstanceCalls.batch` call and what the step loop in C (:mod:`.cloop`) needs
+    of it."""
+
+    run: Call  # the Python call (``batch(verbs)``)
+    variant: Callable[[int], Any]  # mask -> (call, count, names), built on first use
+    arrays: dict[int, Any]  # mask -> its ``WmrFmi2Call`` array (once built)
+    #: ``(mask, status, k) -> status``: the bookkeeping after a failed call (both loops)
+    after_failure: Callable[[int, int, int], int]
+    failed_at: Any  # the ``c_size_t`` the runtime stores the failing call's index in
+    setters: int  # how many input types it may set (0: no write among its verbs)
+    reads: bool
+    steps: bool
+
+
 def _inputs(vrs: list[int], sources: list[int], ctype: type) -> _Inputs:
     values = (ctype * len(vrs))()
     if len(sources) == 1:
@@ -306,6 +322,10 @@ class InstanceCalls:
             sources was read since its last write, the table stamped after the read, the step
             counted. ``direct``: a stage gets the outputs straight into the table (the runner
             checked that nobody looks at them before the read, :meth:`commit_direct`)."""
+            return batch_parts(verbs, direct).run
+
+        def batch_parts(verbs: Sequence[str], direct: bool = False) -> BatchParts:
+            """:meth:`batch` and its parts (for the step loop in C, :mod:`.cloop`)."""
             assert inst.raw_batch is not None
             raw, bind = inst.raw_batch, inst.bind_batch
             entries: list[tuple[int, Any, int, Any, str, int]] = []  # (op, vrs, n, values, name, group)
@@ -326,7 +346,7 @@ class InstanceCalls:
                     entries.append((BATCH_STEP, None, 0, None, "fmi2DoStep", 0))
             failed_at = ctypes.c_size_t(0)
             failed_ref = ctypes.byref(failed_at)
-            keep_alive: list[Any] = []
+            arrays: dict[int, Any] = {}  # mask -> its WmrFmi2Call array (kept alive here)
             variants: dict[int, tuple[Callable[[float, float], int], int, tuple[str, ...]]] = {}
 
             def variant(mask: int) -> tuple[Callable[[float, float], int], int, tuple[str, ...]]:
@@ -338,7 +358,7 @@ class InstanceCalls:
                     if vrs is not None:
                         arr[k].vr = ctypes.cast(vrs, ctypes.POINTER(ctypes.c_uint))
                         arr[k].values = ctypes.cast(vals, ctypes.c_void_p)
-                keep_alive.append(arr)
+                arrays[mask] = arr
                 n_calls = len(calls)
                 if bind is not None:
                     call = bind(arr, n_calls, failed_at)
@@ -353,27 +373,13 @@ class InstanceCalls:
             stages = "stage" in verbs or "stage_part" in verbs
             get_variant = variants.get
 
-            def batched(t: float = 0.0) -> int:
+            def after_failure(mask: int, st: int, k: int) -> int:
+                """The bookkeeping after variant ``mask`` returned ``st`` > Warning at its call
+                ``k`` (both step loops); the status to report now (0: a failed stage, reported
+                by the commit)."""
                 nonlocal steps, pending
-                mask = 0
-                if writes:  # (due(), inlined)
-                    now = stamps[count]
-                    for bit, g, newest, single, gather, src, vals in gathers:
-                        last = newest(stamps)
-                        if (last if single else max(last)) > written[g] or every_write:
-                            written[g] = now
-                            vals[:] = gather(src)
-                            mask |= bit
-                call, n, names = get_variant(mask) or variant(mask)
-                st = call(t, h)
-                if st < 2:
-                    if reads:
-                        stamps[count] += 1
-                        stamps[me] = stamps[count]
-                    if steps_in:
-                        steps += 1
-                    return st
-                k = failed_at.value
+                names = variants[mask][2]
+                n = len(names)
                 if stages and k < n and names[k][:6] == "stage ":
                     # the get after the step failed: reported where the read would have been
                     pending = (st, names[k][6:])
@@ -392,7 +398,30 @@ class InstanceCalls:
                     steps += 1
                 return st
 
-            return batched
+            def batched(t: float = 0.0) -> int:
+                nonlocal steps
+                mask = 0
+                if writes:  # (due(), inlined)
+                    now = stamps[count]
+                    for bit, g, newest, single, gather, src, vals in gathers:
+                        last = newest(stamps)
+                        if (last if single else max(last)) > written[g] or every_write:
+                            written[g] = now
+                            vals[:] = gather(src)
+                            mask |= bit
+                call = (get_variant(mask) or variant(mask))[0]
+                st = call(t, h)
+                if st < 2:
+                    if reads:
+                        stamps[count] += 1
+                        stamps[me] = stamps[count]
+                    if steps_in:
+                        steps += 1
+                    return st
+                return after_failure(mask, st, failed_at.value)
+
+            return BatchParts(batched, variant, arrays, after_failure, failed_at,
+                              len(setters_t) if writes else 0, reads, steps_in)
 
         # the staged outputs of a step (batch verb "stage"), copied into the table by commit()
         staging = [(type(g[3]))() for g in getters]
@@ -441,6 +470,33 @@ class InstanceCalls:
         self.keep: Call | None = keep if table.recorded_from(inst.name) else None
         #: completed ``fmi2DoStep`` calls
         self.steps_done: Callable[[], int] = steps_done
+
+        # -- for the step loop in C (:mod:`.cloop`): the same state, shared between calls
+        def set_steps(n: int) -> None:
+            nonlocal steps
+            steps = n
+
+        def has_pending() -> bool:
+            return pending is not None
+
+        #: :meth:`batch` and its parts
+        self.batch_parts: Callable[..., BatchParts] | None = (
+            batch_parts if inst.raw_batch is not None else None)
+        self.set_steps: Callable[[int], None] = set_steps
+        self.has_pending: Callable[[], bool] = has_pending
+        #: this instance's index in the table's stamps
+        self.index = me
+        #: per input type, the count at its last write (see ``written`` above)
+        self.written = written
+        #: per input type: (its sources' instance indices, their table positions, the table,
+        #: is it the Real table, the values array, count)
+        self.setter_sources = [(sorted(groups[s[6][7:]][2]), groups[s[6][7:]][1], s[1],
+                                s[1] is real_c, s[5], s[4]) for s in setters_t]
+        #: the copies of :meth:`commit` (destination, source, bytes)
+        self.commit_copies = copies
+        #: what :meth:`keep` copies: (Real table slice = held slice, Integer table slice,
+        #: held slice of the integers)
+        self.keep_slices = (rs, ints, held_ints)
 
     def run(self, action: str, t: float = 0.0) -> int:
         """Call ``read``, ``write`` or ``keep`` if there is anything to do (status 0 if not)."""
