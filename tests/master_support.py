@@ -50,3 +50,34 @@ def copy_fmu(src: Path, dest: Path) -> Path:
     dest.parent.mkdir(parents=True, exist_ok=True)
     shutil.copy2(src, dest)
     return dest
+
+
+def with_our_runtime(fmu: Path, out_dir: Path) -> Path:
+    """A copy of the pythonfmu-built ``fmu`` in ``out_dir`` whose binary is our C runtime
+    (:func:`wmr_fmu.fmubuild.compile_runtime`, with its manifest): the master then loads it
+    natively and may run its step loop in C (:mod:`wmr_fmu.master.cloop`)."""
+    import re
+    import zipfile
+
+    from wmr_fmu import fmubuild
+
+    runtime = fmubuild.compile_runtime(out_dir / ".runtime")
+    assert runtime is not None, "a C compiler builds our runtime"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = out_dir / fmu.name
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
+        xml = src.read("modelDescription.xml").decode()
+        guid = re.search(r'guid="([^"]+)"', xml)
+        name = re.search(r'modelIdentifier="([^"]+)"', xml)
+        assert guid is not None and name is not None
+        resources = []
+        for info in src.infolist():
+            data = src.read(info.filename)
+            if info.filename == f"binaries/{fmubuild._platform_folder()}/{name[1]}.so":
+                data = runtime.read_bytes()
+            elif info.filename.startswith("resources/") and not info.filename.endswith("/"):
+                resources.append(info.filename[len("resources/"):])
+            dst.writestr(info, data)
+        dst.writestr(fmubuild.RUNTIME_MANIFEST, fmubuild.runtime_manifest(
+            guid=guid[1], name=name[1], files=resources))
+    return target

@@ -177,7 +177,7 @@ def _standard_functions(header: Path, prefix: str) -> set[str]:
 def test_both_runtimes_export_their_fmi_functions_only(runtime3: Path, tmp_path: Path) -> None:
     """The shared core (wmr_fmi_common.c) stays hidden: each binary exports its FMI version's
     functions, the URI parser, the kernels module (wmr_kernels_module, for the tests) and (FMI 2)
-    wmrFmi2Batch and wmrFmi2PyBatch, nothing else."""
+    wmrFmi2Batch, wmrFmi2PyBatch and the master's step loop wmrFmi2StepLoop, nothing else."""
     fmi3 = _standard_functions(fmubuild.RUNTIME_DIR / "fmi3Functions.h", "fmi3")
     assert len(fmi3) > 70 and "fmi3DoStep" in fmi3 and "fmi3GetFloat64" in fmi3
     assert _exported(runtime3) == fmi3 | {"wmr_fmi_parse_resource_uri",
@@ -190,7 +190,7 @@ def test_both_runtimes_export_their_fmi_functions_only(runtime3: Path, tmp_path:
     assert runtime2 is not None
     exported = _exported(runtime2)  # the Co-Simulation functions of FMI 2
     assert exported - fmi2 == {"wmr_fmi_parse_resource_uri", "wmrFmi2Batch", "wmrFmi2PyBatch",
-                               "wmr_kernels_module"}
+                               "wmrFmi2StepLoop", "wmr_kernels_module"}
     assert {"fmi2DoStep", "fmi2Instantiate", "fmi2GetReal"} <= exported
 
 

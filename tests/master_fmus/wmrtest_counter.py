@@ -34,7 +34,7 @@ class WmrTestCounter(Fmi2Slave):
         self.register_variable(Integer("seen_count", causality=Fmi2Causality.output))
         self.register_variable(Boolean("odd", causality=Fmi2Causality.output))
 
-    def setup_experiment(self, start_time, stop_time, tolerance):
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):  # (our runtime: start only)
         self.end_time = start_time
 
     def do_step(self, current_time, step_size):

@@ -18,5 +18,8 @@ class WmrTestGain(Fmi2Slave):
         self.register_variable(Real("y", causality=Fmi2Causality.output,
                                     getter=lambda: self.k * self.u))
 
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):  # (our runtime: start only)
+        pass
+
     def do_step(self, current_time, step_size):
         return True

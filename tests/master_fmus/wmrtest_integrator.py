@@ -23,6 +23,9 @@ class WmrTestIntegrator(Fmi2Slave):
     def enter_initialization_mode(self):
         self.x = self.x0
 
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):  # (our runtime: start only)
+        pass
+
     def do_step(self, current_time, step_size):
         self.x = self.x + step_size * self.u
         return True

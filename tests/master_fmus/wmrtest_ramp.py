@@ -20,7 +20,7 @@ class WmrTestRamp(Fmi2Slave):
         self.register_variable(Real("y", causality=Fmi2Causality.output,
                                     getter=lambda: self.offset + self.slope * self.time))
 
-    def setup_experiment(self, start_time, stop_time, tolerance):
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):  # (our runtime: start only)
         self.time = start_time
 
     def do_step(self, current_time, step_size):

@@ -1,0 +1,227 @@
+"""The master's step loop in C (:mod:`wmr_fmu.master.cloop`, ``wmrFmi2StepLoop`` of our FMI 2.0
+runtime) against the Python loop (``WMR_FMU_STEP_LOOP=python``): the C loop is really used
+where it applies (``meta.json`` says ``step_loop``), and every run gives the same bytes either
+way — shipped scenarios, a failing FMU mid-run (every instance of upcc, every way of failing:
+same rows, same message, same failure in ``meta.json``), a staged read that is a copy (an
+observer that reads the table), the test FMUs on our runtime (staging, Integer/Boolean
+inputs, multi-rate), and a stop request while the C loop runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import threading
+from pathlib import Path
+
+import pytest
+from interop_support import SCENARIOS, resolver
+from master_support import build_test_fmu, with_our_runtime
+
+from wmr_fmu.fmu_faults import build_fault_fmus
+from wmr_fmu.master import SimulationFailedError, run_scenario
+from wmr_fmu.master.cloop import ENV_SWITCH
+from wmr_fmu.master.observers import Observer
+from wmr_fmu.scenario import load_scenario, with_overrides
+from wmr_fmu.stop import Interrupted, StopRequest
+
+LOOPS = ("c", "python")
+UPCC = {"plant": "WmrPlant", "camera": "CameraSensor", "trajectory": "ImageTrajectory",
+        "controller": "AvskcController"}
+
+
+@pytest.fixture(scope="module")
+def fault_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Fault-injection builds (:mod:`wmr_fmu.fmu_faults`) of upcc's FMUs."""
+    return build_fault_fmus(tmp_path_factory.mktemp("fault_fmus"), UPCC.values())
+
+
+@pytest.fixture(scope="module")
+def native_test_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The master's test FMUs (tests/master_fmus) with our C runtime as their binary."""
+    root = tmp_path_factory.mktemp("native_test_fmus")
+    return {m.removeprefix("wmrtest_"): with_our_runtime(build_test_fmu(m, root / "stock"),
+                                                          root / "ours")
+            for m in ("wmrtest_ramp", "wmrtest_gain", "wmrtest_counter", "wmrtest_integrator")}
+
+
+def _run(monkeypatch: pytest.MonkeyPatch, loop: str, scenario: object, out: Path,
+         fmus: dict[str, Path] | None, **kw: object) -> tuple[dict, bytes]:
+    if loop == "python":
+        monkeypatch.setenv(ENV_SWITCH, "python")
+    else:
+        monkeypatch.delenv(ENV_SWITCH, raising=False)
+    result = run_scenario(scenario, out, resolve_fmu=resolver(fmus) if fmus else None,
+                          progress=False, **kw)  # type: ignore[arg-type]
+    return result.meta, (out / "result.csv").read_bytes()
+
+
+@pytest.mark.parametrize("name", ["upcc", "tcc"])
+def test_the_c_loop_is_used_and_the_python_loop_gives_the_same_bytes(
+        name: str, built_fmus: dict[str, Path], tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    scenario = with_overrides(load_scenario(SCENARIOS / f"{name}.toml"), stop_time="3")
+    seen = {}
+    for loop in LOOPS:
+        meta, data = _run(monkeypatch, loop, scenario, tmp_path / loop, built_fmus)
+        assert meta["status"] == "ok" and meta["step_loop"] == loop
+        seen[loop] = (data, {n: i["steps_done"] for n, i in meta["instances"].items()},
+                      meta["rows"], meta["simulated_until"])
+    assert seen["c"] == seen["python"]
+    assert seen["c"][1]["plant"] == seen["c"][1]["controller"] * 2 > 0  # (200 and 100 Hz)
+
+
+@pytest.mark.parametrize("kind", ["error", "discard", "raise", "nan"])
+@pytest.mark.parametrize("instance", sorted(UPCC))
+def test_a_failing_fmu_mid_run_gives_the_same_rows_and_message_with_both_loops(
+        instance: str, kind: str, fault_fmus: dict[str, Path], tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    scenario = with_overrides(
+        load_scenario(SCENARIOS / "upcc.toml"),
+        [f'{instance}.fault_kind="{kind}"', f"{instance}.fault_time=0.505"], stop_time="1")
+    seen = {}
+    for loop in LOOPS:
+        out = tmp_path / loop
+        with pytest.raises(SimulationFailedError) as info:
+            _run(monkeypatch, loop, scenario, out, fault_fmus)
+        meta = json.loads((out / "meta.json").read_text(encoding="utf-8"))
+        assert meta["step_loop"] == loop and meta["status"] == "failed"
+        assert meta["failure"]["instance"] == instance
+        message = str(info.value).replace(str(out), "OUT")
+        seen[loop] = ((out / "result.csv").read_bytes(), message, meta["failure"],
+                      meta["simulated_until"], meta["rows"],
+                      {n: i["steps_done"] for n, i in meta["instances"].items()},
+                      {n: i["freed"] for n, i in meta["instances"].items()})
+    assert seen["c"] == seen["python"]
+    assert 0.49 < seen["c"][3] <= 0.52 and seen["c"][4] > 40  # (failed in the step at 0.505-0.51)
+
+
+class _ReadsTable(Observer):
+    """An observer that looks at the table after the run: staged outputs go through a staging
+    buffer then (no direct stage), and nothing makes the runner leave the C loop."""
+
+    name = "table reader"
+    reads_table = True
+
+    def __init__(self) -> None:
+        self.last: list[float] = []
+
+    def run_finished(self, run: object) -> None:
+        self.last = list(run.table.real_c)  # type: ignore[attr-defined]
+
+
+def test_staged_reads_through_a_staging_buffer_give_the_same_bytes(
+        built_fmus: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    scenario = with_overrides(load_scenario(SCENARIOS / "upcc.toml"), stop_time="2")
+    seen = {}
+    for loop in LOOPS:
+        observer = _ReadsTable()
+        meta, data = _run(monkeypatch, loop, scenario, tmp_path / loop, built_fmus,
+                          observers=[observer])
+        assert meta["step_loop"] == loop
+        seen[loop] = (data, observer.last)
+    assert seen["c"] == seen["python"] and seen["c"][1]
+
+
+CASES = {
+    # multi-rate: the 10 ms integrator samples and holds the 0.1 s chain (gains feed through)
+    "chain": ("""
+connections = ["ramp.y -> g1.u", "g1.y -> g2.u", "g2.y -> integ.u"]
+[instances.g2]
+fmu = "{gain}"
+step = 0.1
+parameters = {{ k = 2.0 }}
+[instances.integ]
+fmu = "{integrator}"
+step = 0.01
+parameters = {{ x0 = 1.0 }}
+[instances.g1]
+fmu = "{gain}"
+step = 0.1
+parameters = {{ k = 3.0 }}
+[instances.ramp]
+fmu = "{ramp}"
+step = 0.1
+parameters = {{ slope = 1.0, offset = 5.0 }}
+""", "gauss-seidel"),
+    # a fast source into a slower counter (Integer and Boolean outputs recorded)
+    "counter": ("""
+connections = ["ramp.y -> counter.u"]
+[instances.ramp]
+fmu = "{ramp}"
+step = 0.02
+parameters = {{ slope = 1.0, offset = 0.0 }}
+[instances.counter]
+fmu = "{counter}"
+step = 0.05
+""", "jacobi"),
+    # Integer and Boolean connections (the counter's 3 input types, each set when its source
+    # was read), two rates
+    "integers": ("""
+connections = ["c1.steps -> c2.count", "c1.odd -> c2.flag", "c1.seen -> c2.u", "ramp.y -> c1.u"]
+[instances.ramp]
+fmu = "{ramp}"
+step = 0.05
+parameters = {{ slope = 2.0, offset = 1.0 }}
+[instances.c1]
+fmu = "{counter}"
+step = 0.05
+[instances.c2]
+fmu = "{counter}"
+step = 0.1
+""", "gauss-seidel"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_the_test_fmus_on_our_runtime_give_the_same_bytes_with_both_loops(
+        case: str, native_test_fmus: dict[str, Path], tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    body, coupling = CASES[case]
+    path = tmp_path / f"{case}.toml"
+    path.write_text(f'stop_time = 1.0\noutput_interval = 0.05\ncoupling = "{coupling}"\n'
+                    + body.format(**{k: str(v) for k, v in native_test_fmus.items()}),
+                    encoding="utf-8")
+    seen = {}
+    for loop in LOOPS:
+        meta, data = _run(monkeypatch, loop, load_scenario(path), tmp_path / loop, None)
+        assert meta["status"] == "ok" and meta["step_loop"] == loop
+        seen[loop] = (data, {n: i["steps_done"] for n, i in meta["instances"].items()})
+    assert seen["c"] == seen["python"]
+    assert data.count(b"\n") == 22  # the header and 21 rows
+
+
+def test_a_stop_request_during_the_c_loop_ends_the_run_with_every_row(
+        built_fmus: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(ENV_SWITCH, raising=False)
+    scenario = with_overrides(load_scenario(SCENARIOS / "upcc.toml"), stop_time="10000")
+    stop = StopRequest()
+    out = tmp_path / "stopped"
+    # requested from another thread once the run steps (the C loop holds the GIL, the FMUs'
+    # Python code lets the thread in); the loop sees it after the point it is at
+    started = threading.Event()
+
+    class _Started(Observer):
+        name = "started"
+
+        def initialized(self, run: object) -> None:
+            started.set()
+
+    timer = threading.Thread(target=lambda: started.wait(60) and (threading.Event().wait(0.3),
+                                                                  stop.request()))
+    timer.start()
+    with pytest.raises(Interrupted):
+        run_scenario(scenario, out, resolve_fmu=resolver(built_fmus), progress=False, stop=stop,
+                     observers=[_Started()])
+    timer.join()
+    meta = json.loads((out / "meta.json").read_text(encoding="utf-8"))
+    assert meta["status"] == "interrupted" and meta["step_loop"] == "c"
+    assert all(i["freed"] for i in meta["instances"].values())
+    data = (out / "result.csv").read_bytes()
+    until = meta["simulated_until"]
+    rows = data.count(b"\n") - 1
+    assert rows == meta["rows"] == round(until / 0.01) + 1 > 1
+    # the rows of an uninterrupted run up to there, byte for byte
+    reference = with_overrides(scenario, stop_time=repr(until))
+    _, ref = _run(monkeypatch, "python", reference, tmp_path / "reference", built_fmus)
+    assert hashlib.sha256(data).digest() == hashlib.sha256(ref).digest()
