@@ -9,8 +9,8 @@ inputs, multi-rate), and a stop request while the C loop runs.
 
 from __future__ import annotations
 
-import hashlib
 import json
+import math
 import threading
 from pathlib import Path
 
@@ -51,8 +51,9 @@ def _run(monkeypatch: pytest.MonkeyPatch, loop: str, scenario: object, out: Path
         monkeypatch.setenv(ENV_SWITCH, "python")
     else:
         monkeypatch.delenv(ENV_SWITCH, raising=False)
+    kw.setdefault("progress", False)
     result = run_scenario(scenario, out, resolve_fmu=resolver(fmus) if fmus else None,
-                          progress=False, **kw)  # type: ignore[arg-type]
+                          **kw)  # type: ignore[arg-type]
     return result.meta, (out / "result.csv").read_bytes()
 
 
@@ -207,7 +208,7 @@ def test_a_stop_request_during_the_c_loop_ends_the_run_with_every_row(
         def initialized(self, run: object) -> None:
             started.set()
 
-    timer = threading.Thread(target=lambda: started.wait(60) and (threading.Event().wait(0.3),
+    timer = threading.Thread(target=lambda: started.wait(60) and (threading.Event().wait(0.1),
                                                                   stop.request()))
     timer.start()
     with pytest.raises(Interrupted):
@@ -220,8 +221,41 @@ def test_a_stop_request_during_the_c_loop_ends_the_run_with_every_row(
     data = (out / "result.csv").read_bytes()
     until = meta["simulated_until"]
     rows = data.count(b"\n") - 1
-    assert rows == meta["rows"] == round(until / 0.01) + 1 > 1
+    assert rows == meta["rows"] == math.floor(until / 0.01 + 1e-9) + 1 > 1
     # the rows of an uninterrupted run up to there, byte for byte
-    reference = with_overrides(scenario, stop_time=repr(until))
+    reference = with_overrides(scenario, stop_time=repr(math.ceil(until) + 1))
     _, ref = _run(monkeypatch, "python", reference, tmp_path / "reference", built_fmus)
-    assert hashlib.sha256(data).digest() == hashlib.sha256(ref).digest()
+    assert data == b"".join(ref.splitlines(keepends=True)[:rows + 1])
+
+
+class _Progress(Observer):
+    """A progress display (``coarse_steps``): told every few points by the C loop."""
+
+    name = "progress"
+    reads_table = False
+    coarse_steps = True
+
+    def __init__(self) -> None:
+        self.told: list[float] = []
+
+    def step_finished(self, t: float) -> None:
+        self.told.append(t)
+
+
+def test_a_progress_display_keeps_the_c_loop(built_fmus: dict[str, Path], tmp_path: Path,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    scenario = with_overrides(load_scenario(SCENARIOS / "upcc.toml"), stop_time="2")
+    seen = {}
+    for loop in LOOPS:
+        progress = _Progress()
+        meta, data = _run(monkeypatch, loop, scenario, tmp_path / loop, built_fmus,
+                          observers=[progress])
+        assert meta["step_loop"] == loop
+        seen[loop] = (data, progress.told)
+    assert seen["c"][0] == seen["python"][0]
+    every, fine = seen["c"][1], seen["python"][1]  # (fine: every point, 200 Hz)
+    assert len(fine) == 401 and fine[-1] == every[-1] == 2.0
+    assert set(every) <= set(fine) and 5 < len(every) < 20 and every == sorted(every)
+    # the CLI's progress bar is such a display: the C loop there too
+    meta, data = _run(monkeypatch, "c", scenario, tmp_path / "bar", built_fmus, progress=True)
+    assert meta["step_loop"] == "c" and data == seen["c"][0]

@@ -32,7 +32,7 @@ def test_every_shipped_scenario_is_recorded() -> None:
 
 @pytest.mark.parametrize("name", sorted(RECORDED))
 def test_result_csv_is_unchanged(name: str, built_fmus: dict[str, Path], tmp_path: Path,
-                                 monkeypatch: pytest.MonkeyPatch) -> None:
+                                 monkeypatch: pytest.MonkeyPatch, python_loop: bool = False) -> None:
     # written by the recorder's writer process (by default only where a core is free; the
     # recorder's own formatting is compared with it byte for byte in test_recorder_writer.py)
     monkeypatch.setenv("WMR_FMU_CSV_WRITER", "1")
@@ -42,7 +42,18 @@ def test_result_csv_is_unchanged(name: str, built_fmus: dict[str, Path], tmp_pat
         scenario = with_overrides(scenario, stop_time=repr(expected["stop_time"]))
     result = run_scenario(scenario, tmp_path, resolve_fmu=resolver(built_fmus), progress=False)
     assert result.meta["status"] == "ok", result.meta
+    # the master's step loop in C (wmr_fmu.master.cloop): every instance is one of our FMUs
+    assert result.meta["step_loop"] == ("python" if python_loop else "c")
     data = result.csv_path.read_bytes()
     assert data.count(b"\n") - 1 == expected["rows"]
     assert len(data) == expected["bytes"]
     assert hashlib.sha256(data).hexdigest() == expected["sha256"]
+
+
+@pytest.mark.parametrize("name", ["upcc", "tcc"])
+def test_result_csv_is_unchanged_with_the_python_step_loop(
+        name: str, built_fmus: dict[str, Path], tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The step loop in Python (``WMR_FMU_STEP_LOOP=python``, the loop before the C one)."""
+    monkeypatch.setenv("WMR_FMU_STEP_LOOP", "python")
+    test_result_csv_is_unchanged(name, built_fmus, tmp_path, monkeypatch, python_loop=True)

@@ -18,7 +18,9 @@
  *                    path, and stops or resumes after the action);
  *  - LOOP_STOPPED:   the stop request was set after a point (its row recorded);
  *  - LOOP_ROWS:      the rows buffer is full (the master hands the rows on and resumes);
- *  - LOOP_ERROR:     the stop request could not be read (a Python exception is set).
+ *  - LOOP_ERROR:     the stop request could not be read (a Python exception is set);
+ *  - LOOP_YIELD:     ``yield_every`` points done since the last return (> 0: the master tells
+ *                    a progress display, Observer.coarse_steps).
  *
  * Time of a point: (ticks * num) / den, in doubles; the master uses this loop only when
  * |ticks * num| and den are below 2**53, where this is the correctly rounded quotient that
@@ -43,7 +45,7 @@ typedef int (*BatchFunction)(void *c, const LoopCall ops[], size_t n, double t, 
 
 enum { OP_BATCH = 0, OP_COMMIT = 1, OP_COMMIT_DIRECT = 2, OP_KEEP = 3, OP_PYTHON = 4 };
 enum { LOOP_STOP_TICK = 1, LOOP_PYTHON = 2, LOOP_FAILED = 3, LOOP_STOPPED = 4, LOOP_ROWS = 5,
-       LOOP_ERROR = 6 };
+       LOOP_ERROR = 6, LOOP_YIELD = 7 };
 
 /* one input type of an instance: set when one of its sources was read since its last set */
 typedef struct {
@@ -121,6 +123,7 @@ typedef struct {
     double *rows;
     int64_t rows_capacity, rows_n;
     PyObject *stop_request; /* its attribute "requested", read after every point */
+    int64_t yield_every, since_yield;
     /* where the loop is (in and out) */
     int64_t base, p, phase, a;
     /* out */
@@ -233,5 +236,9 @@ __attribute__((visibility("default"))) int wmrFmi2StepLoop(WmrLoop *L) {
         if (requested != NULL) py.DecRef(requested);
         if (stop < 0) return LOOP_ERROR;
         if (stop) return LOOP_STOPPED;
+        if (L->yield_every > 0 && ++L->since_yield >= L->yield_every) {
+            L->since_yield = 0;
+            return LOOP_YIELD;
+        }
     }
 }

@@ -32,12 +32,14 @@ LOOP_FUNCTION = "wmrFmi2StepLoop"
 ENV_SWITCH = "WMR_FMU_STEP_LOOP"
 
 OP_BATCH, OP_COMMIT, OP_COMMIT_DIRECT, OP_KEEP = 0, 1, 2, 3
-STOP_TICK, PYTHON, FAILED, STOPPED, ROWS, ERROR = 1, 2, 3, 4, 5, 6
+STOP_TICK, PYTHON, FAILED, STOPPED, ROWS, ERROR, YIELD = 1, 2, 3, 4, 5, 6, 7
 
 _i64 = ctypes.c_int64
 _ptr = ctypes.c_void_p
 #: rows kept in C before they go to the recorder
 ROWS_CAPACITY = 1024
+#: points between two returns to tell a progress display (``Observer.coarse_steps``)
+YIELD_EVERY = 50
 _EXACT = 2 ** 53
 
 
@@ -73,7 +75,8 @@ class _Loop(ctypes.Structure):
                 ("ops", _ptr), ("n_instances", _i64), ("stamps", _ptr), ("written", _ptr),
                 ("steps", _ptr), ("pending", _ptr), ("held", _ptr), ("n_recorded", _i64),
                 ("recorded", _ptr), ("rows", _ptr), ("rows_capacity", _i64), ("rows_n", _i64),
-                ("stop_request", ctypes.py_object), ("base", _i64), ("p", _i64), ("phase", _i64),
+                ("stop_request", ctypes.py_object), ("yield_every", _i64),
+                ("since_yield", _i64), ("base", _i64), ("p", _i64), ("phase", _i64),
                 ("a", _i64), ("ticks", _i64), ("last_good", _i64), ("status", _i64),
                 ("mask", _i64), ("failed", _i64), ("t", ctypes.c_double)]
 
@@ -113,12 +116,12 @@ class CompiledLoop:
 
     ``points``: per point of the period ``(offset, record, gather, advance)`` with the bound
     groups of :meth:`~.runner.Master._groups` (``(kind, instance, verbs)``); ``first``: the
-    gather of the start point."""
+    gather of the start point; ``yield_every``: return every so many points (0: never)."""
 
     def __init__(self, function: Any, calls: Sequence[InstanceCalls], table: SignalTable,
                  points: Sequence[tuple[int, bool, list[Any], list[Any]]], first: list[Any],
                  direct: set[int], steps: Sequence[float], length: int, start: int, stop: int,
-                 num: int, den: int, stop_request: Any) -> None:
+                 num: int, den: int, stop_request: Any, yield_every: int = 0) -> None:
         self.function = function
         self.calls = calls
         self.table = table
@@ -167,6 +170,7 @@ class CompiledLoop:
                            held=_addr(table.held), n_recorded=len(table.rec_index),
                            recorded=_addr(rec), rows=_addr(self.rows),
                            rows_capacity=ROWS_CAPACITY, rows_n=0, stop_request=stop_request,
+                           yield_every=yield_every, since_yield=0,
                            base=start, p=0, phase=0, a=0, last_good=start)
         self._state_ref = ctypes.addressof(self.state)
 

@@ -63,6 +63,9 @@ class Observer:
     #: the master gets an instance's recorded-only outputs only where they are recorded (its
     #: reads before a keep), the connected and watched ones at every read
     reads_table = True
+    #: whether :meth:`step_finished` may come only after every few points (a display of the
+    #: progress): the master's step loop in C (:mod:`.cloop`) then still applies
+    coarse_steps = False
 
     def wrap_call(self, instance: str, function: str, call: RawCall) -> RawCall:
         return call
@@ -112,6 +115,7 @@ class ProgressBar(Observer):
 
     name = "progress bar"
     reads_table = False
+    coarse_steps = True
 
     def __init__(self) -> None:
         self._bar: Any = None

@@ -39,7 +39,18 @@ from ..errors import WmrFmuError, one_line
 from ..outdir import OutputError, run_folder
 from ..stop import Interrupted, RunStoppedError, StopRequest
 from .checks import FmuResolver, LoadedSystem, load_system
-from .cloop import FAILED, PYTHON, ROWS, STOP_TICK, STOPPED, CompiledLoop, exact_times, loop_function
+from .cloop import (
+    FAILED,
+    PYTHON,
+    ROWS,
+    STOP_TICK,
+    STOPPED,
+    YIELD,
+    YIELD_EVERY,
+    CompiledLoop,
+    exact_times,
+    loop_function,
+)
 from .coupling import KEEP, READ, STEP, WRITE, PointActions
 from .fmu import WARNING, FmuInstance, status_name
 from .graph import Edge
@@ -472,7 +483,7 @@ class Master:
                     return [[a] for a in given]
         return [[given[pos] for pos in group] for group in order]
 
-    def _compiled(self, plan: list[Any], length: int) -> CompiledLoop | None:
+    def _compiled(self, plan: list[Any], length: int, yield_every: int) -> CompiledLoop | None:
         """The plan for the step loop in C (:mod:`.cloop`), or ``None`` where it does not
         apply: the Python loop then (``lean=False``, an observer wrapping calls, an FMI 3.0 or
         foreign instance, an older runtime binary, ``WMR_FMU_STEP_LOOP=python``, times not
@@ -492,7 +503,7 @@ class Master:
         steps = [float(self.scenario.instances[n].step) for n in self.scheme.names]
         return CompiledLoop(function, calls, table, groups, first, self._direct, steps,  # type: ignore[arg-type]
                             length, tb.start_ticks, tb.stop_ticks, tb.tick_num, tb.tick_den,
-                            self.stop)
+                            self.stop, yield_every)
 
     def _step_loop(self) -> bool:
         """Every communication point from the start to the stop time; ``False`` if it stopped
@@ -557,7 +568,11 @@ class Master:
             return True
 
         self.phase = "step"
-        loop = self._compiled(plan, length) if not (samplers or finished) else None
+        # the step loop in C where it applies: no observer told about every point (a progress
+        # display is told every YIELD_EVERY points)
+        coarse = all(o.coarse_steps for o in self.observers if overrides(o, "step_finished"))
+        loop = self._compiled(plan, length, YIELD_EVERY if finished else 0) if (
+            coarse and not samplers) else None
         self.step_loop = "c" if loop is not None else "python"
         if loop is not None:
             state = loop.state
@@ -569,6 +584,12 @@ class Master:
                     return ticks > stop or last_point(at_stop, ticks, record)
                 if code == STOPPED:  # point t done, its row written: stop here
                     return False
+                if code == YIELD:  # (the last point's t)
+                    for f in finished:
+                        f(state.t)
+                    if stop_request.requested:
+                        return False
+                    continue
                 if code in (PYTHON, FAILED):
                     i, call, parts = loop.current()
                     st = (call(state.t) if code == PYTHON or parts is None
