@@ -25,6 +25,9 @@ so the before and after figures come from one invocation; printed per tree: medi
 of FMI and the foreign calls per FMU step. (Without it, "before" is ``Master(lean=False)``, the
 master's call pattern before issue 14, in this process.)
 
+(ii) is also measured with the master's step loop in Python (``WMR_FMU_STEP_LOOP=python``,
+issue 14 round 5: by default it runs in C, :mod:`wmr_fmu.master.cloop`), interleaved.
+
 Run: ``.venv/bin/python benchmarks/fmi_cost.py [--repeat 5] [--upcc-stop 20] [--tcc-stop 2]
 [--before /tmp/old/src]``
 """
@@ -182,12 +185,24 @@ def monolithic(sc: Scenario, out: Path) -> tuple[float, float]:
 
 
 def through_fmi(sc: Scenario, out: Path, counter: Observer | None = None,
-                lean: bool = True) -> tuple[float, float]:
+                lean: bool = True, python_loop: bool = False) -> tuple[float, float]:
     """``lean=False``: the master as before issue 14 (every output read, every input set at
-    every point, one foreign call per FMI function)."""
+    every point, one foreign call per FMI function). ``python_loop``: the master's step loop in
+    Python (``WMR_FMU_STEP_LOOP=python``), not in C (issue 14, round 5)."""
     sc = replace(sc, record=tuple(PortRef(*r.split(".")) for r in RECORD))
-    result = Master(load_system(sc), out, progress=False, lean=lean,
-                    observers=[counter] if counter else []).run()
+    saved = os.environ.get("WMR_FMU_STEP_LOOP")
+    if python_loop:
+        os.environ["WMR_FMU_STEP_LOOP"] = "python"
+    try:
+        result = Master(load_system(sc), out, progress=False, lean=lean,
+                        observers=[counter] if counter else []).run()
+    finally:
+        if python_loop:
+            if saved is None:
+                del os.environ["WMR_FMU_STEP_LOOP"]
+            else:
+                os.environ["WMR_FMU_STEP_LOOP"] = saved
+    assert result.meta["step_loop"] == ("python" if python_loop or not lean or counter else "c")
     with open(result.csv_path, encoding="utf-8") as f:
         header = [x.strip('"') for x in f.readline().strip().split(",")]
         last = ""
@@ -314,7 +329,7 @@ def main() -> None:
     floor_us = empty_call_us()
     print(f"cheapest FMI call (fmi2GetReal of no variable, ctypes + shim + pythonfmu): "
           f"{floor_us:.2f} µs")
-    kinds = ("mono", "fmi", "before")
+    kinds = ("mono", "fmi", "pyloop", "before")
     for name, stop in (("upcc", args.upcc_stop), ("tcc", args.tcc_stop)):
         sc = load(name, stop)
         with tempfile.TemporaryDirectory(prefix="wmr_bench_") as tmp:
@@ -322,10 +337,11 @@ def main() -> None:
             walls: dict[str, list[float]] = {k: [] for k in kinds}
             finals: dict[str, float] = {}
             for r in range(args.repeat):
-                for kind in kinds[r % 3:] + kinds[:r % 3]:  # rotating order
+                for kind in kinds[r % 4:] + kinds[:r % 4]:  # rotating order
                     out = Path(tmp) / f"{kind}{r}"
                     wall, last = (monolithic(sc, out) if kind == "mono"
-                                  else through_fmi(sc, out, lean=kind == "fmi"))
+                                  else through_fmi(sc, out, lean=kind != "before",
+                                                   python_loop=kind == "pyloop"))
                     walls[kind].append(wall)
                     finals[kind] = last
             counts = {}
@@ -333,7 +349,7 @@ def main() -> None:
                 counter = CallCounter()
                 through_fmi(sc, Path(tmp) / f"count{lean}", counter=counter, lean=lean)
                 counts[lean] = counter.calls
-        m, f, b = (statistics.median(walls[k]) for k in kinds)
+        m, f, p, b = (statistics.median(walls[k]) for k in kinds)
         steps = fmu_steps(sc)
         rates = ", ".join(f"{n} {float(s.step) * 1e3:g} ms" for n, s in sc.instances.items())
         print(f"\n{name} ({stop} s; {rates}; {steps} FMU steps), median of {args.repeat}")
@@ -341,9 +357,12 @@ def main() -> None:
               f"{finals['mono']:.12g}")
         print(f"  (ii) FMUs + our master:                  {f:8.3f} s   final camera.u "
               f"{finals['fmi']:.12g}")
+        print(f"       its step loop in Python:            {p:8.3f} s   final camera.u "
+              f"{finals['pyloop']:.12g}")
         print(f"       before (Master(lean=False)):        {b:8.3f} s   final camera.u "
               f"{finals['before']:.12g}")
-        print(f"  price of FMI (ii)/(i): {f / m:.2f}x (before {b / m:.2f}x)   target <= 2.0x;  "
+        print(f"  price of FMI (ii)/(i): {f / m:.2f}x (step loop in Python {p / m:.2f}x, before "
+              f"{b / m:.2f}x)   target <= 2.0x;  "
               f"FMI adds {(f - m) / steps * 1e6:.1f} µs per FMU step ({f / steps * 1e6:.1f} µs "
               f"through FMI vs {m / steps * 1e6:.1f} µs monolithic)")
         for lean, label in ((True, "now"), (False, "before")):

@@ -8,12 +8,15 @@ Run: ``.venv/bin/python benchmarks/master_overhead.py [SCENARIO] [--stop-time T]
 Two kinds of runs: *plain* (no instrumentation: wall time and real-time factor) and *timed*
 (every FMU call wrapped with a ``perf_counter_ns`` pair, the wrapper's own per-call cost
 calibrated on a trivial C function and removed from the wall time). The share with the wrapper
-cost counted as master (an upper bound) is printed too.
+cost counted as master (an upper bound) is printed too. The plain runs are made with the
+master's step loop in C (its default where it applies) and in Python (``WMR_FMU_STEP_LOOP=python``),
+interleaved; a timed run always steps in Python (its wrappers see each call).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from collections import defaultdict
@@ -82,14 +85,25 @@ def wrapper_overhead_s(n: int = 200_000) -> float:
     return max(best, 0.0)
 
 
-def run_once(scenario_path: Path, stop: str | None, timer: CallTimer | None) -> dict:
+def run_once(scenario_path: Path, stop: str | None, timer: CallTimer | None,
+             python_loop: bool = False) -> dict:
+    """``python_loop``: the master's step loop in Python (``WMR_FMU_STEP_LOOP=python``; a timed
+    run always has it: its wrappers see every call)."""
     sc = load_scenario(scenario_path)
     if stop is not None:
         sc = with_overrides(sc, stop_time=stop)
     system = load_system(sc)
-    with tempfile.TemporaryDirectory(prefix="wmr_bench_") as out:
-        master = Master(system, Path(out), progress=False, observers=[timer] if timer else [])
-        result = master.run()
+    saved = os.environ.pop("WMR_FMU_STEP_LOOP", None)
+    if python_loop:
+        os.environ["WMR_FMU_STEP_LOOP"] = "python"
+    try:
+        with tempfile.TemporaryDirectory(prefix="wmr_bench_") as out:
+            master = Master(system, Path(out), progress=False, observers=[timer] if timer else [])
+            result = master.run()
+    finally:
+        os.environ.pop("WMR_FMU_STEP_LOOP", None)
+        if saved is not None:
+            os.environ["WMR_FMU_STEP_LOOP"] = saved
     return result.meta
 
 
@@ -102,8 +116,14 @@ def main() -> None:
     path = Path(args.scenario)
 
     run_once(path, "0.1", None)  # warm-up: builds FMUs if needed, imports, caches
-    plain = [run_once(path, args.stop_time, None) for _ in range(args.repeat)]
+    # plain runs, the step loop in C and in Python interleaved (issue 14, round 5)
+    runs: dict[bool, list[dict]] = {False: [], True: []}
+    for r in range(args.repeat):
+        for python_loop in ((False, True) if r % 2 == 0 else (True, False)):
+            runs[python_loop].append(run_once(path, args.stop_time, None, python_loop))
+    plain = runs[False]
     best = min(plain, key=lambda m: m["stepping_wall_time_s"])
+    best_py = min(runs[True], key=lambda m: m["stepping_wall_time_s"])
     sim = best["simulated_until"] - best["start_time"]
     steps = {n: i["steps_done"] for n, i in best["instances"].items()}
     print(f"scenario {best['scenario']['name']}: {sim:g} s simulated, steps per FMU {steps}")
@@ -112,6 +132,10 @@ def main() -> None:
           f"{best['wall_time_s']:.3f} s")
     print(f"  real-time factor: {best['real_time_factor']:.1f}x (stepping), "
           f"{sim / best['wall_time_s']:.1f}x (whole run)   target >= 50x")
+    print(f"  step loop ({best['step_loop']}) vs the step loop in Python: stepping "
+          f"{best['stepping_wall_time_s']:.3f} s vs {best_py['stepping_wall_time_s']:.3f} s "
+          f"({best['stepping_wall_time_s'] / best_py['stepping_wall_time_s']:.2f}x; best of "
+          f"{args.repeat} each, interleaved)")
 
     timer = CallTimer()
     timed = run_once(path, args.stop_time, timer)

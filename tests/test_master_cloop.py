@@ -19,7 +19,7 @@ from interop_support import SCENARIOS, resolver
 from master_support import build_test_fmu, with_our_runtime
 
 from wmr_fmu.fmu_faults import build_fault_fmus
-from wmr_fmu.master import SimulationFailedError, run_scenario
+from wmr_fmu.master import SimulationFailedError, cloop, run_scenario
 from wmr_fmu.master.cloop import ENV_SWITCH
 from wmr_fmu.master.observers import Observer
 from wmr_fmu.scenario import load_scenario, with_overrides
@@ -42,7 +42,8 @@ def native_test_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path
     root = tmp_path_factory.mktemp("native_test_fmus")
     return {m.removeprefix("wmrtest_"): with_our_runtime(build_test_fmu(m, root / "stock"),
                                                           root / "ours")
-            for m in ("wmrtest_ramp", "wmrtest_gain", "wmrtest_counter", "wmrtest_integrator")}
+            for m in ("wmrtest_ramp", "wmrtest_gain", "wmrtest_counter", "wmrtest_integrator",
+                      "wmrtest_failing")}
 
 
 def _run(monkeypatch: pytest.MonkeyPatch, loop: str, scenario: object, out: Path,
@@ -259,3 +260,68 @@ def test_a_progress_display_keeps_the_c_loop(built_fmus: dict[str, Path], tmp_pa
     # the CLI's progress bar is such a display: the C loop there too
     meta, data = _run(monkeypatch, "c", scenario, tmp_path / "bar", built_fmus, progress=True)
     assert meta["step_loop"] == "c" and data == seen["c"][0]
+
+
+FAILING = """
+connections = ["bad.y -> counter.u", "ramp.y -> g.u"]
+[instances.counter]
+fmu = "{counter}"
+step = 0.1
+[instances.bad]
+fmu = "{failing}"
+step = 0.1
+parameters = {{ fail_at = 0.3, raise_exception = false, fail_in_get = IN_GET }}
+[instances.ramp]
+fmu = "{ramp}"
+step = 0.05
+parameters = {{ slope = 1.0, offset = 0.0 }}
+[instances.g]
+fmu = "{gain}"
+step = 0.05
+"""
+
+
+@pytest.mark.parametrize("in_get", [False, True])
+def test_a_failing_test_fmu_on_our_runtime_gives_the_same_result_with_both_loops(
+        in_get: bool, native_test_fmus: dict[str, Path], tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The step fails, or (``in_get``) the get of its outputs after it: a staged read (the get
+    made with the step) reports that failure where the read would have been, in Python."""
+    path = tmp_path / "failing.toml"
+    path.write_text('stop_time = 1.0\noutput_interval = 0.05\ncoupling = "gauss-seidel"\n'
+                    + FAILING.replace("IN_GET", str(in_get).lower()).format(
+                        **{k: str(v) for k, v in native_test_fmus.items()}), encoding="utf-8")
+    seen = {}
+    for loop in LOOPS:
+        out = tmp_path / loop
+        with pytest.raises(SimulationFailedError) as info:
+            _run(monkeypatch, loop, load_scenario(path), out, None)
+        meta = json.loads((out / "meta.json").read_text(encoding="utf-8"))
+        assert meta["step_loop"] == loop
+        seen[loop] = ((out / "result.csv").read_bytes(), str(info.value).replace(str(out), "OUT"),
+                      meta["failure"], meta["simulated_until"],
+                      {n: i["steps_done"] for n, i in meta["instances"].items()})
+    assert seen["c"] == seen["python"]
+    failure = seen["c"][2]
+    assert failure["instance"] == "bad" and failure["status"] == "Error"
+    assert failure["function"] == ("fmi2GetReal" if in_get else "fmi2DoStep")
+    assert failure["time"] == pytest.approx(0.4 if in_get else 0.3)
+
+
+def test_a_binary_of_another_loop_layout_leaves_the_python_loop(
+        built_fmus: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``wmrFmi2StepLoop`` checks the layout version (``WMR_LOOP_ABI``) and the size of what it
+    is given before anything else: another one (a master of another version) runs in Python."""
+    scenario = with_overrides(load_scenario(SCENARIOS / "upcc.toml"), stop_time="1")
+    _, expected = _run(monkeypatch, "c", scenario, tmp_path / "c", built_fmus)
+    monkeypatch.setattr(cloop, "LOOP_ABI", cloop.LOOP_ABI + 1000)
+    meta, data = _run(monkeypatch, "c", scenario, tmp_path / "other", built_fmus)
+    assert meta["step_loop"] == "python" and meta["status"] == "ok" and data == expected
+
+
+def test_times_are_left_to_the_c_loop_only_where_doubles_give_python_s_quotient() -> None:
+    assert cloop.exact_times(0, 4000, 1, 200)  # upcc: ticks of 5 ms
+    assert cloop.exact_times(-(2 ** 40), 2 ** 40, 2 ** 12, 3)
+    assert not cloop.exact_times(0, 2 ** 53, 1, 1000)  # ticks * num not exact in a double
+    assert not cloop.exact_times(0, 2 ** 30, 2 ** 24, 7)
+    assert not cloop.exact_times(0, 100, 1, 2 ** 53)  # den not exact

@@ -20,7 +20,9 @@
  *  - LOOP_ROWS:      the rows buffer is full (the master hands the rows on and resumes);
  *  - LOOP_ERROR:     the stop request could not be read (a Python exception is set);
  *  - LOOP_YIELD:     ``yield_every`` points done since the last return (> 0: the master tells
- *                    a progress display, Observer.coarse_steps).
+ *                    a progress display, Observer.coarse_steps);
+ *  - LOOP_ABI:       ``abi`` or ``size`` is not this loop's (a master of another version): it
+ *                    returns before touching anything else, and the master runs its Python loop.
  *
  * Time of a point: (ticks * num) / den, in doubles; the master uses this loop only when
  * |ticks * num| and den are below 2**53, where this is the correctly rounded quotient that
@@ -45,7 +47,9 @@ typedef int (*BatchFunction)(void *c, const LoopCall ops[], size_t n, double t, 
 
 enum { OP_BATCH = 0, OP_COMMIT = 1, OP_COMMIT_DIRECT = 2, OP_KEEP = 3, OP_PYTHON = 4 };
 enum { LOOP_STOP_TICK = 1, LOOP_PYTHON = 2, LOOP_FAILED = 3, LOOP_STOPPED = 4, LOOP_ROWS = 5,
-       LOOP_ERROR = 6, LOOP_YIELD = 7 };
+       LOOP_ERROR = 6, LOOP_YIELD = 7, LOOP_ABI = 8 };
+/* the layout of WmrLoop and what the codes mean: changed with any change of the structures */
+#define WMR_LOOP_ABI 1
 
 /* one input type of an instance: set when one of its sources was read since its last set */
 typedef struct {
@@ -103,6 +107,7 @@ typedef struct {
 } LoopPoint;
 
 typedef struct {
+    int64_t abi, size; /* WMR_LOOP_ABI, sizeof(WmrLoop): checked first */
     /* the plan */
     int64_t start, stop, length, num, den;
     int64_t n_points;
@@ -192,6 +197,7 @@ static int run_op(WmrLoop *L, const LoopOp *o) {
 }
 
 __attribute__((visibility("default"))) int wmrFmi2StepLoop(WmrLoop *L) {
+    if (L->abi != WMR_LOOP_ABI || L->size != (int64_t)sizeof(WmrLoop)) return LOOP_ABI;
     for (;;) {
         const LoopPoint *pt = &L->points[L->p];
         int64_t ticks = L->base + pt->offset;

@@ -32,7 +32,9 @@ LOOP_FUNCTION = "wmrFmi2StepLoop"
 ENV_SWITCH = "WMR_FMU_STEP_LOOP"
 
 OP_BATCH, OP_COMMIT, OP_COMMIT_DIRECT, OP_KEEP = 0, 1, 2, 3
-STOP_TICK, PYTHON, FAILED, STOPPED, ROWS, ERROR, YIELD = 1, 2, 3, 4, 5, 6, 7
+STOP_TICK, PYTHON, FAILED, STOPPED, ROWS, ERROR, YIELD, ABI = 1, 2, 3, 4, 5, 6, 7, 8
+#: ``WMR_LOOP_ABI`` of the C file: the layout of :class:`_Loop` and the codes
+LOOP_ABI = 1
 
 _i64 = ctypes.c_int64
 _ptr = ctypes.c_void_p
@@ -70,7 +72,8 @@ class _Point(ctypes.Structure):
 
 
 class _Loop(ctypes.Structure):
-    _fields_ = [("start", _i64), ("stop", _i64), ("length", _i64), ("num", _i64), ("den", _i64),
+    _fields_ = [("abi", _i64), ("size", _i64), ("start", _i64), ("stop", _i64),
+                ("length", _i64), ("num", _i64), ("den", _i64),
                 ("n_points", _i64), ("points", _ptr), ("first_gather", _ptr), ("n_first", _i64),
                 ("ops", _ptr), ("n_instances", _i64), ("stamps", _ptr), ("written", _ptr),
                 ("steps", _ptr), ("pending", _ptr), ("held", _ptr), ("n_recorded", _i64),
@@ -162,7 +165,8 @@ class CompiledLoop:
         self.rows = (ctypes.c_double * (ROWS_CAPACITY * self.width))()
         rec = _int64s(table.rec_index)
         self._keep += [ops, pts, first_arr, rec]
-        self.state = _Loop(start=start, stop=stop, length=length, num=num, den=den,
+        self.state = _Loop(abi=LOOP_ABI, size=ctypes.sizeof(_Loop), start=start, stop=stop,
+                           length=length, num=num, den=den,
                            n_points=len(lists), points=_addr(pts), first_gather=_addr(first_arr),
                            n_first=len(self.first_ops), ops=_addr(ops), n_instances=n,
                            stamps=_addr(self.stamps), written=_addr(self.written),

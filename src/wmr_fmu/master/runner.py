@@ -40,6 +40,7 @@ from ..outdir import OutputError, run_folder
 from ..stop import Interrupted, RunStoppedError, StopRequest
 from .checks import FmuResolver, LoadedSystem, load_system
 from .cloop import (
+    ABI,
     FAILED,
     PYTHON,
     ROWS,
@@ -573,11 +574,11 @@ class Master:
         coarse = all(o.coarse_steps for o in self.observers if overrides(o, "step_finished"))
         loop = self._compiled(plan, length, YIELD_EVERY if finished else 0) if (
             coarse and not samplers) else None
-        self.step_loop = "c" if loop is not None else "python"
-        if loop is not None:
+        code = loop.run(append) if loop is not None else ABI  # (ABI: a binary of another layout)
+        self.step_loop = "c" if code != ABI else "python"
+        if loop is not None and code != ABI:
             state = loop.state
             while True:
-                code = loop.run(append)
                 self.last_good_ticks = state.last_good
                 if code == STOP_TICK:
                     ticks, (_, record, _, _, at_stop) = state.ticks, points[state.p]
@@ -589,7 +590,6 @@ class Master:
                         f(state.t)
                     if stop_request.requested:
                         return False
-                    continue
                 if code in (PYTHON, FAILED):
                     i, call, parts = loop.current()
                     st = (call(state.t) if code == PYTHON or parts is None
@@ -597,8 +597,9 @@ class Master:
                     if st > 1:
                         return fail(i, st, state.ticks, state.t, points[state.p][1])
                     state.a += 1  # go on after it
-                elif code != ROWS:
+                elif code not in (ROWS, YIELD):
                     raise WmrFmuError(f"the step loop in C returned {code} (unknown)")
+                code = loop.run(append)
         base = start
         while True:
             for offset, record, gather, advance, at_stop in points:
