@@ -9,7 +9,9 @@
 3. **step** — the coupling scheme (:mod:`.coupling`) gives the actions of every communication
    point of one period of the time base's pattern (:mod:`.timebase`); the runner binds them to
    the prepared calls once, and its hot loop (:meth:`Master._step_loop`) only dispatches them,
-   records a row at output points and tells the observers;
+   records a row at output points and tells the observers — in C (:mod:`.cloop`, the FMI 2.0
+   runtime's ``wmrFmi2StepLoop``) when every instance is one of our FMUs loaded natively and no
+   observer needs every point, with the same calls, values and rows;
 4. **end** — every healthy instance terminated and freed, ``result.csv`` moved into place,
    ``meta.json`` written (:mod:`.record`).
 
