@@ -9,7 +9,9 @@
 3. **step** — the coupling scheme (:mod:`.coupling`) gives the actions of every communication
    point of one period of the time base's pattern (:mod:`.timebase`); the runner binds them to
    the prepared calls once, and its hot loop (:meth:`Master._step_loop`) only dispatches them,
-   records a row at output points and tells the observers;
+   records a row at output points and tells the observers — in C (:mod:`.cloop`, the FMI 2.0
+   runtime's ``wmrFmi2StepLoop``) when every instance is one of our FMUs loaded natively and no
+   observer needs every point, with the same calls, values and rows;
 4. **end** — every healthy instance terminated and freed, ``result.csv`` moved into place,
    ``meta.json`` written (:mod:`.record`).
 
@@ -39,6 +41,19 @@ from ..errors import WmrFmuError, one_line
 from ..outdir import OutputError, run_folder
 from ..stop import Interrupted, RunStoppedError, StopRequest
 from .checks import FmuResolver, LoadedSystem, load_system
+from .cloop import (
+    ABI,
+    FAILED,
+    PYTHON,
+    ROWS,
+    STOP_TICK,
+    STOPPED,
+    YIELD,
+    YIELD_EVERY,
+    CompiledLoop,
+    exact_times,
+    loop_function,
+)
 from .coupling import KEEP, READ, STEP, WRITE, PointActions
 from .fmu import WARNING, FmuInstance, status_name
 from .graph import Edge
@@ -125,6 +140,8 @@ class Master:
         self.step_wall: float | None = None
         #: the run's ``result.csv`` recorder while it runs (a watchdog thread writes it out)
         self.recorder: CsvRecorder | None = None
+        #: which step loop ran: ``"c"`` (:mod:`.cloop`) or ``"python"`` (``None``: none yet)
+        self.step_loop: str | None = None
 
     # -- failures -------------------------------------------------------------------------------
 
@@ -219,8 +236,22 @@ class Master:
         """The prepared calls of ``actions``, leaving out those with nothing to do, with an
         instance's calls batched where the runtime allows it (:meth:`_batched`)."""
         calls = [self.calls[n] for n in self.scheme.names]
-        verbs = _VERBS
         bound: list[tuple[Call, int]] = []
+        for kind, i, names in self._groups(actions):
+            if kind != "batch":
+                bound.append((getattr(calls[i], kind if kind != "single" else names[0]), i))
+            else:
+                batch = calls[i].batch
+                assert batch is not None
+                bound.append((batch(names, i in self._direct), i))
+        return tuple(bound)
+
+    def _groups(self, actions: Iterable[tuple[str, int]]) -> list[tuple[str, int, list[str]]]:
+        """What :meth:`_bind` binds, as ``(kind, instance, verbs)``: kind ``commit`` or
+        ``commit_direct`` (a staged read), ``single`` (one action: ``verbs[0]``) or ``batch``
+        (``batch(verbs, direct)``)."""
+        verbs = _VERBS
+        out: list[tuple[str, int, list[str]]] = []
         staged, direct = self._staged, self._direct
         for group in self._batched(self._kept(actions)):
             verb, i = group[0]
@@ -229,14 +260,12 @@ class Master:
                 if i in staged and v in (STEP, STEP_PART):  # its outputs right after the step
                     names.append("stage" if v == STEP else "stage_part")  # (see _stageable)
             if i in staged and _BASE.get(verb, verb) == READ:
-                bound.append((calls[i].commit_direct if i in direct else calls[i].commit, i))
+                out.append(("commit_direct" if i in direct else "commit", i, names))
             elif len(names) == 1:
-                bound.append((getattr(calls[i], names[0]), i))
+                out.append(("single", i, names))
             else:
-                batch = calls[i].batch
-                assert batch is not None
-                bound.append((batch(names, i in direct), i))
-        return tuple(bound)
+                out.append(("batch", i, names))
+        return out
 
     def _kept(self, actions: Iterable[tuple[str, int]]) -> list[tuple[str, int]]:
         """``actions`` without those that have nothing to do."""
@@ -457,6 +486,28 @@ class Master:
                     return [[a] for a in given]
         return [[given[pos] for pos in group] for group in order]
 
+    def _compiled(self, plan: list[Any], length: int, yield_every: int) -> CompiledLoop | None:
+        """The plan for the step loop in C (:mod:`.cloop`), or ``None`` where it does not
+        apply: the Python loop then (``lean=False``, an observer wrapping calls, an FMI 3.0 or
+        foreign instance, an older runtime binary, ``WMR_FMU_STEP_LOOP=python``, times not
+        exact in int64/double)."""
+        tb, table = self.tb, self.table
+        assert table is not None
+        if not (self.lean and self.batching):
+            return None
+        calls = [self.calls[n] for n in self.scheme.names]
+        function = loop_function(calls)
+        if function is None or not exact_times(tb.start_ticks, tb.stop_ticks, tb.tick_num,
+                                               tb.tick_den):
+            return None
+        groups = [(p.offset, p.record, self._groups(p.actions.gather),
+                   self._groups(p.actions.advance)) for p in plan]
+        first = self._groups(a for a in plan[0].actions.gather if a[0] not in (READ, READ_PART))
+        steps = [float(self.scenario.instances[n].step) for n in self.scheme.names]
+        return CompiledLoop(function, calls, table, groups, first, self._direct, steps,  # type: ignore[arg-type]
+                            length, tb.start_ticks, tb.stop_ticks, tb.tick_num, tb.tick_den,
+                            self.stop, yield_every)
+
     def _step_loop(self) -> bool:
         """Every communication point from the start to the stop time; ``False`` if it stopped
         early (a failure, noted in :attr:`failure`, or a stop request)."""
@@ -520,6 +571,37 @@ class Master:
             return True
 
         self.phase = "step"
+        # the step loop in C where it applies: no observer told about every point (a progress
+        # display is told every YIELD_EVERY points)
+        coarse = all(o.coarse_steps for o in self.observers if overrides(o, "step_finished"))
+        loop = self._compiled(plan, length, YIELD_EVERY if finished else 0) if (
+            coarse and not samplers) else None
+        code = loop.run(append) if loop is not None else ABI  # (ABI: a binary of another layout)
+        self.step_loop = "c" if code != ABI else "python"
+        if loop is not None and code != ABI:
+            state = loop.state
+            while True:
+                self.last_good_ticks = state.last_good
+                if code == STOP_TICK:
+                    ticks, (_, record, _, _, at_stop) = state.ticks, points[state.p]
+                    return ticks > stop or last_point(at_stop, ticks, record)
+                if code == STOPPED:  # point t done, its row written: stop here
+                    return False
+                if code == YIELD:  # (the last point's t)
+                    for f in finished:
+                        f(state.t)
+                    if stop_request.requested:
+                        return False
+                if code in (PYTHON, FAILED):
+                    i, call, parts = loop.current()
+                    st = (call(state.t) if code == PYTHON or parts is None
+                          else parts.after_failure(state.mask, state.status, state.failed))
+                    if st > 1:
+                        return fail(i, st, state.ticks, state.t, points[state.p][1])
+                    state.a += 1  # go on after it
+                elif code not in (ROWS, YIELD):
+                    raise WmrFmuError(f"the step loop in C returned {code} (unknown)")
+                code = loop.run(append)
         base = start
         while True:
             for offset, record, gather, advance, at_stop in points:
