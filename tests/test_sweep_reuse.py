@@ -109,3 +109,44 @@ def test_failed_and_diverged_runs_do_not_poison_the_next_run(sweep_and_bundles) 
             assert "controller" not in {name for name, _, _ in warm.pool._idle}
         else:  # stopped by the guard or finished: every instance healthy, reset and kept
             assert len(warm.pool) == 4
+
+
+def test_sweep_runs_take_the_step_loop_in_c(sweep_and_bundles, monkeypatch) -> None:
+    # a sweep run's observers (the run guard: per-point divergence check as a watched value,
+    # wall-clock checks every few points; the in-memory recorder: rows taken late) keep the
+    # step loop in C; ok, diverged mid-run (t = 0.003 s) and failed runs give what the Python
+    # loop gives, bit for bit
+    from wmr_fmu.master import cloop
+
+    sweep, run, fresh, warm = sweep_and_bundles
+    used = []
+    original = cloop.CompiledLoop.run
+
+    def counted(self, append):
+        used.append(1)
+        return original(self, append)
+
+    monkeypatch.setattr(cloop.CompiledLoop, "run", counted)
+    cases = []
+    for index, alpha in ((0, 10.0), (1, 150.0), (1, 400.0), (0, 1e304)):
+        spec = run(index)
+        ctrl = spec.scenario.instances["controller"]
+        params = {**ctrl.parameters, "alpha": alpha}
+        inst = {**spec.scenario.instances, "controller": replace(ctrl, parameters=params)}
+        cases.append(replace(spec, scenario=replace(spec.scenario, instances=inst)))
+    limits = replace(sweep.limits, divergence_bound=70.0)
+    statuses = []
+    for spec in cases:
+        monkeypatch.delenv(cloop.ENV_SWITCH, raising=False)
+        used.clear()
+        got = execute_run(spec, limits, warm, True)
+        assert used, "the step loop in C was not used"
+        monkeypatch.setenv(cloop.ENV_SWITCH, "python")
+        used.clear()
+        want = execute_run(spec, limits, fresh, True)
+        assert not used
+        same(got, want)
+        statuses.append((got.status, got.message.split(" at ")[-1]))
+    assert statuses[0] == ("ok", "")
+    assert ("diverged", "t = 0.003 s") in statuses
+    assert statuses[-1][0] == "failed"

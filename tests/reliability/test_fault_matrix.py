@@ -28,9 +28,9 @@ FAULT_TIME = Fraction(1, 5)  # 0.2 s: a communication point of every instance
 STOP_TIME = "0.4"
 OUTPUT_INTERVAL = Fraction(1, 100)
 STEP_TIMEOUT = "1.5"
-#: feed-through controllers compute their outputs lazily when read: a NaN made by the step at
-#: t is refused by the fmi2GetReal at the next point
-LAZY = {"AvskcController", "BaselineController", "AvsdcController"}
+#: feed-through controllers and the camera compute their outputs lazily when read: a NaN made
+#: by the step at t is refused by the fmi2GetReal at the next point (all of them at 10 ms here)
+LAZY = {"AvskcController", "BaselineController", "AvsdcController", "CameraSensor"}
 CONTROLLER_STEP = Fraction(1, 100)
 
 EXPECTED_STATUS = {"error": "Error", "discard": "Discard", "raise": "Error", "fatal": "Fatal",

@@ -22,7 +22,9 @@
  *  - LOOP_YIELD:     ``yield_every`` points done since the last return (> 0: the master tells
  *                    a progress display, Observer.coarse_steps);
  *  - LOOP_ABI:       ``abi`` or ``size`` is not this loop's (a master of another version): it
- *                    returns before touching anything else, and the master runs its Python loop.
+ *                    returns before touching anything else, and the master runs its Python loop;
+ *  - LOOP_WATCH:     after a point, a watched table value is beyond its bound or NaN (an
+ *                    observer's Observer.watch_limit: the master tells the observers there).
  *
  * Time of a point: (ticks * num) / den, in doubles; the master uses this loop only when
  * |ticks * num| and den are below 2**53, where this is the correctly rounded quotient that
@@ -47,9 +49,9 @@ typedef int (*BatchFunction)(void *c, const LoopCall ops[], size_t n, double t, 
 
 enum { OP_BATCH = 0, OP_COMMIT = 1, OP_COMMIT_DIRECT = 2, OP_KEEP = 3, OP_PYTHON = 4 };
 enum { LOOP_STOP_TICK = 1, LOOP_PYTHON = 2, LOOP_FAILED = 3, LOOP_STOPPED = 4, LOOP_ROWS = 5,
-       LOOP_ERROR = 6, LOOP_YIELD = 7, LOOP_ABI = 8 };
+       LOOP_ERROR = 6, LOOP_YIELD = 7, LOOP_ABI = 8, LOOP_WATCH = 9 };
 /* the layout of WmrLoop and what the codes mean: changed with any change of the structures */
-#define WMR_LOOP_ABI 1
+#define WMR_LOOP_ABI 2
 
 /* one input type of an instance: set when one of its sources was read since its last set */
 typedef struct {
@@ -134,6 +136,11 @@ typedef struct {
     /* out */
     int64_t ticks, last_good, status, mask, failed;
     double t;
+    /* watched table values: after every point, !(table[pos[k]] <= bound[k]) returns LOOP_WATCH */
+    const double *watch_table;
+    const int64_t *watch_pos;
+    const double *watch_bound;
+    int64_t n_watch;
 } WmrLoop;
 
 /* the op, 0 done (go on), else the LOOP_ code to return */
@@ -237,6 +244,8 @@ __attribute__((visibility("default"))) int wmrFmi2StepLoop(WmrLoop *L) {
             L->p = 0;
             L->base += L->length;
         }
+        for (int64_t k = 0; k < L->n_watch; k++)
+            if (!(L->watch_table[L->watch_pos[k]] <= L->watch_bound[k])) return LOOP_WATCH;
         PyObject *requested = py.GetAttrString(L->stop_request, "requested");
         int stop = requested != NULL ? py.ObjectIsTrue(requested) : -1;
         if (requested != NULL) py.DecRef(requested);

@@ -10,9 +10,11 @@ point its ops. The C loop then runs the points exactly as the Python loop does (
 calls in the same order with the same values, the same stamps) and returns to Python for what
 only Python does: the stop time, a failure (the bookkeeping is :class:`~.signals.BatchParts`'
 ``after_failure``, shared with the Python loop), a staged read whose get failed, the stop
-request, a full rows buffer. Stamps, written counts, steps and pending flags are copied between
-the Python objects and the C arrays around every call, so that everything after the loop
-(``steps_done()``, ``meta.json``) sees them as the Python loop leaves them.
+request, a full rows buffer, a watched value beyond its bound (``Observer.watch_limit``).
+Stamps, written counts, steps and pending flags are copied between the Python objects and the C
+arrays around every call, so that everything after the loop (``steps_done()``, ``meta.json``)
+sees them as the Python loop leaves them. Rows go to the recorder, and to samplers that take
+them late (``Observer.late_samples``: a sweep's in-memory recorder), when the loop returns.
 
 ``WMR_FMU_STEP_LOOP=python`` forces the Python loop.
 """
@@ -32,9 +34,9 @@ LOOP_FUNCTION = "wmrFmi2StepLoop"
 ENV_SWITCH = "WMR_FMU_STEP_LOOP"
 
 OP_BATCH, OP_COMMIT, OP_COMMIT_DIRECT, OP_KEEP = 0, 1, 2, 3
-STOP_TICK, PYTHON, FAILED, STOPPED, ROWS, ERROR, YIELD, ABI = 1, 2, 3, 4, 5, 6, 7, 8
+STOP_TICK, PYTHON, FAILED, STOPPED, ROWS, ERROR, YIELD, ABI, WATCH = 1, 2, 3, 4, 5, 6, 7, 8, 9
 #: ``WMR_LOOP_ABI`` of the C file: the layout of :class:`_Loop` and the codes
-LOOP_ABI = 1
+LOOP_ABI = 2
 
 _i64 = ctypes.c_int64
 _ptr = ctypes.c_void_p
@@ -81,7 +83,9 @@ class _Loop(ctypes.Structure):
                 ("stop_request", ctypes.py_object), ("yield_every", _i64),
                 ("since_yield", _i64), ("base", _i64), ("p", _i64), ("phase", _i64),
                 ("a", _i64), ("ticks", _i64), ("last_good", _i64), ("status", _i64),
-                ("mask", _i64), ("failed", _i64), ("t", ctypes.c_double)]
+                ("mask", _i64), ("failed", _i64), ("t", ctypes.c_double),
+                ("watch_table", _ptr), ("watch_pos", _ptr), ("watch_bound", _ptr),
+                ("n_watch", _i64)]
 
 
 def _addr(obj: Any) -> int:
@@ -119,12 +123,15 @@ class CompiledLoop:
 
     ``points``: per point of the period ``(offset, record, gather, advance)`` with the bound
     groups of :meth:`~.runner.Master._groups` (``(kind, instance, verbs)``); ``first``: the
-    gather of the start point; ``yield_every``: return every so many points (0: never)."""
+    gather of the start point; ``yield_every``: return every so many points (0: never);
+    ``watches``: ``(table position, bound)`` of Reals checked after every point (beyond the
+    bound or NaN: it returns there, :data:`WATCH`)."""
 
     def __init__(self, function: Any, calls: Sequence[InstanceCalls], table: SignalTable,
                  points: Sequence[tuple[int, bool, list[Any], list[Any]]], first: list[Any],
                  direct: set[int], steps: Sequence[float], length: int, start: int, stop: int,
-                 num: int, den: int, stop_request: Any, yield_every: int = 0) -> None:
+                 num: int, den: int, stop_request: Any, yield_every: int = 0,
+                 watches: Sequence[tuple[int, float]] = ()) -> None:
         self.function = function
         self.calls = calls
         self.table = table
@@ -176,6 +183,13 @@ class CompiledLoop:
                            rows_capacity=ROWS_CAPACITY, rows_n=0, stop_request=stop_request,
                            yield_every=yield_every, since_yield=0,
                            base=start, p=0, phase=0, a=0, last_good=start)
+        # watched Reals of the table, (position, bound): checked after every point
+        watch_pos = _int64s([pos for pos, _ in watches])
+        watch_bound = (ctypes.c_double * max(len(watches), 1))(*[b for _, b in watches])
+        self._keep += [watch_pos, watch_bound]
+        self.state.watch_table = _addr(table.real_c)
+        self.state.watch_pos, self.state.watch_bound = _addr(watch_pos), _addr(watch_bound)
+        self.state.n_watch = len(watches)
         self._state_ref = ctypes.addressof(self.state)
 
     # -- the ops ----------------------------------------------------------------------------

@@ -21,7 +21,9 @@ Hooks, in the order they are called:
   (:attr:`~.runner.Master.table` holds every output at the start time);
 * :meth:`Observer.sample` — at every output point, the recorded row (time, then one value per
   recorded column; the array is reused: copy what you keep);
-* :meth:`Observer.step_finished` — after every communication point;
+* :meth:`Observer.step_finished` — after every communication point (after every few, for an
+  observer with :attr:`Observer.coarse_steps`, and at a point where its
+  :meth:`Observer.watch_limit` is passed);
 * :meth:`Observer.run_finished` — at the end whatever happened, after every instance was
   terminated and freed and ``meta.json`` written.
 
@@ -64,8 +66,12 @@ class Observer:
     #: reads before a keep), the connected and watched ones at every read
     reads_table = True
     #: whether :meth:`step_finished` may come only after every few points (a display of the
-    #: progress): the master's step loop in C (:mod:`.cloop`) then still applies
+    #: progress; an observer whose per-point verdict is :meth:`watch_limit`): the master's step
+    #: loop in C (:mod:`.cloop`) then still applies
     coarse_steps = False
+    #: whether :meth:`sample` may come late: the rows in their order, every one before the run
+    #: ends (an in-memory recorder), not necessarily before the next point runs
+    late_samples = False
 
     def wrap_call(self, instance: str, function: str, call: RawCall) -> RawCall:
         return call
@@ -74,6 +80,13 @@ class Observer:
         """``(instance, output)`` pairs this observer reads from :attr:`~.runner.Master.table`
         though they are neither connected nor recorded (the master reads only used outputs)."""
         return ()
+
+    def watch_limit(self) -> tuple[str, str, float] | None:
+        """``(instance, output, bound)``: a Real output (one of :meth:`watched_outputs`) this
+        observer checks after every point — beyond ``bound``, or NaN, it asks for a stop — so
+        that a :attr:`coarse_steps` observer is still called at the very point where that
+        happens (the step loop in C checks the value and calls :meth:`step_finished` there)."""
+        return None
 
     def run_started(self, run: Master) -> None:
         pass

@@ -558,6 +558,7 @@ class MemoryRecorder(Observer):
     """The recorded rows in memory (a sweep's metrics need no file)."""
 
     name = "memory recorder"
+    late_samples = True  # (its rows are read when the run has ended)
 
     def __init__(self, chunk_rows: int = 4096) -> None:
         self._chunk_rows = chunk_rows

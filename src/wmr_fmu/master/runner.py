@@ -48,6 +48,7 @@ from .cloop import (
     ROWS,
     STOP_TICK,
     STOPPED,
+    WATCH,
     YIELD,
     YIELD_EVERY,
     CompiledLoop,
@@ -486,7 +487,25 @@ class Master:
                     return [[a] for a in given]
         return [[given[pos] for pos in group] for group in order]
 
-    def _compiled(self, plan: list[Any], length: int, yield_every: int) -> CompiledLoop | None:
+    def _watches(self) -> list[tuple[int, float]] | None:
+        """The observers' :meth:`~.observers.Observer.watch_limit` as ``(table position,
+        bound)``, or ``None`` if one is not a Real of the table (the Python loop then)."""
+        table = self.table
+        assert table is not None
+        watches = []
+        for o in self.observers:
+            limit = o.watch_limit()
+            if limit is None:
+                continue
+            instance, output, bound = limit
+            pos = table.position(instance, output)
+            if pos is None:
+                return None
+            watches.append((pos, float(bound)))
+        return watches
+
+    def _compiled(self, plan: list[Any], length: int, yield_every: int,
+                  watches: list[tuple[int, float]]) -> CompiledLoop | None:
         """The plan for the step loop in C (:mod:`.cloop`), or ``None`` where it does not
         apply: the Python loop then (``lean=False``, an observer wrapping calls, an FMI 3.0 or
         foreign instance, an older runtime binary, ``WMR_FMU_STEP_LOOP=python``, times not
@@ -506,7 +525,7 @@ class Master:
         steps = [float(self.scenario.instances[n].step) for n in self.scheme.names]
         return CompiledLoop(function, calls, table, groups, first, self._direct, steps,  # type: ignore[arg-type]
                             length, tb.start_ticks, tb.stop_ticks, tb.tick_num, tb.tick_den,
-                            self.stop, yield_every)
+                            self.stop, yield_every, watches)
 
     def _step_loop(self) -> bool:
         """Every communication point from the start to the stop time; ``False`` if it stopped
@@ -570,13 +589,28 @@ class Master:
                 return False
             return True
 
+        to_recorder = append
+
+        def deliver(values: tuple[float, ...]) -> None:
+            """A row the C loop recorded, to the recorder and the (late) samplers."""
+            if to_recorder is not None:
+                to_recorder(values)
+            row[:] = values
+            for sample in samplers:
+                sample(values[0], row)
+
         self.phase = "step"
         # the step loop in C where it applies: no observer told about every point (a progress
-        # display is told every YIELD_EVERY points)
+        # display is told every YIELD_EVERY points; an observer's per-point verdict is a watched
+        # value the C loop checks, Observer.watch_limit) and no sampler that needs its row
+        # before the next point (an in-memory recorder takes them late, Observer.late_samples)
         coarse = all(o.coarse_steps for o in self.observers if overrides(o, "step_finished"))
-        loop = self._compiled(plan, length, YIELD_EVERY if finished else 0) if (
-            coarse and not samplers) else None
-        code = loop.run(append) if loop is not None else ABI  # (ABI: a binary of another layout)
+        late = all(o.late_samples for o in self.observers if overrides(o, "sample"))
+        watches = self._watches()
+        loop = self._compiled(plan, length, YIELD_EVERY if finished else 0, watches) if (
+            coarse and late and watches is not None) else None
+        rows_to = deliver if samplers else append
+        code = loop.run(rows_to) if loop is not None else ABI  # (ABI: a binary of another layout)
         self.step_loop = "c" if code != ABI else "python"
         if loop is not None and code != ABI:
             state = loop.state
@@ -587,7 +621,7 @@ class Master:
                     return ticks > stop or last_point(at_stop, ticks, record)
                 if code == STOPPED:  # point t done, its row written: stop here
                     return False
-                if code == YIELD:  # (the last point's t)
+                if code in (YIELD, WATCH):  # (the last point's t)
                     for f in finished:
                         f(state.t)
                     if stop_request.requested:
@@ -599,9 +633,9 @@ class Master:
                     if st > 1:
                         return fail(i, st, state.ticks, state.t, points[state.p][1])
                     state.a += 1  # go on after it
-                elif code not in (ROWS, YIELD):
+                elif code not in (ROWS, YIELD, WATCH):
                     raise WmrFmuError(f"the step loop in C returned {code} (unknown)")
-                code = loop.run(append)
+                code = loop.run(rows_to)
         base = start
         while True:
             for offset, record, gather, advance, at_stop in points:

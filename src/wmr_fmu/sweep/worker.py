@@ -288,6 +288,9 @@ class RunGuard(Observer):
 
     POLL_S = 0.1
     TIMEOUT, DIVERGENCE = "sweep timeout", "sweep divergence bound"
+    #: the wall-clock checks need not come after every point; the divergence check does, and
+    #: does through :meth:`watch_limit` (the step loop in C calls it at that very point)
+    coarse_steps = True
 
     def __init__(self, deadline: float, timeout: float, controller: str, bound: float,
                  cancelled: Callable[[], bool] | None = None) -> None:
@@ -303,6 +306,9 @@ class RunGuard(Observer):
 
     def watched_outputs(self) -> tuple[tuple[str, str], ...]:
         return ((self.controller, "image_error_norm"),)
+
+    def watch_limit(self) -> tuple[str, str, float] | None:
+        return (self.controller, "image_error_norm", self.bound)
 
     def run_started(self, run: Master) -> None:
         self.run = run
