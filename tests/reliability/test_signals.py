@@ -197,9 +197,11 @@ SWEEP_SIGNALS = [("SIGINT", "group"), ("SIGTERM", "pid")]  # Ctrl-C signals the 
 @pytest.fixture(scope="module")
 def sweep_files(tmp_path_factory: pytest.TempPathFactory, built_fmus: dict[str, Path]
                 ) -> tuple[Path, list[dict]]:
-    """A 12-run sweep of 1 s runs and its rows when nothing interrupts it."""
+    """A 12-run sweep of 12 s runs and its rows when nothing interrupts it (a run takes
+    ≈ 0.1 s: the sweep must not have finished when the signal comes, up to 0.3 s after the
+    rows it waits for)."""
     d = tmp_path_factory.mktemp("signals-sweep")
-    (d / "base.toml").write_text(upcc_scenario_text(built_fmus, stop_time=1.0), encoding="utf-8")
+    (d / "base.toml").write_text(upcc_scenario_text(built_fmus, stop_time=12.0), encoding="utf-8")
     (d / "sweep.toml").write_text(SWEEP_BODY.format(
         avskc=built_fmus["AvskcController"], baseline=built_fmus["BaselineController"]
     ).replace("samples = 3", "samples = 6"), encoding="utf-8")
