@@ -109,3 +109,42 @@ def test_cli_refuses_what_the_reference_cannot_represent(
 def test_unknown_name_is_one_line() -> None:
     with pytest.raises(WmrFmuError, match="unknown reference scenario 'nope'"):
         get_scenario("nope")
+
+
+@pytest.mark.parametrize("name", ["tcc", "tlc", "upcc"])
+def test_integer_companions_give_the_same_reference(tmp_path: Path, name: str) -> None:
+    """A scenario that selects its choices by their Integer companions (``mode_code``,
+    ``preset_code``, ``shape_code``, ``phi_d_bounded_code``, as a host without Strings sets
+    them) has the same reference and the same sampled loop as with the Strings."""
+    from wmr_fmu.model.choices import CHOICES
+    from wmr_fmu.sampled import simulate_sampled
+
+    text = (SCENARIOS / f"{name}.toml").read_text(encoding="utf-8")
+    lines = []
+    for line in text.splitlines():
+        key, _, rest = line.partition("=")
+        choice = CHOICES.get(key.strip())
+        if choice is not None and rest.strip():
+            value = rest.split("#")[0].strip()
+            value = value.strip('"') if choice.kind == "String" else value == "true"
+            line = f"{choice.code_name} = {choice.code_of(value)}"
+        lines.append(line)
+    coded = tmp_path / f"{name}.toml"
+    coded.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    assert "mode_code = 2" in coded.read_text() or name == "upcc"
+    strings, codes = load_scenario(SCENARIOS / f"{name}.toml"), load_scenario(coded)
+    assert reference_from_scenario(codes) == reference_from_scenario(strings)
+    short = {"stop_time": 0.05}
+    from wmr_fmu.scenario import with_overrides
+
+    a = simulate_sampled(with_overrides(strings, **short))
+    b = simulate_sampled(with_overrides(codes, **short))
+    assert a.columns.keys() == b.columns.keys()
+    assert all(np.array_equal(a.columns[k], b.columns[k]) for k in a.columns)
+
+
+def test_a_companion_that_disagrees_names_both(tmp_path: Path) -> None:
+    path = _edited(tmp_path, "tlc", 'shape = "line"', 'shape = "line"\nshape_code = 1')
+    with pytest.raises(WmrFmuError, match=r"instances\.trajectory\.parameters\.shape: .*"
+                                          r"shape = 'line' and shape_code = 1 \('circle'\)"):
+        reference_from_scenario(load_scenario(path))

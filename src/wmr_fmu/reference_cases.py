@@ -27,6 +27,7 @@ from .errors import WmrFmuError
 from .model.avsdc import AvsdcGains
 from .model.avskc import AvskcGains
 from .model.camera import camera_from_parameters, camera_from_preset
+from .model.choices import PHI_D_BOUNDED, PLANT_MODE, TRAJECTORY_SHAPE, Choice
 from .model.projection import ParameterBox
 from .model.robot import RobotParameters
 from .model.settings import EstimateSettings, estimates_with_factors
@@ -89,6 +90,16 @@ def _float(sc: Scenario, spec: InstanceSpec, name: str, default: float) -> float
     return float(value)
 
 
+def _choice(sc: Scenario, spec: InstanceSpec, choice: Choice) -> str | bool:
+    """A choice's value in effect for an instance, as its FMU resolves the parameter and its
+    Integer companion (``mode`` / ``mode_code`` ...: :meth:`.model.choices.Choice.in_parameters`);
+    an error naming the parameter otherwise."""
+    try:
+        return choice.in_parameters(spec.parameters)
+    except ValueError as exc:
+        raise _fail(sc, f"instances.{spec.name}.parameters.{choice.name}", str(exc)) from None
+
+
 def _fail(sc: Scenario, item: str, what: str) -> WmrFmuError:
     return WmrFmuError(f"reference: {sc.where(item)}: {what}")
 
@@ -140,9 +151,10 @@ def reference_from_scenario(sc: Scenario, case: ReferenceCase | None = None) -> 
         raise _fail(sc, f"instances.{ctrl.name}.fmu", "BaselineController (adaptation off) has "
                     "no reference: the reference is the adaptive loop")
     kind, mode = _CONTROLLERS[_model(ctrl)]
-    if plant.parameters.get("mode", "kinematic") != mode:
+    plant_mode = _choice(sc, plant, PLANT_MODE)
+    if plant_mode != mode:
         raise _fail(sc, f"instances.{plant.name}.parameters.mode", f"{_model(ctrl)} drives a "
-                    f"{mode} plant in the reference, got mode = {plant.parameters.get('mode')!r}")
+                    f"{mode} plant in the reference, got mode = {plant_mode!r}")
     for spec in (plant, camera_spec):
         for name, default in _UNSUPPORTED[_model(spec)].items():
             if name in spec.parameters and spec.parameters[name] != default:
@@ -156,9 +168,10 @@ def reference_from_scenario(sc: Scenario, case: ReferenceCase | None = None) -> 
                 "feature_offset")))
         camera = camera_from_parameters(camera_spec.parameters)
         t = trajectory_spec.parameters
-        shape = t.get("shape", "circle")
+        shape = _choice(sc, trajectory_spec, TRAJECTORY_SHAPE)
         trajectory = trajectory_from_shape(str(shape), **{
-            k: _float(sc, trajectory_spec, k, 0.0) for k in t if k != "shape"})
+            k: _float(sc, trajectory_spec, k, 0.0) for k in t
+            if k not in (TRAJECTORY_SHAPE.name, TRAJECTORY_SHAPE.code_name)})
         if kind == "avskc":
             gains = {"avskc_gains": AvskcGains(*(
                 _float(sc, ctrl, n, getattr(AvskcGains(), n))
@@ -179,7 +192,7 @@ def reference_from_scenario(sc: Scenario, case: ReferenceCase | None = None) -> 
             raise _fail(sc, f"instances.{plant.name}.parameters", "force/torque limits of a "
                         "kinematic plant: the reference has no actuator model for them")
     phi_d_box = None
-    if kind == "avsdc" and not case.paper_loop and ctrl.parameters.get("phi_d_bounded", False):
+    if kind == "avsdc" and not case.paper_loop and _choice(sc, ctrl, PHI_D_BOUNDED):
         try:
             phi_d_box = ParameterBox(
                 tuple(_float(sc, ctrl, f"phi_d_lower_{i}", 0.0) for i in range(1, 6)),

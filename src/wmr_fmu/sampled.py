@@ -37,6 +37,13 @@ from .errors import WmrFmuError
 from .model.avsdc import AvsdcController, AvsdcGains
 from .model.avskc import AvskcController, AvskcGains
 from .model.camera import Camera, CameraPose, Intrinsics, camera_from_preset
+from .model.choices import (
+    CAMERA_PRESET,
+    PHI_D_BOUNDED,
+    PLANT_MODE,
+    TRAJECTORY_SHAPE,
+    VELOCITY_ESTIMATOR,
+)
 from .model.projection import ParameterBox
 from .model.robot import ActuatorLimits, PlantModel, RobotParameters, SinusoidalDisturbance
 from .model.settings import estimates_with_factors
@@ -70,16 +77,16 @@ DYNAMIC_CONNECTIONS = frozenset(
      "controller.force_cmd -> plant.force_cmd", "controller.torque_cmd -> plant.torque_cmd"))
 
 _PLANT_PARAMS = frozenset((
-    "mode", "x0", "y0", "theta0", "v0", "omega0", "mass", "inertia", "com_offset",
+    "mode", "mode_code", "x0", "y0", "theta0", "v0", "omega0", "mass", "inertia", "com_offset",
     "friction_linear", "friction_angular", "feature_offset", "actuator_time_constant",
     "max_force", "max_torque", "max_linear_velocity", "max_angular_velocity",
     "disturbance_amplitude", "disturbance_rate", "disturbance_phase", "substeps"))
 _CAMERA_PARAMS = frozenset((
-    "preset", "focal_length", "scale_u", "scale_v", "principal_u", "principal_v", "skew_angle",
+    "preset", "preset_code", "focal_length", "scale_u", "scale_v", "principal_u", "principal_v", "skew_angle",
     "position_x", "position_y", "position_z", "roll", "pitch", "yaw", "image_width",
     "image_height", "noise_std", "noise_seed", "quantization", "latency_frames"))
 _TRAJECTORY_PARAMS = frozenset((
-    "shape", "center_u", "center_v", "amplitude_u", "amplitude_v", "angular_rate", "phase",
+    "shape", "shape_code", "center_u", "center_v", "amplitude_u", "amplitude_v", "angular_rate", "phase",
     "velocity_u", "velocity_v"))
 _ESTIMATE_PARAMS = frozenset(
     f"{vec}_{kind}_{i}" for vec, n in (("phi_a", 8), ("phi_b", 5))
@@ -87,8 +94,8 @@ _ESTIMATE_PARAMS = frozenset(
 _AVSKC_PARAMS = frozenset(("alpha", "adaptation_gain_a", "adaptation_gain_b")) | _ESTIMATE_PARAMS
 _AVSDC_PARAMS = (frozenset(("gamma", "beta_tau", "beta_y", "adaptation_gain_a",
                             "adaptation_gain_b", "adaptation_gain_d", "velocity_estimator",
-                            "frame_period"))
-                 | _ESTIMATE_PARAMS | frozenset(("phi_d_bounded",))
+                            "velocity_estimator_code", "frame_period"))
+                 | _ESTIMATE_PARAMS | frozenset(("phi_d_bounded", "phi_d_bounded_code"))
                  | frozenset(f"phi_d_{kind}_{i}" for kind in ("initial", "lower", "upper")
                              for i in range(1, 6)))
 
@@ -158,7 +165,7 @@ def build_plant(p: dict[str, Any]) -> PlantModel:
     disturbance = (SinusoidalDisturbance(amplitude, _f(p, "disturbance_rate", 1.0),
                                          _f(p, "disturbance_phase", 0.0)) if amplitude else None)
     return PlantModel(
-        robot, str(p.get("mode", "kinematic")), x0=_f(p, "x0", 0.1), y0=_f(p, "y0", 0.1),
+        robot, str(PLANT_MODE.in_parameters(p)), x0=_f(p, "x0", 0.1), y0=_f(p, "y0", 0.1),
         theta0=_f(p, "theta0", 0.0), v0=_f(p, "v0", 0.0), omega0=_f(p, "omega0", 0.0),
         actuator_time_constant=_f(p, "actuator_time_constant", 0.0), limits=limits,
         disturbance=disturbance)
@@ -166,7 +173,7 @@ def build_plant(p: dict[str, Any]) -> PlantModel:
 
 def build_camera(p: dict[str, Any]) -> Camera:
     """The camera as the CameraSensor FMU builds it (preset or custom)."""
-    preset = str(p.get("preset", "pcc")).lower()
+    preset = str(CAMERA_PRESET.in_parameters(p)).lower()
     base = camera_from_preset("pcc")
     width, height = _f(p, "image_width", base.image_width), _f(p, "image_height", base.image_height)
     if preset == "custom":
@@ -201,7 +208,7 @@ def build_controller(p: dict[str, Any], fmu: str) -> AvskcController | AvsdcCont
     if fmu == "AvsdcController":
         d0 = RobotParameters().phi_d_values()
         box_d = None
-        if bool(p.get("phi_d_bounded", False)):
+        if PHI_D_BOUNDED.in_parameters(p):
             box_d = ParameterBox(tuple(_vector(p, "phi_d_lower_", tuple(0.6 * x for x in d0))),
                                  tuple(_vector(p, "phi_d_upper_", tuple(1.3 * x for x in d0))),
                                  name="phi_d")
@@ -212,7 +219,7 @@ def build_controller(p: dict[str, Any], fmu: str) -> AvskcController | AvsdcCont
                            _f(p, "adaptation_gain_d", g.adaptation_gain_d))
         return AvsdcController(gains, box_a, box_b, a0, b0,
                                _vector(p, "phi_d_initial_", tuple(est.phi_d_initial)),
-                               velocity_estimator=str(p.get("velocity_estimator", "model")),
+                               velocity_estimator=str(VELOCITY_ESTIMATOR.in_parameters(p)),
                                frame_period=_f(p, "frame_period", 0.0), box_d=box_d)
     k = AvskcGains()
     gains_k = AvskcGains(_f(p, "alpha", k.alpha), _f(p, "adaptation_gain_a", k.adaptation_gain_a),
@@ -245,15 +252,19 @@ def simulate_sampled(sc: Scenario, *, plant_refine: int = 1,
     tp = _params(sc, "trajectory", _TRAJECTORY_PARAMS)
     ctl_fmu = sc.instances["controller"].fmu
     kp = _params(sc, "controller", _AVSDC_PARAMS if dynamic else _AVSKC_PARAMS)
-    mode = str(pp.get("mode", "kinematic"))
+    try:
+        mode = str(PLANT_MODE.in_parameters(pp))
+    except ValueError as exc:
+        raise _fail(sc, "instances.plant.parameters.mode", str(exc)) from None
     if mode != ("dynamic" if dynamic else "kinematic"):
         raise _fail(sc, "instances.plant.parameters.mode",
                     f"{ctl_fmu} needs the plant in {'dynamic' if dynamic else 'kinematic'} mode")
     try:
         plant = build_plant(pp)
         cam = build_camera(cp)
-        traj = trajectory_from_shape(str(tp.get("shape", "circle")),
-                                     **{k: float(v) for k, v in tp.items() if k != "shape"})
+        traj = trajectory_from_shape(str(TRAJECTORY_SHAPE.in_parameters(tp)),
+                                     **{k: float(v) for k, v in tp.items()
+                                        if k not in ("shape", "shape_code")})
         law = build_controller(kp, ctl_fmu)
     except ValueError as exc:
         raise WmrFmuError(f"{sc.path}: {exc} (sampled reference)") from None

@@ -348,10 +348,7 @@ def camera_from_parameters(parameters: Mapping[str, object]) -> Camera:
     camera of Table 1 (only the image size applies), ``custom`` takes the intrinsics and pose from
     the parameters, each defaulting to the PCC value (the FMU's start values). ``preset_code``
     selects the preset as the FMU does (:meth:`.choices.Choice.resolve`)."""
-    code = parameters.get(CAMERA_PRESET.code_name, 0)
-    if isinstance(code, bool) or not isinstance(code, int):
-        raise ValueError(f"{CAMERA_PRESET.code_name} must be an integer, got {code!r}")
-    preset = str(CAMERA_PRESET.resolve(str(parameters.get("preset", "pcc")), code)).lower()
+    preset = str(CAMERA_PRESET.in_parameters(parameters)).lower()
     base = Camera() if preset == "custom" else camera_from_preset(preset)
     intr, pose = base.intrinsics, base.pose
     values: dict[str, float] = {

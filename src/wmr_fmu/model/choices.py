@@ -22,6 +22,7 @@ In the FMI 3.0 variants the companion is an **Enumeration** of the type :attr:`C
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 
@@ -123,6 +124,19 @@ class Choice:
                 f"disagree: set one of them (or both to the same value)"
             )
         return chosen
+
+    def in_parameters(self, parameters: Mapping[str, object]) -> str | bool:
+        """The value in effect for the parameters ``parameters`` of an FMU (a scenario's
+        ``[instances.X.parameters]``), as the FMU resolves it: the parameter (default its start
+        value) and its companion (default 0) through :meth:`resolve`; ValueError naming the
+        parameter for a companion that is not an integer or a disagreement."""
+        code = parameters.get(self.code_name, 0)
+        if isinstance(code, bool) or not isinstance(code, int):
+            raise ValueError(f"{self.code_name} must be an integer, got {code!r}")
+        value = parameters.get(self.name, self.start)
+        if self.kind == "Boolean" and not isinstance(value, bool):
+            raise ValueError(f"{self.name} must be true or false, got {value!r}")
+        return self.resolve(value if self.kind == "Boolean" else str(value), code)
 
     def legend(self) -> str:
         """``1 = pcc, 2 = upcc, 3 = custom``."""
