@@ -202,7 +202,9 @@ def through_fmi(sc: Scenario, out: Path, counter: Observer | None = None,
                 del os.environ["WMR_FMU_STEP_LOOP"]
             else:
                 os.environ["WMR_FMU_STEP_LOOP"] = saved
-    assert result.meta["step_loop"] == ("python" if python_loop or not lean or counter else "c")
+    if "step_loop" in result.meta:  # (a tree from before the step loop in C: always Python)
+        assert result.meta["step_loop"] == ("python" if python_loop or not lean or counter
+                                            else "c")
     with open(result.csv_path, encoding="utf-8") as f:
         header = [x.strip('"') for x in f.readline().strip().split(",")]
         last = ""

@@ -40,8 +40,10 @@ LOOP_ABI = 2
 
 _i64 = ctypes.c_int64
 _ptr = ctypes.c_void_p
-#: rows kept in C before they go to the recorder
-ROWS_CAPACITY = 1024
+#: values (rows × their width) kept in C before the rows go to the recorder: what the recorder
+#: hands its writer process at a time (``recorder.WRITER_SEND_VALUES``), so that the rows reach
+#: the writer while the run steps, not in one batch it formats after the run
+ROWS_VALUES = 2048
 #: points between two returns to tell a progress display (``Observer.coarse_steps``)
 YIELD_EVERY = 50
 _EXACT = 2 ** 53
@@ -169,7 +171,8 @@ class CompiledLoop:
         self.steps_c = (_i64 * n)()
         self.pending = (_i64 * n)()
         self.width = len(table.rec_index) + 1
-        self.rows = (ctypes.c_double * (ROWS_CAPACITY * self.width))()
+        capacity = max(16, ROWS_VALUES // self.width)
+        self.rows = (ctypes.c_double * (capacity * self.width))()
         rec = _int64s(table.rec_index)
         self._keep += [ops, pts, first_arr, rec]
         self.state = _Loop(abi=LOOP_ABI, size=ctypes.sizeof(_Loop), start=start, stop=stop,
@@ -180,7 +183,7 @@ class CompiledLoop:
                            steps=_addr(self.steps_c), pending=_addr(self.pending),
                            held=_addr(table.held), n_recorded=len(table.rec_index),
                            recorded=_addr(rec), rows=_addr(self.rows),
-                           rows_capacity=ROWS_CAPACITY, rows_n=0, stop_request=stop_request,
+                           rows_capacity=capacity, rows_n=0, stop_request=stop_request,
                            yield_every=yield_every, since_yield=0,
                            base=start, p=0, phase=0, a=0, last_good=start)
         # watched Reals of the table, (position, bound): checked after every point
