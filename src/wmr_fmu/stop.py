@@ -105,12 +105,12 @@ class StopRequest:
         self.reason: str | None = None
         #: who asked with that reason
         self.by: str | None = None
-        self._modes: list[str] = []
+        self._modes: list[list[str]] = []  # ([mode]: one per entered context)
         self._lock = threading.Lock()
 
     @property
     def mode(self) -> str:
-        return self._modes[-1] if self._modes else "raise"
+        return self._modes[-1][0] if self._modes else "raise"
 
     def request(self, signum: int | None = None, *, reason: str | None = None,
                 by: str | None = None) -> None:
@@ -136,11 +136,17 @@ class StopRequest:
 
     @contextmanager
     def _pushed(self, mode: str) -> Iterator[StopRequest]:
-        self._modes.append(mode)
+        entry = [mode]  # (its own object: left as itself, whatever was entered since)
+        self._modes.append(entry)
         try:
             yield self
         finally:
-            self._modes.pop()
+            # not pop(): the master leaves polling() inside the clean-up's shielded(), and
+            # popping there would end the shield instead (a second Ctrl-C raised in the clean-up)
+            for k in range(len(self._modes) - 1, -1, -1):
+                if self._modes[k] is entry:
+                    del self._modes[k]
+                    break
 
     def polling(self, force: bool = True) -> Any:
         """While FMU code may run: signals request a stop (a second one forces, if ``force``)."""
