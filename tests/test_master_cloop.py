@@ -325,3 +325,53 @@ def test_times_are_left_to_the_c_loop_only_where_doubles_give_python_s_quotient(
     assert not cloop.exact_times(0, 2 ** 53, 1, 1000)  # ticks * num not exact in a double
     assert not cloop.exact_times(0, 2 ** 30, 2 ** 24, 7)
     assert not cloop.exact_times(0, 100, 1, 2 ** 53)  # den not exact
+
+
+def test_a_watched_instance_keeps_its_outputs_out_of_the_table_until_read(
+        native_test_fmus: dict[str, Path], tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # a staged instance may write its outputs straight into the table (direct stage) only
+    # where nobody looks before their read: an observer's watch_limit looks after every point,
+    # even with reads_table off
+    from wmr_fmu.master import Master, load_system
+    from wmr_fmu.master.runner import Master as Runner
+
+    found: list[set[str]] = []
+    original = Runner._direct_stages
+
+    def spy(self, plan):  # type: ignore[no-untyped-def]
+        direct = original(self, plan)
+        found.append({self.scheme.names[i] for i in direct})
+        return direct
+
+    monkeypatch.setattr(Runner, "_direct_stages", spy)
+
+    class _Watch(Observer):
+        name = "watch"
+        reads_table = False
+        coarse_steps = True
+
+        def __init__(self, instance: str) -> None:
+            self.instance = instance
+
+        def watched_outputs(self) -> tuple[tuple[str, str], ...]:
+            return ((self.instance, "y"),)
+
+        def watch_limit(self) -> tuple[str, str, float]:
+            return (self.instance, "y", 1e300)
+
+        def step_finished(self, t: float) -> None:
+            pass
+
+    body = CASES["chain"][0]
+    path = tmp_path / "chain.toml"
+    path.write_text('stop_time = 1.0\noutput_interval = 0.05\ncoupling = "jacobi"\n'
+                    + body.format(**{k: str(v) for k, v in native_test_fmus.items()}),
+                    encoding="utf-8")
+    scenario = load_scenario(path)
+    for observers in ([], [_Watch("ramp")], [_Watch("g1")]):
+        Master(load_system(scenario), None, progress=False, observers=observers).run()
+    unwatched, ramp_watched, g1_watched = found
+    assert unwatched, "no direct stage in this system: the test shows nothing"
+    for watched, name in ((ramp_watched, "ramp"), (g1_watched, "g1")):
+        assert name not in watched and watched == unwatched - {name}

@@ -349,6 +349,9 @@ class Master:
         def conflict(w: str, m: int, i: int) -> bool:
             return (m == i and w == KEEP) or (w == WRITE and m in feeds[i])
 
+        # an instance whose output an observer watches point by point (Observer.watch_limit)
+        # keeps its outputs out of the table until their read, whatever reads_table says
+        watched = {limit[0] for o in self.observers if (limit := o.watch_limit()) is not None}
         run = self._executed  # the order in which the actions run (batches moved)
         flat = [(k, v, i) for k, p in enumerate(plan)
                 for v, i in (*run(p.actions.gather), *run(p.actions.advance))]
@@ -358,7 +361,7 @@ class Master:
                   for k in {f[0] for f in flat}}  # where a point's actions begin
         direct = set()
         for i in self._staged:
-            ok = True
+            ok = self.scheme.names[i] not in watched
             for x, (_, v, j) in enumerate(flat):
                 if j != i or v != STEP:
                     continue
