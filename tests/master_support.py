@@ -81,3 +81,26 @@ def with_our_runtime(fmu: Path, out_dir: Path) -> Path:
         dst.writestr(fmubuild.RUNTIME_MANIFEST, fmubuild.runtime_manifest(
             guid=guid[1], name=name[1], files=resources))
     return target
+
+
+#: A multi-rate chain of the test FMUs (``str.format`` with their paths: ramp, gain,
+#: integrator): the 10 ms integrator samples and holds the 0.1 s chain (the gains feed through).
+CHAIN = """
+connections = ["ramp.y -> g1.u", "g1.y -> g2.u", "g2.y -> integ.u"]
+[instances.g2]
+fmu = "{gain}"
+step = 0.1
+parameters = {{ k = 2.0 }}
+[instances.integ]
+fmu = "{integrator}"
+step = 0.01
+parameters = {{ x0 = 1.0 }}
+[instances.g1]
+fmu = "{gain}"
+step = 0.1
+parameters = {{ k = 3.0 }}
+[instances.ramp]
+fmu = "{ramp}"
+step = 0.1
+parameters = {{ slope = 1.0, offset = 5.0 }}
+"""

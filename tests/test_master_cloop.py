@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 from interop_support import SCENARIOS, resolver
-from master_support import build_test_fmu, with_our_runtime
+from master_support import CHAIN, build_test_fmu, with_our_runtime
 
 from wmr_fmu.fmu_faults import build_fault_fmus
 from wmr_fmu.master import SimulationFailedError, cloop, run_scenario
@@ -127,25 +127,7 @@ def test_staged_reads_through_a_staging_buffer_give_the_same_bytes(
 
 CASES = {
     # multi-rate: the 10 ms integrator samples and holds the 0.1 s chain (gains feed through)
-    "chain": ("""
-connections = ["ramp.y -> g1.u", "g1.y -> g2.u", "g2.y -> integ.u"]
-[instances.g2]
-fmu = "{gain}"
-step = 0.1
-parameters = {{ k = 2.0 }}
-[instances.integ]
-fmu = "{integrator}"
-step = 0.01
-parameters = {{ x0 = 1.0 }}
-[instances.g1]
-fmu = "{gain}"
-step = 0.1
-parameters = {{ k = 3.0 }}
-[instances.ramp]
-fmu = "{ramp}"
-step = 0.1
-parameters = {{ slope = 1.0, offset = 5.0 }}
-""", "gauss-seidel"),
+    "chain": (CHAIN, "gauss-seidel"),
     # a fast source into a slower counter (Integer and Boolean outputs recorded)
     "counter": ("""
 connections = ["ramp.y -> counter.u"]

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from master_support import build_all_test_fmus
+from master_support import CHAIN, build_all_test_fmus
 
 from wmr_fmu.errors import WmrFmuError
 from wmr_fmu.master import Master, SimulationFailedError, load_system, run_scenario
@@ -143,25 +143,6 @@ parameters = {{ slope = 1.0, offset = 0.0 }}
     assert np.allclose(seen, 2 * (t[delay_steps:] - delay_steps * 0.05), atol=1e-12)
 
 
-CHAIN = """
-connections = ["ramp.y -> g1.u", "g1.y -> g2.u", "g2.y -> integ.u"]
-[instances.g2]
-fmu = "{gain}"
-step = 0.1
-parameters = {{ k = 2.0 }}
-[instances.integ]
-fmu = "{integrator}"
-step = 0.01
-parameters = {{ x0 = 1.0 }}
-[instances.g1]
-fmu = "{gain}"
-step = 0.1
-parameters = {{ k = 3.0 }}
-[instances.ramp]
-fmu = "{ramp}"
-step = 0.1
-parameters = {{ slope = 1.0, offset = 5.0 }}
-"""
 
 
 def test_initial_values_propagate_in_dependency_order(tmp_path: Path, test_fmus: dict) -> None:
