@@ -400,15 +400,7 @@ class InstanceCalls:
 
             def batched(t: float = 0.0) -> int:
                 nonlocal steps
-                mask = 0
-                if writes:  # (due(), inlined)
-                    now = stamps[count]
-                    for bit, g, newest, single, gather, src, vals in gathers:
-                        last = newest(stamps)
-                        if (last if single else max(last)) > written[g] or every_write:
-                            written[g] = now
-                            vals[:] = gather(src)
-                            mask |= bit
+                mask = due() if writes else 0
                 call = (get_variant(mask) or variant(mask))[0]
                 st = call(t, h)
                 if st < 2:
