@@ -108,6 +108,34 @@ low_factor = 0.5
     assert c30["phi_b_initial_2"] != pytest.approx(ctrl["phi_b_initial_2"])
 
 
+def test_a_camera_chosen_by_preset_code_is_the_nominal_camera(tmp_path: Path,
+                                                              built_fmus: dict[str, Path]) -> None:
+    """A base camera given as ``preset_code = 2`` (the UPCC, no ``preset``): before, the sweep
+    read only ``preset`` (default pcc), so an ``[estimates]`` sweep derived every run's
+    estimates from the PCC while the FMU ran the UPCC (ok, silently wrong), and a camera axis
+    set ``preset = "custom"`` beside ``preset_code = 2``, which every run then refused."""
+    text = upcc_scenario_text(built_fmus)
+    assert 'preset = "upcc"' in text
+    (tmp_path / "base.toml").write_text(text.replace('preset = "upcc"', "preset_code = 2"),
+                                        encoding="utf-8")
+    upcc_a, _ = nominal_phi(camera_from_preset("upcc"), 0.3)
+    sweep = load_sweep(write_sweep(tmp_path, 'samples = 1\nseed = 1\n[grid]\n'
+                                   '"controller.alpha" = [10.0]\n[estimates]\nlow_factor = 0.6\n'))
+    ctrl = sweep.run(0).scenario.instances["controller"].parameters
+    assert [ctrl[f"phi_a_initial_{i}"] for i in range(1, 9)] == pytest.approx(0.8 * upcc_a)
+    tilt = load_sweep(write_sweep(tmp_path, 'samples = 1\nseed = 1\n[grid]\n'
+                                  '"camera.tilt_deg" = [18.0]\n', "t.toml")).run(0)
+    cam = tilt.scenario.instances["camera"].parameters
+    assert (cam["preset"], cam["preset_code"]) == ("custom", 0)
+    assert cam["roll"] == pytest.approx(math.pi - math.radians(18.0))
+    # a grid code that disagrees with the base's String is refused naming both, as the FMU does
+    (tmp_path / "base.toml").write_text(text, encoding="utf-8")
+    with pytest.raises(WmrFmuError, match=r"camera: preset = 'upcc' and preset_code = 1 \('pcc'\) "
+                                          "disagree"):
+        load_sweep(write_sweep(tmp_path, 'samples = 1\nseed = 1\n[grid]\n'
+                               '"camera.preset_code" = [1]\n[estimates]\n', "u.toml"))
+
+
 def test_frame_rate_latency_and_noise_axes(tmp_path: Path, base: Path) -> None:
     from fractions import Fraction
 

@@ -83,6 +83,7 @@ import numpy as np
 from ..errors import WmrFmuError
 from ..master.timebase import exact_seconds
 from ..model.camera import CAMERA_PRESETS, Camera
+from ..model.choices import CAMERA_PRESET
 from ..model.settings import estimate_parameter_names
 from ..scenario import REMOVE, Override, Scenario, apply_overrides, load_scenario, parse_port, read_toml
 
@@ -271,8 +272,11 @@ class Sweep:
         nominal_camera: dict[str, Any] | None = None  # the run's nominal camera, as parameters
         if camera_touched or self.estimates is not None:
             cam_params = dict(instances[cam_name].parameters) if cam_name in instances else {}
-            nominal_values = _camera_values(cam_params, {p: v for (i, p), v in nominal_sets.items()
-                                                         if i == cam_name})
+            nominal_sets_cam = {p: v for (i, p), v in nominal_sets.items() if i == cam_name}
+            try:
+                nominal_values = _camera_values(cam_params, nominal_sets_cam)
+            except ValueError as exc:
+                raise WmrFmuError(f"{self.path}: {cam_name}: {exc}") from None
             nominal_camera = {"preset": "custom", **nominal_values}
             if camera_touched:
                 true_values = dict(nominal_values)
@@ -280,6 +284,8 @@ class Sweep:
                     if i == cam_name and p in true_values:
                         true_values[p] += dv
                 sets[(cam_name, "preset")] = "custom"
+                if any(CAMERA_PRESET.code_name in given for given in (cam_params, nominal_sets_cam)):
+                    sets[(cam_name, CAMERA_PRESET.code_name)] = 0  # use preset: "custom"
                 for p, v in true_values.items():
                     sets[(cam_name, p)] = v
         for (i, p), dv in perturb.items():
@@ -312,8 +318,9 @@ class Sweep:
 
 
 def _camera_values(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, float]:
-    """Every explicit camera parameter of a camera instance (preset expanded), with overrides."""
-    preset = str(overrides.get("preset", params.get("preset", "pcc"))).lower()
+    """Every explicit camera parameter of a camera instance (preset expanded), with overrides;
+    the preset as the FMU resolves ``preset`` and ``preset_code`` (ValueError if they disagree)."""
+    preset = str(CAMERA_PRESET.in_parameters({**params, **overrides})).lower()
     if preset == "custom":
         base_cam = Camera()
         explicit = {**params, **overrides}
