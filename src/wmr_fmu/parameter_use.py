@@ -72,16 +72,28 @@ def _also(names: tuple[str, ...]) -> str:
 def check_choice_agreement(scenario: Scenario, fmus: Mapping[str, LoadedFmu]) -> None:
     """Raise :class:`WmrFmuError` naming both parameters when an instance sets a choice
     (``preset``) and its companion (``preset_code``, an Integer in FMI 2.0, an Enumeration in
-    FMI 3.0 given by value or item name) to different items (:mod:`wmr_fmu.model.choices`).
+    FMI 3.0 given by value or item name) to different items (:mod:`wmr_fmu.model.choices`),
+    or naming the companion when an FMI 2.0 Integer code is none of 0..n.
     A code of 0 (``use_preset``) defers to the String and agrees with anything."""
     for name, spec in scenario.instances.items():
         fmu, params = fmus[name], spec.parameters
         for choice in CHOICES.values():
-            if choice.name not in params or choice.code_name not in params:
+            if choice.code_name not in params:
                 continue
             if choice.name not in fmu.variables or choice.code_name not in fmu.variables:
                 continue
             code = params[choice.code_name]
+            if (fmu.variables[choice.code_name].type == "Integer" and isinstance(code, int)
+                    and not isinstance(code, bool) and not 0 <= code <= len(choice.items)):
+                # FMI 2.0: the Integer declares no range, the FMU would refuse it only at the
+                # end of initialisation (the FMI 3.0 Enumeration's items are checked before)
+                raise WmrFmuError(
+                    f"{scenario.where(f'instances.{name}.parameters.{choice.code_name}')}: "
+                    f"{choice.code_name} must be 0 (use {choice.name}) or 1..{len(choice.items)} "
+                    f"({choice.legend()}), got {code!r}"
+                )
+            if choice.name not in params:
+                continue
             if isinstance(code, bool) and choice.kind == "Boolean":  # item "true" / "false"
                 code = choice.text(code)
             if isinstance(code, str):  # an FMI 3.0 Enumeration item name

@@ -99,6 +99,36 @@ def test_a_choice_and_its_code_that_agree_run(tmp_path: Path) -> None:
     assert run.returncode == 0, run.stderr
 
 
+@pytest.mark.parametrize("fmi", ["2", "3"])
+def test_a_code_that_selects_no_item_is_one_line_before_anything_runs(tmp_path: Path,
+                                                                      fmi: str) -> None:
+    """``preset_code = 7`` (or -1, ``mode_code = 3`` ...). FMI 3.0 checks the Enumeration's
+    items up front; before, the FMI 2.0 Integer (no declared range) reached the FMU, whose
+    fmi2ExitInitializationMode refused it: FMU log lines, an error naming the FMI call, and a
+    result.csv and meta.json written for a run that never started (``export-ssp`` wrote the
+    archive)."""
+    cases = [("run", "pcc", "camera.preset_code", "7"), ("run", "pcc", "camera.preset_code", "-1"),
+             ("export-ssp", "pcc", "camera.preset_code", "7"),
+             ("run", "upcc", "plant.mode_code", "3"), ("run", "tlc", "trajectory.shape_code", "4"),
+             ("run", "tlc", "controller.velocity_estimator_code", "-2"),
+             ("run", "tcc", "controller.phi_d_bounded_code", "3")]
+    argvs = []
+    for k, (command, scenario, name, value) in enumerate(cases):
+        out = ["-o", str(tmp_path / f"o{k}.ssp")] if command == "export-ssp" else \
+            ["--out", str(tmp_path / f"out{k}"), *RUN]
+        argvs.append([command, scenario, "--fmi", fmi, "--set", f"{name}={value}", *out])
+    records, _, batch = run_batch(argvs, tmp_path / "cases.json")
+    assert len(records) == len(argvs), batch.stderr[-3000:]
+    for k, ((command, _, name, value), rec) in enumerate(zip(cases, records, strict=True)):
+        lines = [line for line in rec["stderr"].splitlines() if line.strip()]
+        assert rec["traceback"] is None and rec["rc"] == 2 and len(lines) == 1, rec
+        instance, code = name.split(".")
+        assert lines[0].startswith(f"wmr-fmu {command}: error: "), lines
+        assert f"instances.{instance}.parameters.{code}: " in lines[0], lines
+        assert value in lines[0] and "fmi2ExitInitializationMode" not in lines[0], lines
+        assert not (tmp_path / f"out{k}").exists() and not (tmp_path / f"o{k}.ssp").exists()
+
+
 # ------------------------------------------------------------------- OSP export of FMI 3.0
 def test_export_osp_refuses_fmi3_fmus_naming_them(tmp_path: Path,
                                                   built_fmus3: dict[str, Path]) -> None:
