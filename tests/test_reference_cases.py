@@ -143,6 +143,28 @@ def test_integer_companions_give_the_same_reference(tmp_path: Path, name: str) -
     assert all(np.array_equal(a.columns[k], b.columns[k]) for k in a.columns)
 
 
+@pytest.mark.parametrize(("old", "new", "item", "what"), [
+    # the String given at its default beside a code for another item: the FMU cannot tell it
+    # from one left at its default and takes the code, `wmr-fmu run` refuses it (parameter_use);
+    # before, both references took the code and ran the UPCC
+    ('preset = "upcc"', 'preset = "pcc"\npreset_code = 2', "camera.parameters",
+     r"preset = 'pcc' and preset_code = 2 \('upcc'\) disagree"),
+    ('preset = "upcc"', "preset_code = 7", "camera.parameters",
+     r"preset_code must be 0 \(use preset\) or 1\.\.3 .*got 7"),
+    ('mode = "kinematic"', 'mode = "kinematic"\nmode_code = 2', "plant.parameters.mode",
+     r"mode = 'kinematic' and mode_code = 2 \('dynamic'\) disagree"),
+])
+def test_a_given_parameter_and_a_code_that_disagree_are_refused_like_run(
+        tmp_path: Path, old: str, new: str, item: str, what: str) -> None:
+    from wmr_fmu.sampled import simulate_sampled
+
+    scenario = load_scenario(_edited(tmp_path, "upcc", old, new))
+    with pytest.raises(WmrFmuError, match=rf"instances\.{item}: {what}"):
+        reference_from_scenario(scenario)
+    with pytest.raises(WmrFmuError, match=rf"instances\.{item}: {what}.*\(sampled reference\)"):
+        simulate_sampled(scenario)
+
+
 def test_a_companion_that_disagrees_names_both(tmp_path: Path) -> None:
     path = _edited(tmp_path, "tlc", 'shape = "line"', 'shape = "line"\nshape_code = 1')
     with pytest.raises(WmrFmuError, match=r"instances\.trajectory\.parameters\.shape: .*"

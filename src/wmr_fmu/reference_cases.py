@@ -166,7 +166,10 @@ def reference_from_scenario(sc: Scenario, case: ReferenceCase | None = None) -> 
             *(_float(sc, plant, n, getattr(RobotParameters(), n)) for n in (
                 "mass", "inertia", "com_offset", "friction_linear", "friction_angular",
                 "feature_offset")))
-        camera = camera_from_parameters(camera_spec.parameters)
+        try:
+            camera = camera_from_parameters(camera_spec.parameters)
+        except ValueError as exc:  # preset / preset_code, a pose or intrinsic not a number
+            raise _fail(sc, f"instances.{camera_spec.name}.parameters", str(exc)) from None
         t = trajectory_spec.parameters
         shape = _choice(sc, trajectory_spec, TRAJECTORY_SHAPE)
         trajectory = trajectory_from_shape(str(shape), **{

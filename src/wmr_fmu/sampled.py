@@ -260,8 +260,11 @@ def simulate_sampled(sc: Scenario, *, plant_refine: int = 1,
         raise _fail(sc, "instances.plant.parameters.mode",
                     f"{ctl_fmu} needs the plant in {'dynamic' if dynamic else 'kinematic'} mode")
     try:
-        plant = build_plant(pp)
         cam = build_camera(cp)
+    except ValueError as exc:  # preset / preset_code, a pose or intrinsic not a number
+        raise _fail(sc, "instances.camera.parameters", str(exc)) from None
+    try:
+        plant = build_plant(pp)
         traj = trajectory_from_shape(str(TRAJECTORY_SHAPE.in_parameters(tp)),
                                      **{k: float(v) for k, v in tp.items()
                                         if k not in ("shape", "shape_code")})

@@ -129,14 +129,24 @@ class Choice:
         """The value in effect for the parameters ``parameters`` of an FMU (a scenario's
         ``[instances.X.parameters]``), as the FMU resolves it: the parameter (default its start
         value) and its companion (default 0) through :meth:`resolve`; ValueError naming the
-        parameter for a companion that is not an integer or a disagreement."""
+        parameter for a companion that is not an integer or a disagreement. Unlike the FMU,
+        which cannot tell a String left at its default from one set to it, a parameter *given*
+        here with another item than the code's disagrees too (``preset = "pcc"`` with
+        ``preset_code = 2``), as ``wmr-fmu run`` refuses it (:mod:`wmr_fmu.parameter_use`)."""
         code = parameters.get(self.code_name, 0)
         if isinstance(code, bool) or not isinstance(code, int):
             raise ValueError(f"{self.code_name} must be an integer, got {code!r}")
         value = parameters.get(self.name, self.start)
         if self.kind == "Boolean" and not isinstance(value, bool):
             raise ValueError(f"{self.name} must be true or false, got {value!r}")
-        return self.resolve(value if self.kind == "Boolean" else str(value), code)
+        value = value if self.kind == "Boolean" else str(value)
+        if code != 0 and self.name in parameters and self.text(value) != self.text(self.value_of(code)):
+            raise ValueError(
+                f"{self.name} = {value!r} and {self.code_name} = {code} "
+                f"({self.text(self.value_of(code))!r}) disagree: set one of them (or both to the "
+                "same value)"
+            )
+        return self.resolve(value, code)
 
     def legend(self) -> str:
         """``1 = pcc, 2 = upcc, 3 = custom``."""
