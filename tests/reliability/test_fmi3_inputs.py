@@ -129,6 +129,35 @@ def test_a_code_that_selects_no_item_is_one_line_before_anything_runs(tmp_path: 
         assert not (tmp_path / f"out{k}").exists() and not (tmp_path / f"o{k}.ssp").exists()
 
 
+def test_fmi3_export_ssp_of_choices_given_by_code_round_trips(tmp_path: Path) -> None:
+    """SSP has no Enumeration parameter: before, ``export-ssp --fmi 3`` of a scenario that
+    chooses by code (``preset_code = 2``, ``mode_code = "kinematic"``) was refused
+    (``parameters of type Enumeration cannot be exported``) although ``run --fmi 3`` runs it and
+    the same choices given as Strings export. Now the code is written as the String it selects
+    (``use_<name>`` = 0: not written), and the archive runs to the scenario's bytes."""
+    text = (SCENARIOS / "upcc.toml").read_text(encoding="utf-8")
+    for old, new in (('preset = "upcc"', "preset_code = 2"), ('mode = "kinematic"',
+                     'mode_code = "kinematic"'), ('shape = "circle"', 'shape_code = "use_shape"')):
+        assert old in text
+        text = text.replace(old, new, 1)
+    scenario = tmp_path / "coded.toml"
+    scenario.write_text(text, encoding="utf-8")
+    ssp = tmp_path / "coded.ssp"
+    export = run_cli("export-ssp", str(scenario), "--fmi", "3", "-o", str(ssp))
+    assert export.returncode == 0, export.stderr
+    with zipfile.ZipFile(ssp) as z:
+        camera, plant, trajectory = (z.read(f"resources/{n}.ssv").decode() for n in
+                                     ("camera", "plant", "trajectory"))
+    assert '<ssv:Parameter name="preset">\n      <ssv:String value="upcc"/>' in camera, camera
+    assert '<ssv:String value="kinematic"/>' in plant and "_code" not in plant + camera, plant
+    assert "shape" not in trajectory, trajectory
+    runs = [run_cli("run", str(source), "--fmi", "3", "--out", str(tmp_path / f"out{k}"), *RUN)
+            for k, source in enumerate((scenario, ssp))]
+    assert all(r.returncode == 0 for r in runs), [r.stderr for r in runs]
+    assert (tmp_path / "out0" / "result.csv").read_bytes() == \
+        (tmp_path / "out1" / "result.csv").read_bytes()
+
+
 # ------------------------------------------------------------------- OSP export of FMI 3.0
 def test_export_osp_refuses_fmi3_fmus_naming_them(tmp_path: Path,
                                                   built_fmus3: dict[str, Path]) -> None:

@@ -16,6 +16,8 @@ A choice of our FMUs (``preset``, ``mode``, ``shape``, ``velocity_estimator``, `
 :mod:`wmr_fmu.model.choices`) is written as its Integer companion ``<name>_code`` instead of the
 String/Boolean: every SSP tool can set an Integer (FMPy's ``simulate_ssp`` sets no String and reads
 an ``ssv:Boolean`` ``false`` as true); :func:`wmr_fmu.ssp.load_ssp` reads it back as the String.
+In the FMI 3.0 variants the companion is an Enumeration, which SSP cannot hold: a code given in
+the scenario is written as the String/Boolean it selects (:func:`enumeration_code_as_choice`).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from ..errors import WmrFmuError
 from ..master.checks import CheckedScenario, FmuResolver, check_scenario, resolve_fmus
 from ..master.fmu import LoadedFmu, Variable
 from ..master.timebase import fraction_gcd
+from ..model.choices import CHOICES
 from ..scenario import Scenario
 from .model import (
     FMU_COMPONENT_TYPE,
@@ -134,12 +137,32 @@ def as_written(fmu: LoadedFmu, var: Variable, value: Any) -> tuple[Variable, Any
     return code_var, choice.code_of(value)
 
 
+def enumeration_code_as_choice(fmu: LoadedFmu, values: list[tuple[Variable, Any]]
+                               ) -> list[tuple[Variable, Any]]:
+    """``values`` with a choice's FMI 3.0 Enumeration companion (``preset_code``, checked: its
+    item's value) as the String/Boolean it selects (SSP has no Enumeration parameter): dropped
+    for 0 (``use_preset``) or beside the String/Boolean (the check found them agreeing), else
+    the String/Boolean of its item."""
+    given = {var.name for var, _ in values}
+    out: list[tuple[Variable, Any]] = []
+    for var, value in values:
+        choice = CHOICES.get(var.name.removesuffix("_code")) if var.name.endswith("_code") else None
+        target = fmu.variables.get(choice.name) if choice is not None else None
+        if var.type != "Enumeration" or choice is None or target is None \
+                or target.causality != "parameter" or target.type != choice.kind:
+            out.append((var, value))
+        elif value != 0 and choice.name not in given:
+            out.append((target, choice.value_of(value)))
+    return out
+
+
 def checked_export(scenario: Scenario, resolve_fmu: FmuResolver | None = None) -> ExportedSystem:
     """The scenario's FMUs (the master's :func:`resolve_fmus`) and every check a run makes."""
     _, instance_fmu = resolve_fmus(scenario, resolve_fmu)
     checked = check_scenario(scenario, instance_fmu)  # warnings: the run gives them
     bound = {}
     for name, values in checked.parameters.items():
+        values = enumeration_code_as_choice(instance_fmu[name], values)
         given = {var.name for var, _ in values}
         # a choice given both ways stays as given (the FMU checks that the two agree)
         written = [(var, value) if f"{var.name}_code" in given
