@@ -51,18 +51,32 @@ CONTROLLERS: dict[str, bool] = {
 
 def _selector(parameters: Mapping[str, object], fmu: LoadedFmu, name: str) -> str | None:
     """The value of a String parameter such as ``preset``: the item its Integer companion
-    ``preset_code`` ≥ 1 selects (:mod:`wmr_fmu.model.choices`), else given, else the FMU's start
-    value (a code out of range is the FMU's error; one disagreeing with the String is refused by
-    :func:`check_choice_agreement` first)."""
+    ``preset_code`` ≥ 1 selects (:mod:`wmr_fmu.model.choices`; in FMI 3.0 also by item name,
+    ``preset_code = "custom"``), else given, else the FMU's start value (a code out of range
+    or disagreeing with the String is refused by :func:`check_choice_agreement` first)."""
     choice = CHOICES[name]
     code = parameters.get(choice.code_name)
-    if isinstance(code, int) and 1 <= code <= len(choice.items):
+    if isinstance(code, str):  # an FMI 3.0 Enumeration item name (use_<name>: 0)
+        code = choice.codes().get(code, 0)
+    if isinstance(code, int) and not isinstance(code, bool) and 1 <= code <= len(choice.items):
         return str(choice.value_of(code))
     if name in parameters:
         value = parameters[name]
         return value if isinstance(value, str) else None
     var = fmu.variables.get(name)
     return var.start if var is not None and var.causality == "parameter" else None
+
+
+def _chosen(parameters: Mapping[str, object], name: str, value: str) -> str:
+    """How the scenario chose ``value`` of choice ``name``: ``preset = 'upcc'``, or
+    ``preset_code = 2 ('upcc')`` when its companion selected it."""
+    choice = CHOICES[name]
+    code = parameters.get(choice.code_name)
+    if isinstance(code, str) and code != choice.zero_item:  # FMI 3.0: by item name
+        return f"{choice.code_name} = {code!r}"
+    if isinstance(code, int) and not isinstance(code, bool) and code >= 1:
+        return f"{choice.code_name} = {code!r} ({value!r})"
+    return f"{name} = {value!r}"
 
 
 def _also(names: tuple[str, ...]) -> str:
@@ -127,8 +141,9 @@ def check_parameter_use(scenario: Scenario, fmus: Mapping[str, LoadedFmu]) -> li
             if ignored:
                 raise WmrFmuError(
                     f"{scenario.where(f'instances.{name}.parameters.{ignored[0]}')}: ignored by "
-                    f"{model} with preset = {preset!r}{_also(ignored)}: a preset fixes the pose "
-                    "and intrinsics; set preset = \"custom\" to use explicit ones, or remove them"
+                    f"{model} with {_chosen(params, 'preset', preset)}{_also(ignored)}: a preset "
+                    "fixes the pose and intrinsics; set preset = \"custom\" (or preset_code = 3) "
+                    "to use explicit ones, or remove them"
                 )
         elif model == "ImageTrajectory":
             shape = _selector(params, fmu, "shape")
@@ -136,7 +151,7 @@ def check_parameter_use(scenario: Scenario, fmus: Mapping[str, LoadedFmu]) -> li
             if ignored:
                 raise WmrFmuError(
                     f"{scenario.where(f'instances.{name}.parameters.{ignored[0]}')}: not used by "
-                    f"shape = {shape!r}{_also(ignored)}: {model} uses only "
+                    f"{_chosen(params, 'shape', shape)}{_also(ignored)}: {model} uses only "
                     f"{', '.join(TRAJECTORY_PARAMETERS[shape])} for it; remove it or choose the "
                     "shape it belongs to"
                 )

@@ -158,6 +158,27 @@ def test_fmi3_export_ssp_of_choices_given_by_code_round_trips(tmp_path: Path) ->
         (tmp_path / "out1" / "result.csv").read_bytes()
 
 
+def test_a_choice_by_enumeration_item_name_is_what_the_parameter_use_check_sees(
+        tmp_path: Path) -> None:
+    """``preset_code = "custom"`` (FMI 3.0, by item name) with a pose parameter: the FMU uses
+    the pose; before, the check took only integer codes, saw the default ``preset = 'pcc'`` and
+    refused ``roll`` as ignored. ``preset_code = "upcc"`` does ignore it: refused, naming the
+    code the scenario gave."""
+    text = (SCENARIOS / "upcc.toml").read_text(encoding="utf-8")
+    assert 'preset = "upcc"' in text
+    for k, item in enumerate(("custom", "upcc")):
+        path = tmp_path / f"{item}.toml"
+        path.write_text(text.replace('preset = "upcc"', f'preset_code = "{item}"\nroll = 2.8', 1),
+                        encoding="utf-8")
+        run = run_cli("run", str(path), "--fmi", "3", "--out", str(tmp_path / f"out{k}"), *RUN)
+        if item == "custom":
+            assert run.returncode == 0, run.stderr
+        else:
+            line = _one_error(run)
+            assert "instances.camera.parameters.roll: ignored by CameraSensor with " \
+                "preset_code = 'upcc':" in line, line
+
+
 # ------------------------------------------------------------------- OSP export of FMI 3.0
 def test_export_osp_refuses_fmi3_fmus_naming_them(tmp_path: Path,
                                                   built_fmus3: dict[str, Path]) -> None:
