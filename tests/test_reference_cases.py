@@ -165,6 +165,36 @@ def test_a_given_parameter_and_a_code_that_disagree_are_refused_like_run(
         simulate_sampled(scenario)
 
 
+def test_fmi3_codes_by_item_name_are_the_values_the_master_sets(tmp_path: Path) -> None:
+    """``fmi = 3`` with ``preset_code = "upcc"``, ``mode_code = "kinematic"`` (Enumeration item
+    names, which ``wmr-fmu run`` sets as their values): before, both references refused them
+    (``preset_code must be an integer, got 'upcc'``). Without ``fmi = 3`` the Integer companion
+    takes no name (the run refuses it too)."""
+    from wmr_fmu.sampled import simulate_sampled
+    from wmr_fmu.scenario import with_overrides
+
+    text = (SCENARIOS / "upcc.toml").read_text(encoding="utf-8")
+    for old, new in (('preset = "upcc"', 'preset_code = "upcc"'),
+                     ('mode = "kinematic"', 'mode_code = "kinematic"'),
+                     ('shape = "circle"', 'shape_code = "use_shape"')):
+        assert old in text
+        text = text.replace(old, new, 1)
+    fmi2 = tmp_path / "named2.toml"
+    fmi2.write_text(text, encoding="utf-8")
+    fmi3 = tmp_path / "named3.toml"
+    fmi3.write_text(text.replace('reference = "upcc"', 'reference = "upcc"\nfmi = 3', 1),
+                    encoding="utf-8")
+    strings, named = load_scenario(SCENARIOS / "upcc.toml"), load_scenario(fmi3)
+    assert reference_from_scenario(named) == reference_from_scenario(strings)
+    short = {"stop_time": 0.05}
+    a = simulate_sampled(with_overrides(strings, **short))
+    b = simulate_sampled(with_overrides(named, **short))
+    assert all(np.array_equal(a.columns[k], b.columns[k]) for k in a.columns)
+    with pytest.raises(WmrFmuError, match=r"instances\.plant\.parameters\.mode: mode_code must "
+                                          "be an integer, got 'kinematic'"):
+        reference_from_scenario(load_scenario(fmi2))
+
+
 def test_a_companion_that_disagrees_names_both(tmp_path: Path) -> None:
     path = _edited(tmp_path, "tlc", 'shape = "line"', 'shape = "line"\nshape_code = 1')
     with pytest.raises(WmrFmuError, match=r"instances\.trajectory\.parameters\.shape: .*"

@@ -246,6 +246,9 @@ def simulate_sampled(sc: Scenario, *, plant_refine: int = 1,
     """
     if plant_refine < 1:
         raise WmrFmuError(f"plant refinement must be >= 1, got {plant_refine!r}")
+    from .reference_cases import with_enumeration_codes
+
+    sc = with_enumeration_codes(sc)  # FMI 3.0: preset_code = "upcc" as the master sets it
     dynamic = _check_loop(sc)
     pp = _params(sc, "plant", _PLANT_PARAMS)
     cp = _params(sc, "camera", _CAMERA_PARAMS)

@@ -209,3 +209,20 @@ PHI_D_BOUNDED = Choice(
 #: Every choice, by parameter name (the names are distinct across the FMUs).
 CHOICES: dict[str, Choice] = {c.name: c for c in (CAMERA_PRESET, PLANT_MODE, TRAJECTORY_SHAPE,
                                                   VELOCITY_ESTIMATOR, PHI_D_BOUNDED)}
+
+
+def enumeration_codes(parameters: Mapping[str, object]) -> dict[str, object]:
+    """``parameters`` of an FMI 3.0 instance with each choice's companion given by Enumeration
+    item name (``preset_code = "upcc"``, ``"use_preset"``; for a Boolean choice also ``true`` /
+    ``false``) as the item's value, as the master sets it; everything else as it is (a name that
+    is no item stays, for :meth:`Choice.in_parameters` to refuse)."""
+    out = dict(parameters)
+    for choice in CHOICES.values():
+        code = out.get(choice.code_name)
+        if isinstance(code, bool) and choice.kind == "Boolean":
+            code = choice.text(code)
+        if isinstance(code, str):
+            value = 0 if code == choice.zero_item else choice.codes().get(code)
+            if value is not None:
+                out[choice.code_name] = value
+    return out
