@@ -136,6 +136,25 @@ def test_a_camera_chosen_by_preset_code_is_the_nominal_camera(tmp_path: Path,
                                '"camera.preset_code" = [1]\n[estimates]\n', "u.toml"))
 
 
+def test_an_fmi3_camera_chosen_by_item_name_is_the_nominal_camera(tmp_path: Path) -> None:
+    """``fmi = 3`` with ``preset_code = "upcc"`` (an Enumeration item name, as ``wmr-fmu run``
+    takes it): the ``[estimates]`` of every run come from the UPCC (before the sweep read only
+    ``preset``; with the code it refused the name: must be an integer)."""
+    text = (Path(__file__).parent.parent / "scenarios" / "upcc.toml").read_text(encoding="utf-8")
+    for old, new in (('preset = "upcc"', 'preset_code = "upcc"'),
+                     ('reference = "upcc"', 'reference = "upcc"\nfmi = 3')):
+        assert old in text
+        text = text.replace(old, new, 1)
+    (tmp_path / "base.toml").write_text(text, encoding="utf-8")
+    upcc_a, _ = nominal_phi(camera_from_preset("upcc"), 0.3)
+    run = load_sweep(write_sweep(tmp_path, 'samples = 1\nseed = 1\n[grid]\n"camera.tilt_deg" = '
+                                 '[18.0]\n[estimates]\nlow_factor = 0.6\n')).run(0)
+    ctrl = run.scenario.instances["controller"].parameters
+    assert [ctrl[f"phi_a_initial_{i}"] for i in range(1, 9)] == pytest.approx(0.8 * upcc_a)
+    cam = run.scenario.instances["camera"].parameters
+    assert (cam["preset"], cam["preset_code"]) == ("custom", 0)
+
+
 def test_frame_rate_latency_and_noise_axes(tmp_path: Path, base: Path) -> None:
     from fractions import Fraction
 

@@ -83,7 +83,7 @@ import numpy as np
 from ..errors import WmrFmuError
 from ..master.timebase import exact_seconds
 from ..model.camera import CAMERA_PRESETS, Camera
-from ..model.choices import CAMERA_PRESET
+from ..model.choices import CAMERA_PRESET, enumeration_codes
 from ..model.settings import estimate_parameter_names
 from ..scenario import REMOVE, Override, Scenario, apply_overrides, load_scenario, parse_port, read_toml
 
@@ -274,7 +274,11 @@ class Sweep:
             cam_params = dict(instances[cam_name].parameters) if cam_name in instances else {}
             nominal_sets_cam = {p: v for (i, p), v in nominal_sets.items() if i == cam_name}
             try:
-                nominal_values = _camera_values(cam_params, nominal_sets_cam)
+                if cam_name in instances and base.fmi_of(cam_name) == 3:  # preset_code = "upcc"
+                    nominal_values = _camera_values(enumeration_codes(cam_params),
+                                                    enumeration_codes(nominal_sets_cam))
+                else:
+                    nominal_values = _camera_values(cam_params, nominal_sets_cam)
             except ValueError as exc:
                 raise WmrFmuError(f"{self.path}: {cam_name}: {exc}") from None
             nominal_camera = {"preset": "custom", **nominal_values}
