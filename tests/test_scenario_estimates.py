@@ -179,6 +179,19 @@ def test_rule_follows_a_camera_instance_through_overrides(tmp_path: Path) -> Non
     assert sc.instances["controller"].parameters["phi_b_initial_5"] != est.phi_b_initial[4]
 
 
+@pytest.mark.parametrize("camera", ["preset_code = 2", 'preset_code = "upcc"'])
+def test_rule_follows_a_camera_instance_chosen_by_code(tmp_path: Path, camera: str) -> None:
+    """The camera instance's preset given by its companion: an FMI 2.0 Integer, or an FMI 3.0
+    Enumeration item name (before: ``preset_code must be an integer, got 'upcc'``, although
+    ``run --fmi 3`` takes it); a given ``preset`` that disagrees is refused naming both."""
+    sc = load_scenario(_scenario(tmp_path, 'camera = "camera"', camera=camera))
+    upcc = estimates_with_factors(camera_from_preset("upcc"), 0.25)
+    assert sc.instances["controller"].parameters["phi_a_initial_2"] == upcc.phi_a_initial[1]
+    with pytest.raises(WmrFmuError, match=r"estimates\.camera: preset = 'pcc' and preset_code = 2 "
+                                          r"\('upcc'\) disagree"):
+        load_scenario(_scenario(tmp_path, 'camera = "camera"', camera=f'preset = "pcc"\n{camera}'))
+
+
 def test_sweep_and_set_share_the_rule() -> None:
     """A sweep run's estimates are what ``--set controller.estimates.*`` gives for its factors."""
     sweep = load_sweep(SCENARIOS / "sweeps" / "initial-estimates.toml")

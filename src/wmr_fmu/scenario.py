@@ -63,6 +63,7 @@ from .model.camera import (
     camera_from_parameters,
     camera_parameters_ignored,
 )
+from .model.choices import enumeration_codes
 from .model.robot import RobotParameters
 from .model.settings import EstimateRule
 
@@ -423,7 +424,9 @@ def resolve_estimates(
     The nominal camera: ``camera`` a preset name (``pcc``, ``upcc``), the name of a camera
     instance (its parameters as the FMU takes them: nominal = true), a table of camera
     parameters (``preset``, the intrinsics, the pose, ``rotation``/``position``), or, when
-    omitted, the scenario's one ``CameraSensor`` instance. d: ``feature_offset``, else the
+    omitted, the scenario's one ``CameraSensor`` instance (its ``preset_code`` also by FMI 3.0
+    item name, ``"upcc"``: the version is known only at run time, whose check refuses a name for
+    an FMI 2.0 Integer). d: ``feature_offset``, else the
     ``feature_offset`` parameter of the instance that has one, else 0.3 m.
     """
     item = f"instances.{name}.estimates"
@@ -435,14 +438,14 @@ def resolve_estimates(
                 raise _fail(path, f"{item}.camera", "missing: name the nominal camera (a preset "
                             f"such as \"upcc\", a camera instance or a table); the scenario has "
                             f"{len(cams)} CameraSensor instances to take it from")
-            camera = camera_from_parameters(instances[cams[0]].written)
+            camera = camera_from_parameters(enumeration_codes(instances[cams[0]].written))
         elif isinstance(cam, dict):
             camera = camera_from_parameters({"preset": "custom", **cam})
         elif cam in instances:
             if cam.lower() in CAMERA_PRESETS:
                 raise _fail(path, f"{item}.camera", f"'{cam}' is both a preset and an instance; "
                             "rename the instance")
-            camera = camera_from_parameters(instances[cam].written)
+            camera = camera_from_parameters(enumeration_codes(instances[cam].written))
         elif cam.lower() in CAMERA_PRESETS:
             camera = camera_from_parameters({"preset": cam})
         else:
