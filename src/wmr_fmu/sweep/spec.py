@@ -43,7 +43,8 @@ Variables (grid axes and random entries) are named ``instance.parameter``:
 * ``CAMERA.tilt_deg`` sets the camera roll to π − tilt (tilt 0 = image plane parallel to the floor,
   the PCC; 18° is the UPCC); ``CAMERA.roll/pitch/yaw/position_x/y/z`` and the intrinsics set the
   camera directly. Any pose or intrinsic variable turns the camera into ``preset = "custom"``
-  with the base preset's values for everything not swept, so the FMU sees exactly the camera the
+  (and a ``preset_code`` of the base into 0) with the base preset's values (the preset as the FMU
+  resolves ``preset`` and ``preset_code``) for everything not swept, so the FMU sees exactly the camera the
   estimates were derived from;
 * ``estimates.factors_a`` (size 8 or scalar), ``estimates.factors_b`` (size 5 or scalar) or
   ``estimates.factor`` (both): initial estimate = factor × true value of the *nominal* camera of
