@@ -18,7 +18,7 @@ reference integrates 0.1 s at a 0.5 ms output interval).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -27,12 +27,19 @@ from .errors import WmrFmuError
 from .model.avsdc import AvsdcGains
 from .model.avskc import AvskcGains
 from .model.camera import camera_from_parameters, camera_from_preset
-from .model.choices import PHI_D_BOUNDED, PLANT_MODE, TRAJECTORY_SHAPE, Choice, enumeration_codes
+from .model.choices import PHI_D_BOUNDED, PLANT_MODE, TRAJECTORY_SHAPE, Choice
 from .model.projection import ParameterBox
 from .model.robot import RobotParameters
 from .model.settings import EstimateSettings, estimates_with_factors
 from .model.trajectory import trajectory_from_shape
-from .scenario import SCENARIO_DIR, InstanceSpec, Scenario, is_fmu_path, load_scenario
+from .scenario import (
+    SCENARIO_DIR,
+    InstanceSpec,
+    Scenario,
+    is_fmu_path,
+    load_scenario,
+    with_enumeration_codes,
+)
 
 if TYPE_CHECKING:  # (imported where used: the CLI lists the cases without loading numpy)
     from .reference import ReferenceScenario
@@ -130,17 +137,6 @@ def _estimates(sc: Scenario, ctrl: InstanceSpec, dynamic: bool) -> EstimateSetti
         raise _fail(sc, f"instances.{ctrl.name}.parameters", str(exc)) from None
     return EstimateSettings(box_a, box_b, init_a, init_b,
                             vec("phi_d_initial_", 5) if dynamic else ())
-
-
-def with_enumeration_codes(sc: Scenario) -> Scenario:
-    """``sc`` with the choice companions of its FMI 3.0 instances given by Enumeration item
-    name (``preset_code = "upcc"``) as the items' values (:func:`.model.choices.enumeration_codes`),
-    as ``wmr-fmu run`` sets them; an FMI 2.0 instance's Integer stays (a name there is refused)."""
-    if all(sc.fmi_of(name) != 3 for name in sc.instances):
-        return sc
-    return replace(sc, instances={
-        name: replace(spec, parameters=enumeration_codes(spec.parameters))
-        if sc.fmi_of(name) == 3 else spec for name, spec in sc.instances.items()})
 
 
 def reference_from_scenario(sc: Scenario, case: ReferenceCase | None = None) -> ReferenceScenario:

@@ -48,7 +48,7 @@ from .model.projection import ParameterBox
 from .model.robot import ActuatorLimits, PlantModel, RobotParameters, SinusoidalDisturbance
 from .model.settings import estimates_with_factors
 from .model.trajectory import trajectory_from_shape
-from .scenario import Scenario
+from .scenario import Scenario, with_enumeration_codes
 
 _KINEMATIC_FMUS = ("AvskcController", "BaselineController")
 _CONTROLLER_FMUS = (*_KINEMATIC_FMUS, "AvsdcController")
@@ -82,12 +82,12 @@ _PLANT_PARAMS = frozenset((
     "max_force", "max_torque", "max_linear_velocity", "max_angular_velocity",
     "disturbance_amplitude", "disturbance_rate", "disturbance_phase", "substeps"))
 _CAMERA_PARAMS = frozenset((
-    "preset", "preset_code", "focal_length", "scale_u", "scale_v", "principal_u", "principal_v", "skew_angle",
-    "position_x", "position_y", "position_z", "roll", "pitch", "yaw", "image_width",
+    "preset", "preset_code", "focal_length", "scale_u", "scale_v", "principal_u", "principal_v",
+    "skew_angle", "position_x", "position_y", "position_z", "roll", "pitch", "yaw", "image_width",
     "image_height", "noise_std", "noise_seed", "quantization", "latency_frames"))
 _TRAJECTORY_PARAMS = frozenset((
-    "shape", "shape_code", "center_u", "center_v", "amplitude_u", "amplitude_v", "angular_rate", "phase",
-    "velocity_u", "velocity_v"))
+    "shape", "shape_code", "center_u", "center_v", "amplitude_u", "amplitude_v", "angular_rate",
+    "phase", "velocity_u", "velocity_v"))
 _ESTIMATE_PARAMS = frozenset(
     f"{vec}_{kind}_{i}" for vec, n in (("phi_a", 8), ("phi_b", 5))
     for kind in ("initial", "lower", "upper") for i in range(1, n + 1))
@@ -246,8 +246,6 @@ def simulate_sampled(sc: Scenario, *, plant_refine: int = 1,
     """
     if plant_refine < 1:
         raise WmrFmuError(f"plant refinement must be >= 1, got {plant_refine!r}")
-    from .reference_cases import with_enumeration_codes
-
     sc = with_enumeration_codes(sc)  # FMI 3.0: preset_code = "upcc" as the master sets it
     dynamic = _check_loop(sc)
     pp = _params(sc, "plant", _PLANT_PARAMS)

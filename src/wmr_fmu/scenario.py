@@ -805,6 +805,17 @@ def apply_overrides(
     return replace(scenario, instances=instances, stop_time=stop, time_base=time_base)
 
 
+def with_enumeration_codes(sc: Scenario) -> Scenario:
+    """``sc`` with the choice companions of its FMI 3.0 instances given by Enumeration item
+    name (``preset_code = "upcc"``) as the items' values (:func:`.model.choices.enumeration_codes`),
+    as ``wmr-fmu run`` sets them; an FMI 2.0 instance's Integer stays (a name there is refused)."""
+    if all(sc.fmi_of(name) != 3 for name in sc.instances):
+        return sc
+    return replace(sc, instances={
+        name: replace(spec, parameters=enumeration_codes(spec.parameters))
+        if sc.fmi_of(name) == 3 else spec for name, spec in sc.instances.items()})
+
+
 def with_overrides(
     scenario: Scenario,
     sets: list[str] | tuple[str, ...] = (),

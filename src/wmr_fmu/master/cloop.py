@@ -141,7 +141,6 @@ class CompiledLoop:
         self._ops: list[_Op] = []
         #: per op: (instance, the Python call of its action, its BatchParts or None)
         self.actions: list[tuple[int, Any, BatchParts | None]] = []
-        self._parts: dict[tuple[int, tuple[str, ...], bool], BatchParts] = {}
         self._cache: dict[tuple[str, int, tuple[str, ...]], int] = {}
         self._written_at: list[int] = []  # per instance, where its written counts start
         offset = 0
@@ -234,10 +233,7 @@ class CompiledLoop:
             return op
         # a batch, or a single read/read_part/write/step as a batch of its calls alone
         assert c.batch_parts is not None
-        pkey = (i, tuple(verbs), i in self._direct)
-        parts = self._parts.get(pkey)
-        if parts is None:
-            parts = self._parts[pkey] = c.batch_parts(verbs, i in self._direct)
+        parts = c.batch_parts(verbs, i in self._direct)  # (made once per group)
         op.kind = OP_BATCH
         op.component = c.inst.component
         dll = c.inst.slave.dll

@@ -324,8 +324,19 @@ class InstanceCalls:
             checked that nobody looks at them before the read, :meth:`commit_direct`)."""
             return batch_parts(verbs, direct).run
 
+        made: dict[tuple[tuple[str, ...], bool], BatchParts] = {}
+
         def batch_parts(verbs: Sequence[str], direct: bool = False) -> BatchParts:
-            """:meth:`batch` and its parts (for the step loop in C, :mod:`.cloop`)."""
+            """:meth:`batch` and its parts (for the step loop in C, :mod:`.cloop`), made once
+            per ``(verbs, direct)``: every point binding the same group shares them (their state
+            is the instance's: stamps, written counts, steps, a pending failure)."""
+            key = (tuple(verbs), direct)
+            found = made.get(key)
+            if found is None:
+                found = made[key] = make_parts(*key)
+            return found
+
+        def make_parts(verbs: tuple[str, ...], direct: bool) -> BatchParts:
             assert inst.raw_batch is not None
             raw, bind = inst.raw_batch, inst.bind_batch
             entries: list[tuple[int, Any, int, Any, str, int]] = []  # (op, vrs, n, values, name, group)
