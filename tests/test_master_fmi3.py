@@ -448,30 +448,45 @@ def test_fmi3_hang_is_caught_by_the_step_watchdog(tmp_path: Path, fmus: dict[str
     assert columns(tmp_path / "out" / "result.csv")["time"][-1] == pytest.approx(0.4)
 
 
-def test_model_exchange_with_event_indicators_is_refused(tmp_path: Path,
-                                                         fmus: dict[str, Path]) -> None:
-    """State events are not handled: one line naming the instance, every instance freed."""
+def _decay_variant(tmp_path: Path, cls: str, *edits: tuple[str, str]) -> Path:
+    """The model exchange test FMU ``master_fmus3/wmrtest3_decay.py`` as class ``cls`` with the
+    source replacements ``edits`` (each ``(old, new)``, which must occur), built with pythonfmu3."""
     from pythonfmu3.builder import FmuBuilder
 
-    script = tmp_path / "wmrtest3_events.py"
     source = (Path(__file__).parent / "master_fmus3" / "wmrtest3_decay.py").read_text()
-    script.write_text(source.replace("class WmrTest3Decay", "class WmrTest3Events").replace(
-        "variability=Fmi3Variability.continuous, derivative=1))",
-        "variability=Fmi3Variability.continuous, derivative=1),\n"
-        "                               has_event_indicator=True)").replace(
-        "    def get_continuous_state_derivatives(self):",
-        "    def get_event_indicators(self):\n        return [self.x]\n\n"
-        "    def get_continuous_state_derivatives(self):"), encoding="utf-8")
-    events = Path(FmuBuilder.build_FMU(script, dest=tmp_path / "events"))
-    text = f"""stop_time = 1.0
+    source = source.replace("class WmrTest3Decay", f"class {cls}")
+    for old, new in edits:
+        assert old in source, old
+        source = source.replace(old, new)
+    script = tmp_path / f"{cls.lower()}.py"
+    script.write_text(source, encoding="utf-8")
+    return Path(FmuBuilder.build_FMU(script, dest=tmp_path / cls.lower()))
+
+
+def _beside_a_ramp(fmus: dict[str, Path], name: str, fmu: Path) -> str:
+    """A 1 s scenario of the FMI 3.0 ramp and instance ``name`` of ``fmu``, both at 0.1 s."""
+    return f"""stop_time = 1.0
 output_interval = 0.1
 [instances.ramp]
 fmu = "{fmus['ramp3']}"
 step = 0.1
-[instances.ev]
-fmu = "{events}"
+[instances.{name}]
+fmu = "{fmu}"
 step = 0.1
 """
+
+
+def test_model_exchange_with_event_indicators_is_refused(tmp_path: Path,
+                                                         fmus: dict[str, Path]) -> None:
+    """State events are not handled: one line naming the instance, every instance freed."""
+    events = _decay_variant(tmp_path, "WmrTest3Events", (
+        "variability=Fmi3Variability.continuous, derivative=1))",
+        "variability=Fmi3Variability.continuous, derivative=1),\n"
+        "                               has_event_indicator=True)"), (
+        "    def get_continuous_state_derivatives(self):",
+        "    def get_event_indicators(self):\n        return [self.x]\n\n"
+        "    def get_continuous_state_derivatives(self):"))
+    text = _beside_a_ramp(fmus, "ev", events)
     with pytest.raises(WmrFmuError, match=r"'ev' \(WmrTest3Events\) declares event indicators "
                                           r"\(1\); the master's model exchange integrator"):
         run_scenario(load_scenario(write(tmp_path, text)), tmp_path / "out", progress=False)
@@ -487,27 +502,14 @@ def test_model_exchange_failure_names_the_call(tmp_path: Path, fmus: dict[str, P
     run stops naming the instance, the failing FMI function and its status as returned (after
     Fatal the instance is not freed). (Not the derivatives: pythonfmu3 0.3's stock binary
     crashes the process when ``get_continuous_state_derivatives`` raises.)"""
-    from pythonfmu3.builder import FmuBuilder
-
-    script = tmp_path / "wmrtest3_badder.py"
-    source = (Path(__file__).parent / "master_fmus3" / "wmrtest3_decay.py").read_text()
-    script.write_text(source.replace("class WmrTest3Decay", "class WmrTest3BadDer").replace(
+    bad = _decay_variant(tmp_path, "WmrTest3BadDer", (
         "    def get_continuous_state_derivatives(self):\n",
         "    def set_time(self, time):\n"
         "        if time >= 0.45:\n"
         "            raise RuntimeError('bad time %g' % time)\n"
         "        self.time = time\n\n"
-        "    def get_continuous_state_derivatives(self):\n"), encoding="utf-8")
-    bad = Path(FmuBuilder.build_FMU(script, dest=tmp_path / "bad"))
-    text = f"""stop_time = 1.0
-output_interval = 0.1
-[instances.ramp]
-fmu = "{fmus['ramp3']}"
-step = 0.1
-[instances.bad]
-fmu = "{bad}"
-step = 0.1
-"""
+        "    def get_continuous_state_derivatives(self):\n"))
+    text = _beside_a_ramp(fmus, "bad", bad)
     with pytest.raises(SimulationFailedError, match=r"instance 'bad' returned (Error|Fatal) from "
                                                     r"fmi3SetTime at t = 0\.4 s.*bad time 0\.45"
                                                     ) as info:
